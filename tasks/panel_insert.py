@@ -1,0 +1,498 @@
+"""ManiSkill task: insert a grasped connector plug into a port of a panel.
+
+The ground truth of the project: only this package reads simulator state that
+a real cell would not measure.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import sapien
+import sapien.physx as physx
+import torch
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+from mani_skill.utils.structs.types import DefaultMaterialsConfig, SceneConfig, SimConfig
+
+from tasks.builders import (
+    panel_layout,
+    panel_prims,
+    plug_length_mm,
+    plug_prims,
+    socket_pose_in_panel,
+)
+from tasks.robot import HOME_QPOS, ROBOT_COLLISION_BIT, PandaVfi  # noqa: F401  (registers the agent)
+from vfi.config import CellConfig
+from vfi.connectors import CONNECTORS, MM, get_spec
+from vfi.geometry import (
+    R_to_quat_wxyz,
+    cv_cam_to_sapien,
+    euler_xyz_to_R,
+    inv,
+    look_at,
+    make_pose,
+    quat_wxyz_to_R,
+    rot_x,
+    rot_z,
+    rotvec_to_R,
+    sapien_cam_to_cv,
+)
+from vfi.observation import CameraFrame, Observation
+from vfi.sensors import DepthNoiseModel, FTSensorModel, ImageNoiseModel, to_mono
+
+# PhysX's tolerance length scales contact margins: the default (0.1 m) gives
+# ~0.5 mm margins, ten times the HDMI clearance, and plugs stop on a ghost rim
+# (NOTES-sim.md). The engine must exist before the first scene, so it is made
+# at import, before any gym.make, and kept alive here.
+PHYSX_TOLERANCE_LENGTH = 1e-4
+_ENGINE = physx.PhysxEngine(PHYSX_TOLERANCE_LENGTH, 0.2)
+
+MAX_LINEAR_VELOCITY = 10.0
+"""m/s. PhysX derives a body's default velocity cap from the tolerance length
+(100 x 1e-4 = 0.01 m/s here, measured): without raising it the arm crawls as
+if heavily damped."""
+
+SIM_FREQ = 500
+"""Hz. The impedance law is stable at 500 Hz (marginal at 250 Hz)."""
+CONTROL_FREQ = 50
+CONTACT_OFFSET = 1e-4
+"""Per-shape contact offset (m): 10 mm brought lead-in jams back, 0.02 mm
+detected contacts too late (NOTES-sim.md)."""
+
+WRIST_W, WRIST_H = 640, 480
+WRIST_K_NOMINAL = np.array([[605.0, 0, 320.0], [0, 605.0, 240.0], [0, 0, 1]])
+"""RealSense D435 colour stream at 640x480 (69 x 42 deg), aligned depth."""
+X_HC_CAD = make_pose(np.eye(3), np.array([-0.065, 0.0, 0.045]))
+"""CAD mount of the wrist camera in the hand frame H (OpenCV axes: x_C = x_H,
+y_C = y_H, optical axis along the approach axis z_H)."""
+MONO_W, MONO_H = 756, 567
+MONO_F_NOMINAL = 3150.0
+"""CCIR 756x567 with a ~13.7 deg lens at 1 m: about 0.32 mm per pixel."""
+MONO_DISTANCE = 1.0
+MONO_TILT_DEG = 30.0
+MONO_VIEW_AZIMUTHS_DEG = (90.0, 180.0)
+"""Viewing directions in the horizontal plane: camera 1 looks along +y from the
+robot's right, camera 2 along -x from the far side of the panel; perpendicular
+axes, both outside the arm's workspace."""
+FT_LINK = "panda_hand"
+FLANGE_LINK = "panda_link8"
+
+
+def _mono_K(f: float) -> np.ndarray:
+    return np.array([[f, 0, MONO_W / 2], [0, f, MONO_H / 2], [0, 0, 1]])
+
+
+def _pose(X: np.ndarray) -> sapien.Pose:
+    return sapien.Pose(p=X[:3, 3].astype(np.float32), q=R_to_quat_wxyz(X[:3, :3]).astype(np.float32))
+
+
+def _mat(p: Any) -> np.ndarray:
+    """4x4 from a sapien.Pose or a (batched) ManiSkill Pose."""
+    if isinstance(p, Pose):
+        pp, q = p.p[0].cpu().numpy(), p.q[0].cpu().numpy()
+    else:
+        pp, q = np.asarray(p.p), np.asarray(p.q)
+    return make_pose(quat_wxyz_to_R(q), pp)
+
+
+def _hardware(cell: CellConfig) -> dict:
+    """The cell's fixed hardware errors, drawn once from ``hardware_seed``."""
+    rng = np.random.default_rng([cell.hardware_seed, 99])
+
+    def small_rot(deg):
+        axis = rng.normal(size=3)
+        return rotvec_to_R(axis / np.linalg.norm(axis) * np.radians(deg))
+
+    d = rng.normal(size=3)
+    X_HC = X_HC_CAD @ make_pose(small_rot(cell.camera_mount_rot_err_deg), d / np.linalg.norm(d) * cell.camera_mount_err)
+    e = cell.intrinsics_err
+    Kw = WRIST_K_NOMINAL.copy()
+    Kw[0, 0] *= 1 + rng.uniform(-e, e)
+    Kw[1, 1] *= 1 + rng.uniform(-e, e)
+    Kw[0, 2] += rng.uniform(-2, 2)
+    Kw[1, 2] += rng.uniform(-2, 2)
+    Km = [_mono_K(MONO_F_NOMINAL * (1 + rng.uniform(-e, e))) for _ in MONO_VIEW_AZIMUTHS_DEG]
+    return dict(X_HC=X_HC, K_wrist=Kw, K_mono=Km, ft_seed=int(rng.integers(2**31)))
+
+
+def mono_camera_poses(cell: CellConfig) -> list[np.ndarray]:
+    """True world poses (OpenCV axes) of the two fixed monochrome cameras."""
+    target = np.asarray(cell.panel_xyz) + np.array([0.0, 0.0, 0.012])
+    poses = []
+    for az in MONO_VIEW_AZIMUTHS_DEG:
+        a, t = np.radians(az), np.radians(MONO_TILT_DEG)
+        back = np.array([-np.cos(a) * np.cos(t), -np.sin(a) * np.cos(t), np.sin(t)])
+        poses.append(look_at(target + MONO_DISTANCE * back, target))
+    return poses
+
+
+@register_env("VfiPanelInsert-v1", max_episode_steps=1_000_000)
+class PanelInsertEnv(BaseEnv):
+    """
+    **Task Description:**
+    A Panda holds the plug of one connector type (``socket_type``) above a panel
+    of 5 (``n_ports``) ports of at least three types, like the back of a small
+    PC, and must seat the plug in a port of that type. Sensors: a wrist RGB-D
+    camera (D435-like), two fixed monochrome cameras with perpendicular tilted
+    axes, a wrist 6-axis F/T sensor between flange and hand.
+
+    **Randomizations:**
+    - port arrangement (types, order) per episode, the target type appearing once
+      or twice, every type in the library at least once;
+    - panel position within +-``panel_pos_range`` (x, y) and +-``panel_z_range``,
+      roll/pitch/yaw within +-``panel_rot_range_deg`` each; reset option
+      ``panel_pose=dict(dxyz=(..), abg_deg=(..))`` sets it exactly;
+    - in-hand plug pose error (``grasp_pos_err``, ``grasp_rot_err_deg``);
+      reset option ``grasp_error=dict(dxy=(..), rotvec=(..))`` sets it;
+    - clutter objects, table colour, lighting;
+    - sensor noise (depth, image, F/T) per episode; the camera mount error,
+      intrinsics error and F/T bias are fixed per cell (``hardware_seed``).
+
+    **Success Conditions:**
+    - the plug tip is within ``seat_tolerance`` of the full insertion depth of a
+      port of the target type (the back stop makes deeper impossible); being
+      that deep implies being inside the opening's clearance.
+    """
+
+    SUPPORTED_ROBOTS = ["panda_vfi"]
+    agent: PandaVfi
+
+    def __init__(self, *args, socket_type: str = "hdmi", cell: CellConfig | None = None,
+                 robot_uids="panda_vfi", **kwargs):
+        self.connector = get_spec(socket_type)
+        self.cell = (cell or CellConfig()).validate()
+        self.hw = _hardware(self.cell)
+        self._X_W_panel = np.eye(4)
+        super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=1, sim_backend="physx_cpu",
+                         render_backend="cpu", control_mode="impedance", **kwargs)
+
+    # ------------------------------------------------------------------ config
+    @property
+    def _default_sim_config(self):
+        return SimConfig(
+            sim_freq=SIM_FREQ,
+            control_freq=CONTROL_FREQ,
+            scene_config=SceneConfig(
+                contact_offset=CONTACT_OFFSET,
+                rest_offset=0.0,
+                solver_position_iterations=20,
+                solver_velocity_iterations=1,
+                enable_tgs=True,
+                enable_pcm=True,
+                bounce_threshold=0.2,
+                sleep_threshold=1e-9,
+            ),
+            default_materials_config=DefaultMaterialsConfig(static_friction=0.3, dynamic_friction=0.25),
+        )
+
+    @property
+    def _default_sensor_configs(self):
+        hand = self.agent.robot.links_map["panda_hand"]
+        wrist = CameraConfig(
+            "wrist", pose=_pose(cv_cam_to_sapien(self.hw["X_HC"])), width=WRIST_W, height=WRIST_H,
+            intrinsic=self.hw["K_wrist"], near=0.05, far=3.0, mount=hand, shader_pack="default",
+        )
+        monos = [
+            CameraConfig(f"mono{i + 1}", pose=_pose(cv_cam_to_sapien(X)), width=MONO_W, height=MONO_H,
+                         intrinsic=K, near=0.3, far=3.0, shader_pack="default")
+            for i, (X, K) in enumerate(zip(mono_camera_poses(self.cell), self.hw["K_mono"]))
+        ]
+        return [wrist, *monos]
+
+    @property
+    def _default_human_render_camera_configs(self):
+        X = look_at(np.array([0.1, -0.55, 0.55]), np.asarray(self.cell.panel_xyz))
+        return [CameraConfig("overview", pose=_pose(cv_cam_to_sapien(X)), width=640, height=480,
+                             fov=np.radians(45), near=0.05, far=5.0, shader_pack="default")]
+
+    # ------------------------------------------------------------------ hooks
+    def _rng(self, stream: int) -> np.random.Generator:
+        return np.random.default_rng([int(self._episode_seed[0]), stream])
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose())
+
+    def _load_lighting(self, options: dict):
+        rng = self._rng(3)
+        if not self.cell.randomize_lighting:
+            self.scene.set_ambient_light([0.35, 0.35, 0.35])
+            self.scene.add_directional_light([0.3, 0.4, -1.0], [0.9, 0.9, 0.9], shadow=False)
+            return
+        self.scene.set_ambient_light(list(rng.uniform(0.2, 0.45) * rng.uniform(0.9, 1.1, 3)))
+        for _ in range(2):
+            d = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), -1.0])
+            self.scene.add_directional_light(list(d), list(rng.uniform(0.4, 0.9) * rng.uniform(0.9, 1.1, 3)), shadow=False)
+
+    def _load_scene(self, options: dict):
+        rng = self._rng(1)
+        # Table: one box (its top is the world z=0 plane); colour per episode.
+        b = self.scene.create_actor_builder()
+        col = list(rng.uniform(0.15, 0.8, 3)) + [1.0]
+        b.initial_pose = sapien.Pose()
+        b.add_box_collision(sapien.Pose([0.4, 0, -0.02]), [0.8, 0.8, 0.02])
+        b.add_box_visual(sapien.Pose([0.4, 0, -0.02]), [0.8, 0.8, 0.02],
+                         material=sapien.render.RenderMaterial(base_color=col, roughness=rng.uniform(0.3, 0.9)))
+        self.table = b.build_static(name="table")
+        # Port arrangement: every type once, the rest drawn; target type 1-2 times.
+        types = list(CONNECTORS)
+        n_target = 1 + int(rng.random() < 0.5) if self.cell.n_ports > len(types) else 1
+        others = [t for t in types if t != self.connector.name]
+        arr = [self.connector.name] * n_target + others
+        while len(arr) < self.cell.n_ports:
+            arr.append(others[int(rng.integers(len(others)))])
+        rng.shuffle(arr)
+        self.layout = panel_layout(arr, CONNECTORS)
+        b = self.scene.create_actor_builder()
+        for p in panel_prims(self.layout, CONNECTORS):
+            pose = _pose(p.X)
+            b.add_box_collision(pose, list(p.half))
+            b.add_box_visual(pose, list(p.half), material=sapien.render.RenderMaterial(base_color=list(p.rgba), roughness=0.5))
+        # Housing below the face (the PC body), visual only.
+        w, h, thick = (v * MM for v in self.layout.size_mm)
+        b.add_box_visual(sapien.Pose([0, 0, -thick - 0.03]), [w / 2, h / 2 + 0.01, 0.03],
+                         material=sapien.render.RenderMaterial(base_color=[0.15, 0.15, 0.17, 1], roughness=0.6))
+        b.initial_pose = sapien.Pose(p=list(self.cell.panel_xyz))
+        self.panel = b.build_kinematic(name="panel")
+        self.target_index = arr.index(self.connector.name)
+        # Distractors around (not on) the panel, outside the insertion corridor.
+        self.distractors = []
+        for i in range(self.cell.n_distractors):
+            bb = self.scene.create_actor_builder()
+            half = rng.uniform(0.01, 0.035, 3)
+            c = list(rng.uniform(0.05, 0.95, 3)) + [1.0]
+            bb.add_box_collision(half_size=half)
+            bb.add_box_visual(half_size=half, material=sapien.render.RenderMaterial(base_color=c))
+            ang = rng.uniform(0, 2 * np.pi)
+            r = rng.uniform(0.14, 0.26)
+            px0 = np.asarray(self.cell.panel_xyz)
+            bb.initial_pose = sapien.Pose([px0[0] + r * np.cos(ang), px0[1] + r * np.sin(ang), half[2]],
+                                          R_to_quat_wxyz(rot_z(rng.uniform(0, np.pi))))
+            self.distractors.append(bb.build_static(name=f"distractor{i}"))
+        # The plug: a free rigid body held by a stiff 6-DoF drive to the hand.
+        # Why a drive: it transmits contact forces and moments to the hand (the
+        # F/T sensor feels them), has a grasp-like compliance centred at the
+        # plug tip (NOTES-sim.md: the compliance centre belongs at the tip),
+        # and sets the in-hand error exactly; finger-friction grasps slipped
+        # 6-8 mm under insertion loads and made results depend on finger
+        # contact chatter rather than on the connector.
+        b = self.scene.create_actor_builder()
+        for p in plug_prims(self.connector):
+            b.add_box_collision(_pose(p.X), list(p.half))
+            b.add_box_visual(_pose(p.X), list(p.half), material=sapien.render.RenderMaterial(base_color=list(p.rgba), roughness=0.4))
+        b.set_mass_and_inertia(self.connector.plug_mass_kg, sapien.Pose([0, 0, plug_com_from_tip(self.connector)]),
+                               [2e-6, 2e-6, 1e-6])
+        b.initial_pose = sapien.Pose([0.4, 0, 0.3])
+        self.plug = b.build(name="plug")
+        self.plug.set_collision_group_bit(group=2, bit_idx=ROBOT_COLLISION_BIT, bit=1)
+        bodies = [lk._objs[0] for lk in self.agent.robot.links]
+        bodies.append(self.plug._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent))
+        for body in bodies:
+            body.set_max_linear_velocity(MAX_LINEAR_VELOCITY)
+        hand = self.agent.robot.links_map["panda_hand"]
+        self.grip_drive = self.scene.create_drive(hand, _pose(self.X_HP_nominal), self.plug, sapien.Pose())
+        dpx = self.grip_drive._objs[0]
+        for axis in ("x", "y", "z"):
+            getattr(dpx, f"set_drive_property_{axis}")(GRIP_STIFFNESS[0], GRIP_DAMPING[0], 1e4, "force")
+        dpx.set_drive_property_slerp(GRIP_STIFFNESS[1], GRIP_DAMPING[1], 1e3, "force")
+        dpx.set_drive_target(sapien.Pose())
+
+    @property
+    def X_HP_nominal(self) -> np.ndarray:
+        """Nominal grasp: plug frame P in the hand frame H (the overmold centre
+        at the TCP, plug axis along the approach axis, x_P = x_H)."""
+        return nominal_grasp(self.connector)
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        rng = self._rng(2)
+        cell = self.cell
+        pp = options.get("panel_pose")
+        if pp is not None:
+            dxyz, abg = _check_panel_pose(pp, cell)
+        else:
+            r = cell.panel_pos_range
+            dxyz = np.array([rng.uniform(-r, r), rng.uniform(-r, r), rng.uniform(-cell.panel_z_range, cell.panel_z_range)])
+            abg = rng.uniform(-cell.panel_rot_range_deg, cell.panel_rot_range_deg, 3)
+        # Nominal panel frame: x along world y (ports left to right seen from
+        # the robot), z up.
+        R = euler_xyz_to_R(*np.radians(abg)) @ rot_z(np.pi / 2)
+        self._X_W_panel = make_pose(R, np.asarray(cell.panel_xyz) + dxyz)
+        self.panel_offset = dict(dxyz=[float(v) for v in dxyz], abg_deg=[float(v) for v in abg])
+        self.panel.set_pose(Pose.create(_pose(self._X_W_panel)))
+        ge = options.get("grasp_error")
+        if ge is not None:
+            dxy, rv = _check_grasp_error(ge)
+        else:
+            rad = cell.grasp_pos_err * np.sqrt(rng.random())
+            ang = rng.uniform(0, 2 * np.pi)
+            dxy = np.array([rad * np.cos(ang), rad * np.sin(ang)])
+            axis = rng.normal(size=3)
+            axis[2] = 0.0
+            rv = axis / np.linalg.norm(axis) * np.radians(cell.grasp_rot_err_deg) * rng.random()
+        self.grasp_error = dict(dxy=[float(v) for v in dxy], rotvec=[float(v) for v in rv])
+        self.X_HP_true = self.X_HP_nominal @ make_pose(rotvec_to_R(rv), np.array([dxy[0], dxy[1], 0.0]))
+        self.grip_drive._objs[0].set_pose_in_parent(_pose(self.X_HP_true))
+        qpos = options.get("qpos", HOME_QPOS)
+        self.agent.reset(torch.as_tensor(np.asarray(qpos, np.float32)[None]))
+        self.agent.robot.set_qvel(torch.zeros(1, 9))
+        X_WH = _mat(self.agent.robot.links_map["panda_hand"].pose)
+        self.plug.set_pose(Pose.create(_pose(X_WH @ self.X_HP_true)))
+        self.plug.set_linear_velocity(torch.zeros(1, 3))
+        self.plug.set_angular_velocity(torch.zeros(1, 3))
+        self.agent.controller.reset()
+        # Per-episode sensor noise streams; the F/T bias is the cell's.
+        self.noise_rng = self._rng(4)
+        self.ft_sensor = FTSensorModel.with_random_bias(np.random.default_rng([self.hw["ft_seed"]]), cell.ft_noise_scale)
+        self.ft_sensor.rng = self._rng(5)
+        self.depth_model = DepthNoiseModel()
+        self.image_model = ImageNoiseModel()
+        self.ft_buffer: list[np.ndarray] = []
+
+    # ---------------------------------------------------------- truth (scoring)
+    def socket_poses(self) -> list[np.ndarray]:
+        """True X_Ws of every port, left to right."""
+        return [self._X_W_panel @ socket_pose_in_panel(self.layout, i) for i in range(len(self.layout.types))]
+
+    @property
+    def target_socket_pose(self) -> np.ndarray:
+        return self.socket_poses()[self.target_index]
+
+    def plug_pose(self) -> np.ndarray:
+        """True X_WP (plug frame at the tip)."""
+        return _mat(self.plug.pose)
+
+    def seating(self) -> list[tuple[float, np.ndarray]]:
+        """Per port of the target type: (tip depth below the face, lateral xy
+        offset of the tip) in the socket frame."""
+        X_WP = self.plug_pose()
+        out = []
+        for t, X_Ws in zip(self.layout.types, self.socket_poses()):
+            if t != self.connector.name:
+                continue
+            p = (inv(X_Ws) @ X_WP)[:3, 3]
+            out.append((float(-p[2]), p[:2].copy()))
+        return out
+
+    def evaluate(self):
+        s = self.seating()
+        depth = max(d for d, _ in s)
+        ok = depth >= self.connector.insertion_depth - self.connector.seat_tolerance
+        return dict(success=torch.tensor([bool(ok)]), seat_depth=torch.tensor([depth]))
+
+    def _get_obs_extra(self, info: dict):
+        return dict()
+
+    # --------------------------------------------------------------- sensing
+    def _sim_time(self) -> float:
+        return self._elapsed_steps[0].item() / CONTROL_FREQ
+
+    def ft_true(self) -> np.ndarray:
+        """Ideal wrench the hand (tool side) exerts on the sensor, in F."""
+        arti = self.agent.robot._objs[0]
+        link = self.agent.robot.links_map[FT_LINK]._objs[0]
+        w = arti.get_link_incoming_joint_forces()[arti.get_links().index(link)]
+        joint = link.joint
+        X_HJ = _mat(joint.get_pose_in_child())
+        X_WF = _mat(self.agent.robot.links_map[FLANGE_LINK].pose)
+        X_WH = _mat(self.agent.robot.links_map[FT_LINK].pose)
+        X_FJ = inv(X_WF) @ X_WH @ X_HJ
+        R, p = X_FJ[:3, :3], X_FJ[:3, 3]
+        f = R @ w[:3]
+        tau = R @ w[3:] + np.cross(p, f)
+        # Joint force is parent -> child; the sensor carries its negative.
+        return -np.concatenate([f, tau])
+
+    def read_ft(self) -> np.ndarray:
+        return self.ft_sensor.measure(self.ft_true(), 1.0 / SIM_FREQ)
+
+    def _after_simulation_step(self):
+        # The F/T sensor samples at the simulation rate (500 Hz).
+        self.ft_buffer.append(self.read_ft())
+
+    def drain_ft(self) -> np.ndarray:
+        """F/T readings taken since the last call, (n, 6)."""
+        out = np.array(self.ft_buffer) if self.ft_buffer else self.read_ft()[None]
+        self.ft_buffer = []
+        return out
+
+    def render_cameras(self, names=("wrist", "mono1", "mono2")) -> dict[str, CameraFrame]:
+        """Render and apply the sensor models; nominal intrinsics attached."""
+        self.scene.update_render()
+        frames = {}
+        for name in names:
+            cam = self.scene.sensors[name].camera._render_cameras[0]
+            cam.take_picture()
+            rgb = (np.clip(cam.get_picture("Color")[..., :3], 0, 1) * 255).astype(np.uint8)
+            if name == "wrist":
+                z = -cam.get_picture("Position")[..., 2]
+                depth = self.depth_model.apply(z, self.noise_rng, self.cell.depth_noise_scale)
+                img = self.image_model.apply(rgb, self.noise_rng, self.cell.image_noise_scale)
+                frames[name] = CameraFrame(img, WRIST_K_NOMINAL.copy(), depth)
+            else:
+                img = self.image_model.apply(to_mono(rgb), self.noise_rng, self.cell.image_noise_scale)
+                frames[name] = CameraFrame(img, _mono_K(MONO_F_NOMINAL))
+        return frames
+
+    def observe(self, cameras=()) -> Observation:
+        arti = self.agent.robot._objs[0]
+        return Observation(
+            t=self._sim_time(), q=arti.get_qpos().copy(), dq=arti.get_qvel().copy(), ft=self.read_ft(),
+            cameras=self.render_cameras(cameras) if cameras else {},
+        )
+
+    def segmentation(self, name: str = "wrist") -> tuple[np.ndarray, dict[str, int]]:
+        """Per-pixel actor ids of the last render (for auto-labelling only)."""
+        cam = self.scene.sensors[name].camera._render_cameras[0]
+        seg = cam.get_picture("Segmentation")[..., 1]
+        ids = {"panel": self.panel._objs[0].per_scene_id, "plug": self.plug._objs[0].per_scene_id}
+        return seg, ids
+
+    def true_camera_pose(self, name: str) -> np.ndarray:
+        """X_WC (OpenCV axes) of a camera: the 'CMM' reference for calibration."""
+        cam = self.scene.sensors[name].camera._render_cameras[0]
+        return sapien_cam_to_cv(_mat(cam.get_global_pose()))
+
+    def true_intrinsics(self, name: str) -> np.ndarray:
+        return self.hw["K_wrist"] if name == "wrist" else self.hw["K_mono"][int(name[-1]) - 1]
+
+
+GRIP_STIFFNESS = (2.0e4, 40.0)
+"""Grasp stiffness: translational (N/m) and rotational (N m/rad) at the tip."""
+GRIP_DAMPING = (20.0, 0.05)
+
+
+def plug_com_from_tip(spec) -> float:
+    """Plug centre of mass on its axis, from the tip (m): the overmold centre."""
+    return (plug_length_mm(spec) + spec.overmold_mm[2] / 2) * MM
+
+
+def nominal_grasp(spec) -> np.ndarray:
+    """X_HP of the nominal grasp of a plug type (data a policy may use)."""
+    tip = 0.1034 + plug_com_from_tip(spec)
+    return make_pose(rot_x(np.pi), np.array([0.0, 0.0, tip]))
+
+
+def _check_panel_pose(pp: dict, cell: CellConfig) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(pp, dict) or set(pp) - {"dxyz", "abg_deg"}:
+        raise ValueError(f"reset option panel_pose={pp!r}: expected dict(dxyz=(dx, dy, dz), abg_deg=(a, b, g))")
+    dxyz = np.asarray(pp.get("dxyz", (0, 0, 0)), float)
+    abg = np.asarray(pp.get("abg_deg", (0, 0, 0)), float)
+    if dxyz.shape != (3,) or abg.shape != (3,) or not np.all(np.isfinite(dxyz)) or not np.all(np.isfinite(abg)):
+        raise ValueError(f"reset option panel_pose={pp!r}: dxyz and abg_deg must be 3 finite numbers")
+    if np.any(np.abs(dxyz[:2]) > 0.08) or abs(dxyz[2]) > 0.03 or np.any(np.abs(abg) > 20):
+        raise ValueError(f"reset option panel_pose={pp!r}: outside what the cell can reach/see "
+                         "(|dx|,|dy| <= 0.08 m, |dz| <= 0.03 m, angles <= 20 deg)")
+    return dxyz, abg
+
+
+def _check_grasp_error(ge: dict) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(ge, dict) or set(ge) - {"dxy", "rotvec"}:
+        raise ValueError(f"reset option grasp_error={ge!r}: expected dict(dxy=(dx, dy), rotvec=(rx, ry, rz))")
+    dxy = np.asarray(ge.get("dxy", (0, 0)), float)
+    rv = np.asarray(ge.get("rotvec", (0, 0, 0)), float)
+    if dxy.shape != (2,) or rv.shape != (3,) or np.linalg.norm(dxy) > 0.003 or np.linalg.norm(rv) > np.radians(10):
+        raise ValueError(f"reset option grasp_error={ge!r}: dxy (2, |.| <= 3 mm), rotvec (3, |.| <= 10 deg)")
+    return dxy, rv

@@ -1,0 +1,47 @@
+"""The cell's robot: a torque-controlled Panda (ManiSkill agent).
+
+Gravity stays on for every link (``balance_passive_force=False``): a wrist F/T
+sensor must feel the hand's weight, and the impedance controller compensates
+gravity itself with pinocchio, as a real torque-controlled arm does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from mani_skill.agents.controllers import PDJointPosMimicControllerConfig
+from mani_skill.agents.registration import register_agent
+from mani_skill.agents.robots.panda import Panda
+
+from vfi.control.controller import CartesianImpedanceControllerConfig
+
+ROBOT_COLLISION_BIT = 29
+"""Group-2 collision bit shared by the robot links and the grasped plug: the
+plug is held by a drive (see ``panel_insert``), not by finger contacts."""
+
+
+@register_agent()
+class PandaVfi(Panda):
+    uid = "panda_vfi"
+
+    @property
+    def _controller_configs(self):
+        arm = CartesianImpedanceControllerConfig()
+        gripper = PDJointPosMimicControllerConfig(
+            self.gripper_joint_names,
+            lower=0.0,
+            upper=0.04,
+            stiffness=self.gripper_stiffness,
+            damping=self.gripper_damping,
+            force_limit=self.gripper_force_limit,
+            normalize_action=False,
+        )
+        return dict(impedance=dict(arm=arm, gripper=gripper, balance_passive_force=False))
+
+    def _after_init(self):
+        super()._after_init()
+        for link in self.robot.links:
+            link.set_collision_group_bit(group=2, bit_idx=ROBOT_COLLISION_BIT, bit=1)
+
+
+HOME_QPOS = np.array([0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.785 - np.pi / 2, 0.004, 0.004])
+"""Seed configuration for the home pose (hand down, x_H along world y)."""

@@ -1,0 +1,119 @@
+"""The Cartesian impedance law wrapped as a ManiSkill controller.
+
+Thin: each simulation substep reads q, dq from the articulation, evaluates
+:func:`vfi.control.impedance.cartesian_impedance_torque` with pinocchio terms and
+writes joint torques (drives of the arm joints have zero stiffness and damping).
+Runs at the simulation rate (500 Hz): the law is stable at 500 Hz and 1 kHz,
+marginal at 250 Hz (NOTES-sim.md). CPU simulation only (one environment).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from gymnasium import spaces
+from mani_skill.agents.controllers.base_controller import BaseController, ControllerConfig
+
+from vfi.control.impedance import cartesian_impedance_torque, pose_error_twist
+from vfi.control.robot_model import ARM_DOF, TAU_MAX, PandaModel
+from vfi.geometry import R_to_rotvec, make_pose, rotvec_to_R
+
+
+class CartesianImpedanceController(BaseController):
+    """Action: target pose of the tool frame in the world, [p (m); rotvec (rad)]."""
+
+    config: "CartesianImpedanceControllerConfig"
+    sets_target_qpos = False
+    sets_target_qvel = False
+
+    def _initialize_action_space(self):
+        lo = np.array([-2, -2, -1, -4, -4, -4], np.float32)
+        self.single_action_space = spaces.Box(lo, -lo, dtype=np.float32)
+        self.model = PandaModel()
+        self.K = np.asarray(self.config.stiffness, float).copy()
+        self.zeta = self.config.damping_ratio
+        self.q_null = np.asarray(self.config.q_null, float)
+        self.X_WD: np.ndarray | None = None
+        self.v_d = np.zeros(6)
+        self._px = self.articulation._objs[0]
+
+    def set_drive_property(self):
+        for joint in self.joints:
+            joint.set_drive_properties(0.0, 0.0, force_limit=1e3, mode="force")
+            joint.set_friction(0.0)
+
+    # -- runtime settings used by the motion primitives --------------------
+    def set_tool(self, X_HT: np.ndarray) -> None:
+        """Controlled point/frame relative to the hand (e.g. the plug tip)."""
+        self.model.set_tool(X_HT)
+
+    def set_payload(self, mass: float, p_Hcom: np.ndarray) -> None:
+        self.model.set_payload(mass, p_Hcom)
+
+    def set_stiffness(self, K: np.ndarray, R_Wk: np.ndarray | None = None) -> None:
+        """Diagonal stiffness K (6) given in frame k (default world axes)."""
+        K = np.diag(np.asarray(K, float))
+        if R_Wk is not None:
+            A = np.zeros((6, 6))
+            A[:3, :3] = A[3:, 3:] = R_Wk
+            K = A @ K @ A.T
+        self.K = K
+
+    def tool_pose(self) -> np.ndarray:
+        return self.model.tool_pose(self._px.get_qpos())
+
+    def reset(self):
+        self.X_WD = None
+        self.v_d = np.zeros(6)
+
+    def set_action(self, action):
+        a = np.asarray(action, float).reshape(-1)[:6]
+        X_new = make_pose(rotvec_to_R(a[3:]), a[:3])
+        # Feed-forward twist of the moving target: damping then acts on the
+        # velocity error only, so a steady move neither lags nor, through the
+        # inertia-coupled damping matrix, pushes sideways.
+        if self.X_WD is not None:
+            self.v_d = pose_error_twist(self.X_WD, X_new) * self.control_freq
+        self.X_WD = X_new
+
+    def hold_current(self) -> np.ndarray:
+        """Target the current tool pose (no jump at switch-on); returns it."""
+        self.X_WD = self.tool_pose()
+        self.v_d = np.zeros(6)
+        return self.X_WD
+
+    def before_simulation_step(self):
+        q = self._px.get_qpos()
+        dq = self._px.get_qvel()
+        if self.X_WD is None:
+            self.X_WD = self.model.tool_pose(q)
+        st = self.model.state(q, dq)
+        e = pose_error_twist(st.X_WT, self.X_WD)
+        tau = cartesian_impedance_torque(
+            st.J, st.M, st.h, e, dq[:ARM_DOF], self.K, q[:ARM_DOF], self.q_null,
+            zeta=self.zeta, k_null=self.config.k_null, tau_max=TAU_MAX, v_d=self.v_d,
+        )
+        qf = np.zeros(len(q))
+        qf[:ARM_DOF] = tau
+        self._px.set_qf(qf)
+
+    @staticmethod
+    def action_from_pose(X_WD: np.ndarray) -> np.ndarray:
+        return np.concatenate([X_WD[:3, 3], R_to_rotvec(X_WD[:3, :3])])
+
+
+@dataclass
+class CartesianImpedanceControllerConfig(ControllerConfig):
+    stiffness: tuple = (2000.0, 2000.0, 2000.0, 60.0, 60.0, 60.0)
+    """Diagonal stiffness [N/m x3, N m/rad x3] in world axes."""
+    damping_ratio: float = 1.0
+    """zeta of the inertia-scaled damping."""
+    q_null: tuple = (0.0, -0.2, 0.0, -2.2, 0.0, 2.0, -0.785)
+    """Null-space posture (rad): the home configuration, so the posture term
+    never saturates a wrist joint (a clipped null-space torque leaks into the
+    task space)."""
+    k_null: float = 10.0
+    """Null-space stiffness (N m/rad)."""
+    joint_names: list = field(default_factory=lambda: [f"panda_joint{i}" for i in range(1, 8)])
+    controller_cls = CartesianImpedanceController

@@ -1,0 +1,73 @@
+"""Cartesian impedance control law (seed 000, eq. 7), as a pure function.
+
+The closed loop is meant to behave as
+    Lambda(q) dv + Gamma(q, dq) v = K (x_d - x) - D v + F_ext           (eq. 7)
+which the torque
+    tau = J^T (K e - D v) + C(q, dq) dq + g(q) + N^T tau_null
+renders without force feedback (Villani & De Schutter, Springer Handbook of
+Robotics, ch. 9, "impedance control"). The orientation error is the rotation
+vector of R_d R^T, the singularity-free form of eq. 7's Euler-angle error with
+A(phi) absorbed. Damping is scaled by the task-space inertia
+Lambda = (J M^-1 J^T)^-1 (D = Lambda^1/2 2 zeta K^1/2 + transpose, halved):
+a plain D = 2 sqrt(K) diverged in rotation (NOTES-sim.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vfi.geometry import R_to_rotvec
+
+
+def _sqrtm_spd(A: np.ndarray) -> np.ndarray:
+    w, V = np.linalg.eigh(0.5 * (A + A.T))
+    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+
+
+def pose_error_twist(X_WT: np.ndarray, X_WD: np.ndarray) -> np.ndarray:
+    """6-D error [p_d - p; rotvec(R_d R^T)] in world axes."""
+    e = np.empty(6)
+    e[:3] = X_WD[:3, 3] - X_WT[:3, 3]
+    e[3:] = R_to_rotvec(X_WD[:3, :3] @ X_WT[:3, :3].T)
+    return e
+
+
+def cartesian_impedance_torque(
+    J: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    e: np.ndarray,
+    dq: np.ndarray,
+    K: np.ndarray,
+    q: np.ndarray,
+    q_null: np.ndarray,
+    zeta: float = 1.0,
+    k_null: float = 10.0,
+    tau_max: np.ndarray | None = None,
+    v_d: np.ndarray | None = None,
+) -> np.ndarray:
+    """Joint torques of the Cartesian impedance law (eq. 7).
+
+    J (6xn), M (nxn), h (n) non-linear effects, e (6) pose error, dq (n),
+    K (6) diagonal or (6x6) symmetric stiffness [N/m, N m/rad] in world axes
+    (a stiffness given in another frame k is R_Wk K R_Wk^T), q/q_null (n) for the
+    null-space posture term, tau_max (n) symmetric torque limits.
+    """
+    Minv = np.linalg.inv(M)
+    Lam = np.linalg.inv(J @ Minv @ J.T + 1e-6 * np.eye(6))
+    Ls = _sqrtm_spd(Lam)
+    K = np.diag(K) if np.ndim(K) == 1 else np.asarray(K)
+    Ks = _sqrtm_spd(K)
+    D = zeta * (Ls @ Ks + Ks @ Ls)
+    v = J @ dq
+    dv = v if v_d is None else v - v_d
+    F = K @ e - D @ dv
+    tau = J.T @ F + h
+    # Null-space posture: dynamically consistent projector N = I - J^T Jbar^T.
+    Jbar = Minv @ J.T @ Lam
+    N = np.eye(len(q)) - J.T @ Jbar.T
+    d_null = 2.0 * np.sqrt(k_null)
+    tau += N @ (k_null * (q_null - q) - d_null * dq)
+    if tau_max is not None:
+        tau = np.clip(tau, -tau_max, tau_max)
+    return tau

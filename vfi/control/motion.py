@@ -1,0 +1,178 @@
+"""Motion primitives shared by every policy.
+
+They drive any :class:`Arm` (the cell's interface in ``tasks/``, or a test
+double) through Cartesian impedance targets and watch the wrist F/T sensor. The
+geometry helpers are pure functions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from vfi.geometry import R_to_quat_wxyz, make_pose, quat_wxyz_to_R
+
+
+class Arm(Protocol):
+    """What a primitive may do with the robot: no simulator truth."""
+
+    dt: float
+    """Control period (s)."""
+
+    def step(self, X_WD: np.ndarray) -> np.ndarray:
+        """Command the tool target for one control period; returns the F/T
+        readings taken during it, (n, 6), raw, in the sensor frame."""
+
+    def tool_pose(self) -> np.ndarray:
+        """Tool pose from joint encoders and forward kinematics."""
+
+    def tool_R_WF(self) -> np.ndarray:
+        """Rotation of the F/T sensor frame in the world (kinematics)."""
+
+    def set_stiffness(self, K, R_Wk=None) -> None:
+        """Diagonal impedance stiffness (6) in frame k (default world)."""
+
+
+@dataclass
+class MotionResult:
+    ok: bool
+    reason: str | None
+    """None, or why the motion stopped: 'force_limit', 'no_contact', ..."""
+    t: float
+    """Duration (simulated s)."""
+    peak_force: float
+    """Largest tared force magnitude seen (N)."""
+    travel: float = 0.0
+    """Distance moved along the commanded axis (m), for guarded moves."""
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    d = float(np.dot(q0, q1))
+    if d < 0:
+        q1, d = -q1, -d
+    if d > 0.9995:
+        q = q0 + s * (q1 - q0)
+        return q / np.linalg.norm(q)
+    th = np.arccos(d)
+    return (np.sin((1 - s) * th) * q0 + np.sin(s * th) * q1) / np.sin(th)
+
+
+def interpolate_poses(X0: np.ndarray, X1: np.ndarray, n: int) -> list[np.ndarray]:
+    """Seed 000 (IV-A): linear interpolation of position, slerp of rotation;
+    ``n`` waypoints ending exactly at X1."""
+    q0, q1 = R_to_quat_wxyz(X0[:3, :3]), R_to_quat_wxyz(X1[:3, :3])
+    out = []
+    for i in range(1, n + 1):
+        s = i / n
+        out.append(make_pose(quat_wxyz_to_R(slerp(q0, q1, s)), (1 - s) * X0[:3, 3] + s * X1[:3, 3]))
+    return out
+
+
+def pre_insertion_pose(X_Ws: np.ndarray, dz: float) -> np.ndarray:
+    """Seed 000 (III-C): (0, 0, dz) in the socket frame, plug axes = socket axes."""
+    return X_Ws @ make_pose(p=np.array([0.0, 0.0, dz]))
+
+
+def rectangular_search_path(X_center: np.ndarray, width: float, height: float, rows: int) -> list[np.ndarray]:
+    """Seed 000 (III-A): a boustrophedon over a width x height rectangle in the
+    plane of X_center's x/y axes, visited when no socket is detected."""
+    pts = []
+    for r in range(rows):
+        y = -height / 2 + height * r / max(rows - 1, 1)
+        xs = (-width / 2, width / 2) if r % 2 == 0 else (width / 2, -width / 2)
+        pts += [X_center @ make_pose(p=np.array([x, y, 0.0])) for x in xs]
+    return pts
+
+
+class ForceWatch:
+    """Tared F/T force magnitude against a bound (protects the connector)."""
+
+    def __init__(self, tare: np.ndarray, limit: float):
+        self.tare = np.asarray(tare, float)
+        self.limit = limit
+        self.peak = 0.0
+
+    def contact_force(self, readings: np.ndarray) -> np.ndarray:
+        """Mean tared force over the control period (F frame)."""
+        return np.mean(np.atleast_2d(readings), axis=0)[:3] - self.tare[:3]
+
+    def update(self, readings: np.ndarray) -> float:
+        f = float(np.linalg.norm(self.contact_force(readings)))
+        self.peak = max(self.peak, f)
+        return f
+
+
+def tare(arm: Arm, n_steps: int = 5) -> np.ndarray:
+    """Average reading while holding still (gravity and bias removed by it)."""
+    X = arm.tool_pose()
+    return np.mean(np.vstack([arm.step(X) for _ in range(n_steps)]), axis=0)
+
+
+def _pose_gap(X: np.ndarray, Y: np.ndarray) -> tuple[float, float]:
+    d = float(np.linalg.norm(X[:3, 3] - Y[:3, 3]))
+    a = float(np.arccos(np.clip((np.trace(X[:3, :3].T @ Y[:3, :3]) - 1) / 2, -1, 1)))
+    return d, a
+
+
+def move_linear(arm: Arm, X_goal: np.ndarray, speed: float = 0.15, ang_speed: float = 1.0,
+                watch: ForceWatch | None = None, pos_tol: float = 5e-5, ang_tol: float = np.radians(0.05),
+                max_settle_steps: int = 100) -> MotionResult:
+    """Interpolated move of the tool to X_goal, then hold until the tool is
+    within tolerance (from the joint encoders); stops on the force bound."""
+    X0 = arm.tool_pose()
+    dist, ang = _pose_gap(X0, X_goal)
+    n = max(1, int(np.ceil(max(dist / speed, ang / ang_speed) / arm.dt)))
+    path = interpolate_poses(X0, X_goal, n)
+    k = 0
+    for k, X in enumerate(path + [X_goal] * max_settle_steps, start=1):
+        r = arm.step(X)
+        if watch is not None and watch.update(r) > watch.limit:
+            arm.step(arm.tool_pose())
+            return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
+        if k >= n:
+            d, a = _pose_gap(arm.tool_pose(), X_goal)
+            if d < pos_tol and a < ang_tol:
+                return MotionResult(True, None, k * arm.dt, watch.peak if watch else 0.0)
+    return MotionResult(False, "not_converged", k * arm.dt, watch.peak if watch else 0.0)
+
+
+def move_until_contact(arm: Arm, X_start: np.ndarray, axis_W: np.ndarray, speed: float, max_dist: float,
+                       threshold: float, watch: ForceWatch) -> MotionResult:
+    """Guarded move from X_start along ``axis_W`` until the tared force exceeds
+    ``threshold`` (contact) or the bound of ``watch`` (failure)."""
+    axis_W = np.asarray(axis_W, float) / np.linalg.norm(axis_W)
+    n = int(np.ceil(max_dist / (speed * arm.dt)))
+    for k in range(1, n + 1):
+        d = k * speed * arm.dt
+        f = watch.update(arm.step(X_start @ make_pose(p=X_start[:3, :3].T @ axis_W * d)))
+        if f > watch.limit:
+            arm.step(arm.tool_pose())
+            return MotionResult(False, "force_limit", k * arm.dt, watch.peak, d)
+        if f > threshold:
+            return MotionResult(True, None, k * arm.dt, watch.peak, d)
+    return MotionResult(False, "no_contact", n * arm.dt, watch.peak, max_dist)
+
+
+INSERT_STIFFNESS = (400.0, 400.0, 1500.0, 8.0, 8.0, 20.0)
+"""Socket-frame stiffness while inserting: soft laterally and in tilt so the
+chamfer can steer the plug, stiffer along the insertion axis."""
+
+
+def insert_compliant(arm: Arm, X_Ws: np.ndarray, start_dz: float, depth: float, speed: float,
+                     watch: ForceWatch, overshoot: float = 0.002, dwell_steps: int = 15,
+                     stiffness=INSERT_STIFFNESS) -> MotionResult:
+    """Compliant insertion along the socket's -z from (0, 0, start_dz) to
+    ``depth`` (+ ``overshoot``, pressing against the back stop with the
+    impedance stiffness). The plug stays axis-aligned with the estimated
+    socket; the impedance absorbs the residual lateral error (seed 000, III-C)."""
+    arm.set_stiffness(stiffness, X_Ws[:3, :3])
+    z_end = -depth - overshoot
+    n = max(1, int(np.ceil((start_dz - z_end) / (speed * arm.dt))))
+    for k in range(1, n + dwell_steps + 1):
+        z = start_dz + (z_end - start_dz) * min(k, n) / n
+        if watch.update(arm.step(pre_insertion_pose(X_Ws, z))) > watch.limit:
+            arm.step(arm.tool_pose())
+            return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
+    return MotionResult(True, None, (n + dwell_steps) * arm.dt, watch.peak)
