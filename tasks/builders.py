@@ -140,20 +140,50 @@ def socket_prims(spec: ConnectorSpec, cell_w_mm: float, cell_h_mm: float, depth_
     prims += _slab(_grid_boxes(rect, list(spec.opening), rx, ry), c, D, colour)
     prims += _slab([rect[:2] + rect[2:]], D, depth_mm, lambda x, y: spec.interior_rgba)
     # Lead-in chamfer: a 45 deg box per edge segment whose face is the chamfer
-    # plane and whose body lies entirely in the wall (no protrusion).
+    # plane and whose body lies entirely in the wall (no protrusion). The
+    # opening is convex, so the union of these wedges is the chamfered mouth.
+    edges = list(_edge_intervals(spec))
+    for f in spec.fills:
+        d1 = D if f.z1 is None else f.z1
+        z0 = f.z0
+        if z0 < c:
+            # A fill that reaches the face (HDMI's bevelled corners) gets the
+            # same lead-in on its exposed face, else it leaves a flat ledge in
+            # the chamfered mouth that catches the plug's corner.
+            edges.append(_fill_edge(f, c))
+            z0 = c
+        X = make_pose(rot_z(np.radians(f.angle)), np.array([f.cx, f.cy, -(z0 + d1) / 2]) * MM)
+        prims.append(BoxPrim(X, (f.w / 2 * MM, f.h / 2 * MM, (d1 - z0) / 2 * MM), spec.interior_rgba))
     a = c * np.sqrt(2.0)
-    for ang, e, sa, sb in _edge_intervals(spec):
+    for ang, e, sa, sb in edges:
         X = (
             make_pose(rot_z(np.radians(ang)))
             @ make_pose(p=np.array([(sa + sb) / 2, e + c, -c]) * MM)
             @ make_pose(rot_x(np.radians(45.0)))
         )
         prims.append(BoxPrim(X, ((sb - sa) / 2 * MM, a / 2 * MM, a / 2 * MM), spec.shell_rgba))
-    for f in spec.fills:
-        d1 = D if f.z1 is None else f.z1
-        X = make_pose(rot_z(np.radians(f.angle)), np.array([f.cx, f.cy, -(f.z0 + d1) / 2]) * MM)
-        prims.append(BoxPrim(X, (f.w / 2 * MM, f.h / 2 * MM, (d1 - f.z0) / 2 * MM), spec.interior_rgba))
     return prims
+
+
+def _fill_edge(f: Box2, c: float) -> tuple[float, float, float, float]:
+    """Chamfer segment (angle, e, a, b) of the face of fill ``f`` that looks
+    towards the opening centre (the socket origin)."""
+    R = rot_z(np.radians(f.angle))[:2, :2]
+    centre = np.array([f.cx, f.cy])
+    best = None
+    for n_local, half_w, half_t in (((1, 0), f.w / 2, f.h / 2), ((-1, 0), f.w / 2, f.h / 2),
+                                    ((0, 1), f.h / 2, f.w / 2), ((0, -1), f.h / 2, f.w / 2)):
+        n_out = R @ np.array(n_local, float)
+        mid = centre + n_out * half_w
+        score = -float(n_out @ centre)
+        if best is None or score > best[0]:
+            best = (score, n_out, mid, half_t)
+    _, n_out, mid, half_len = best
+    n_wall = -n_out
+    ang = np.degrees(np.arctan2(-n_wall[0], n_wall[1]))
+    t = np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))])
+    e, xm = float(mid @ n_wall), float(mid @ t)
+    return (float(ang), e, xm - half_len - c, xm + half_len + c)
 
 
 def plug_length_mm(spec: ConnectorSpec) -> float:

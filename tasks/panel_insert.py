@@ -181,12 +181,12 @@ class PanelInsertEnv(BaseEnv):
                 rest_offset=0.0,
                 solver_position_iterations=20,
                 solver_velocity_iterations=1,
-                enable_tgs=True,
+                enable_tgs=False,
                 enable_pcm=True,
                 bounce_threshold=0.2,
                 sleep_threshold=1e-9,
             ),
-            default_materials_config=DefaultMaterialsConfig(static_friction=0.3, dynamic_friction=0.25),
+            default_materials_config=DefaultMaterialsConfig(static_friction=0.2, dynamic_friction=0.15),
         )
 
     @property
@@ -459,9 +459,9 @@ class PanelInsertEnv(BaseEnv):
         return self.hw["K_wrist"] if name == "wrist" else self.hw["K_mono"][int(name[-1]) - 1]
 
 
-GRIP_STIFFNESS = (2.0e4, 40.0)
+GRIP_STIFFNESS = (2.0e4, 100.0)
 """Grasp stiffness: translational (N/m) and rotational (N m/rad) at the tip."""
-GRIP_DAMPING = (20.0, 0.05)
+GRIP_DAMPING = (20.0, 0.1)
 
 
 def plug_com_from_tip(spec) -> float:

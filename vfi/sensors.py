@@ -35,8 +35,9 @@ class DepthNoiseModel:
     """Quantisation step of the z16 stream (m); D435 default 1 mm."""
     edge_jump: float = 0.003
     """Depth step (m) within ``edge_window`` px that invalidates a pixel."""
-    edge_window: int = 5
-    """Neighbourhood (px) over which a discontinuity invalidates pixels."""
+    edge_window: int = 11
+    """Stereo matching window (px): a depth step inside it invalidates the pixel,
+    which blanks small openings (a 4.5 mm HDMI mouth at 0.3 m is ~9 px)."""
     dropout: float = 0.003
     """Fraction of pixels randomly invalid."""
     z_min: float = 0.1

@@ -155,7 +155,7 @@ def move_until_contact(arm: Arm, X_start: np.ndarray, axis_W: np.ndarray, speed:
     return MotionResult(False, "no_contact", n * arm.dt, watch.peak, max_dist)
 
 
-INSERT_STIFFNESS = (400.0, 400.0, 1500.0, 8.0, 8.0, 20.0)
+INSERT_STIFFNESS = (400.0, 400.0, 800.0, 40.0, 40.0, 40.0)
 """Socket-frame stiffness while inserting: soft laterally and in tilt so the
 chamfer can steer the plug, stiffer along the insertion axis."""
 

@@ -1,0 +1,155 @@
+"""Simulation tests: the physics and sensors of the cell (slower)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tasks  # noqa: F401
+from tasks.interface import CellArm
+from tasks.scripted import scripted_insert
+from vfi.config import CellConfig
+from vfi.connectors import CONNECTORS
+from vfi.control.motion import ForceWatch, move_linear, pre_insertion_pose, tare
+from vfi.geometry import inv, make_pose, project, sapien_cam_to_cv
+
+pytestmark = pytest.mark.sim
+
+
+def make(socket="hdmi", **cell):
+    return gym.make("VfiPanelInsert-v1", socket_type=socket, cell=CellConfig(**cell), obs_mode="none",
+                    reward_mode="sparse")
+
+
+@pytest.fixture(scope="module")
+def hdmi_env():
+    env = make("hdmi")
+    yield env
+    env.close()
+
+
+def test_physx_settings_took_effect(hdmi_env):
+    import sapien.physx as physx
+
+    env = hdmi_env
+    env.reset(seed=0)
+    u = env.unwrapped
+    shape = u.panel._objs[0].find_component_by_type(physx.PhysxRigidBaseComponent).collision_shapes[0]
+    assert shape.contact_offset == pytest.approx(1e-4)
+    assert shape.rest_offset == 0.0
+    body = u.plug._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent)
+    assert body.max_linear_velocity == pytest.approx(10.0)
+
+
+def test_same_seed_same_episode():
+    a, b = make("rj45"), make("rj45")
+    out = []
+    for env in (a, b):
+        env.reset(seed=123)
+        u = env.unwrapped
+        frames = u.render_cameras(("wrist",))
+        out.append((u.layout.types, u.target_socket_pose, u.grasp_error, frames["wrist"].depth, u.read_ft()))
+    assert out[0][0] == out[1][0]
+    assert np.array_equal(out[0][1], out[1][1])
+    assert out[0][2] == out[1][2]
+    assert np.array_equal(out[0][3], out[1][3])
+    assert np.array_equal(out[0][4], out[1][4])
+    a.reset(seed=124)
+    assert not np.array_equal(a.unwrapped.target_socket_pose, out[0][1])
+
+
+def test_bad_input_is_a_clear_error(hdmi_env):
+    with pytest.raises(ValueError, match="unknown socket type"):
+        make("vga")
+    with pytest.raises(ValueError, match="panel_pos_range"):
+        make("hdmi", panel_pos_range=0.5)
+    with pytest.raises(ValueError, match="panel_pose"):
+        hdmi_env.reset(seed=0, options=dict(panel_pose=dict(abg_deg=(0, 0, 45))))
+    with pytest.raises(ValueError, match="panel_pose"):
+        hdmi_env.reset(seed=0, options=dict(panel_pose=dict(tilt=3)))
+    with pytest.raises(ValueError, match="grasp_error"):
+        hdmi_env.reset(seed=0, options=dict(grasp_error=dict(dxy=(0.01, 0))))
+
+
+def test_reset_option_sets_panel_pose_exactly(hdmi_env):
+    hdmi_env.reset(seed=5, options=dict(panel_pose=dict(dxyz=(0.01, -0.02, 0.0), abg_deg=(5, -10, 0))))
+    u = hdmi_env.unwrapped
+    assert u.panel_offset["abg_deg"] == [5.0, -10.0, 0.0]
+    from vfi.geometry import R_to_euler_xyz, rot_z
+
+    R = u._X_W_panel[:3, :3] @ rot_z(np.pi / 2).T
+    assert np.allclose(np.degrees(R_to_euler_xyz(R)), [5, -10, 0], atol=1e-6)
+
+
+def test_wrist_pixels_reproject_with_K_and_extrinsics(hdmi_env):
+    """Frame conventions, tested once: a rendered 3-D point (from SAPIEN's own
+    camera model matrix) projects with K and the OpenCV extrinsics onto its
+    pixel."""
+    env = hdmi_env
+    env.reset(seed=2)
+    u = env.unwrapped
+    arm = CellArm(u)
+    move_linear(arm, pre_insertion_pose(u.target_socket_pose, 0.2))
+    u.render_cameras(("wrist",))
+    cam = u.scene.sensors["wrist"].camera._render_cameras[0]
+    pos = cam.get_picture("Position")
+    model = cam.get_model_matrix()
+    vs, us = np.mgrid[40:440:80, 60:600:90]
+    p_gl = pos[vs, us, :3].reshape(-1, 3)
+    p_W = p_gl @ model[:3, :3].T + model[:3, 3]
+    X_WC = sapien_cam_to_cv(np.asarray(cam.get_global_pose().to_transformation_matrix()))
+    uv = project(u.true_intrinsics("wrist"), inv(X_WC), p_W)
+    assert np.allclose(uv, np.column_stack([us.ravel(), vs.ravel()]) + 0.5, atol=0.05)
+    assert np.allclose(X_WC, u.true_camera_pose("wrist"), atol=1e-6)
+
+
+@pytest.mark.parametrize("name", list(CONNECTORS))
+def test_aligned_plug_seats_and_offset_plug_never_does(name):
+    env = make(name)
+    spec = CONNECTORS[name]
+    for seed in range(3):
+        env.reset(seed=seed)
+        r = scripted_insert(env.unwrapped)
+        assert r.success, (name, seed, r)
+        assert r.seat_depth == pytest.approx(spec.insertion_depth, abs=spec.seat_tolerance)
+    cx, cy = spec.capture_range
+    for seed, off in ((10, (cx + 1e-3, 0.0)), (11, (0.0, -cy - 1e-3))):
+        env.reset(seed=seed)
+        r = scripted_insert(env.unwrapped, off)
+        assert not r.success and r.seat_depth < 0.5e-3, (name, off, r)
+    env.close()
+
+
+def test_ft_press_reads_commanded_force_and_friction(hdmi_env):
+    env = hdmi_env
+    env.reset(seed=3, options=dict(panel_pose=dict(dxyz=(0, 0, 0), abg_deg=(0, 0, 0))))
+    u = env.unwrapped
+    arm = CellArm(u)
+    # A solid patch of the face between two ports (truth used to place it).
+    i = u.target_index
+    cx = u.layout.centres_mm[i][0] + CONNECTORS[u.layout.types[i]].cell_mm[0] / 2 + 2.0
+    X_Wface = u._X_W_panel @ make_pose(p=np.array([cx * 1e-3, 0.0, 0.0]))
+    assert move_linear(arm, pre_insertion_pose(X_Wface, 0.004)).ok
+    t0 = tare(arm, 10)
+    k = 1000.0
+    arm.set_stiffness([3000, 3000, k, 60, 60, 60], X_Wface[:3, :3])
+    X_press = pre_insertion_pose(X_Wface, -0.010)
+    for _ in range(75):
+        arm.step(X_press)
+    readings = np.vstack([arm.step(X_press) for _ in range(10)])
+    f_W = arm.tool_R_WF() @ (readings.mean(0)[:3] - t0[:3])
+    commanded = k * (arm.tool_pose()[2, 3] - X_press[2, 3])
+    assert commanded == pytest.approx(10.0, abs=1.0)  # the grasp compliance takes ~0.5 mm
+    assert f_W[2] == pytest.approx(commanded, abs=0.3)
+    # Sliding while pressing: friction shows up tangentially, opposing motion.
+    w = ForceWatch(t0, 60.0)
+    tang = []
+    for j in range(1, 40):
+        Xs = X_press @ make_pose(p=np.array([0.0, 0.0002 * j, 0.0]))
+        r = arm.step(Xs)
+        w.update(r)
+        if j > 20:
+            tang.append(arm.tool_R_WF() @ (r.mean(0)[:3] - t0[:3]))
+    ft = np.mean(tang, axis=0)
+    slide_dir = X_press[:3, 1]
+    assert ft @ slide_dir < -0.5  # opposes the slide
+    assert abs(ft @ slide_dir) / ft[2] == pytest.approx(0.15, abs=0.06)  # dynamic friction of the cell

@@ -1,0 +1,159 @@
+"""The ``vfi`` command (DESIGN.md). Subcommands are typed dataclasses parsed
+by tyro; each prints one JSON object with its headline figures as its last line."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import time
+from dataclasses import dataclass, field
+from typing import Annotated, Union
+
+import numpy as np
+import tyro
+
+from vfi.connectors import CONNECTORS
+
+
+@dataclass
+class Demo:
+    """Build the cell, render the three camera views and write a montage."""
+
+    socket: str = "hdmi"
+    """Target connector type."""
+    seed: int = 0
+    """Episode seed."""
+    out: str = "out/demo"
+    """Output directory."""
+    perturb: list[str] = field(default_factory=list)
+    """Cell settings as KEY=VALUE (see vfi.config.CellConfig)."""
+
+
+@dataclass
+class Bench:
+    """Median timings of the cell on this machine."""
+
+    socket: str = "hdmi"
+    """Target connector type."""
+    seed: int = 0
+    """First episode seed."""
+    repeats: int = 20
+    """Samples per figure."""
+    out: str = "out/bench"
+    """Output directory (bench.json)."""
+
+
+def _make_env(socket: str, perturb: list[str] | None = None):
+    import gymnasium as gym
+
+    import tasks  # noqa: F401  (registers the task)
+    from vfi.config import parse_perturb
+
+    cell = parse_perturb(perturb or [])
+    return gym.make("VfiPanelInsert-v1", socket_type=socket, cell=cell, obs_mode="none", reward_mode="sparse")
+
+
+def _montage(frames: dict) -> np.ndarray:
+    import cv2
+
+    tiles = []
+    for name in ("wrist", "mono1", "mono2"):
+        img = frames[name].image
+        if img.ndim == 2:
+            img = cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+        img = cv2.resize(img, (int(img.shape[1] * 480 / img.shape[0]), 480), interpolation=cv2.INTER_AREA)
+        cv2.putText(img, name, (12, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (255, 255, 0), 2)
+        tiles.append(img)
+    if "depth" in frames:
+        tiles.insert(1, frames["depth"])
+    return np.concatenate(tiles, axis=1)
+
+
+def run_demo(a: Demo) -> dict:
+    import cv2
+
+    from tasks.interface import CellArm
+    from vfi.control.motion import move_linear, pre_insertion_pose
+
+    if a.socket not in CONNECTORS:
+        raise ValueError(f"unknown socket type {a.socket!r}; known types: {', '.join(sorted(CONNECTORS))}")
+    os.makedirs(a.out, exist_ok=True)
+    env = _make_env(a.socket, a.perturb)
+    env.reset(seed=a.seed)
+    u = env.unwrapped
+    arm = CellArm(u)
+    # Show the plug hovering above the panel's nominal centre (no truth used):
+    # the view the approach cameras are aimed at.
+    X_nom = np.eye(4)
+    X_nom[:3, 3] = np.asarray(u.cell.panel_xyz)
+    X_nom[:3, :3] = arm.tool_pose()[:3, :3]
+    move_linear(arm, pre_insertion_pose(X_nom, 0.2))
+    t = time.time()
+    frames = u.render_cameras()
+    t_render = time.time() - t
+    d = frames["wrist"].depth
+    dvis = cv2.applyColorMap(np.clip((d - 0.15) / 0.35 * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
+    dvis[d == 0] = 0
+    frames = dict(frames, depth=cv2.cvtColor(dvis, cv2.COLOR_BGR2RGB))
+    path = os.path.join(a.out, "views.png")
+    cv2.imwrite(path, cv2.cvtColor(_montage(frames), cv2.COLOR_RGB2BGR))
+    env.close()
+    return dict(command="demo", socket=a.socket, seed=a.seed, ports=list(u.layout.types), montage=path,
+                render_s=round(t_render, 3), depth_valid_fraction=round(float((d > 0).mean()), 3))
+
+
+def run_bench(a: Bench) -> dict:
+    from tqdm import tqdm
+
+    from tasks.interface import CellArm
+
+    os.makedirs(a.out, exist_ok=True)
+    t = time.time()
+    env = _make_env(a.socket)
+    t_make = time.time() - t
+    u = env.unwrapped
+    resets, steps, renders = [], [], {n: [] for n in ("wrist", "mono1", "mono2")}
+    for i in tqdm(range(a.repeats), desc="bench"):
+        t = time.perf_counter()
+        env.reset(seed=a.seed + i)
+        resets.append(time.perf_counter() - t)
+        arm = CellArm(u)
+        X = arm.tool_pose()
+        for _ in range(5):
+            t = time.perf_counter()
+            arm.step(X)
+            steps.append(time.perf_counter() - t)
+        for n in renders:
+            t = time.perf_counter()
+            u.render_cameras((n,))
+            renders[n].append(time.perf_counter() - t)
+    env.close()
+    res = dict(command="bench", socket=a.socket, make_s=round(t_make, 2),
+               reset_s_median=round(statistics.median(resets), 4),
+               step_s_median=round(statistics.median(steps), 4),
+               sim_substeps_per_step=10,
+               **{f"render_{n}_s_median": round(statistics.median(v), 4) for n, v in renders.items()})
+    with open(os.path.join(a.out, "bench.json"), "w") as f:
+        json.dump(res, f, indent=1)
+    return res
+
+
+Commands = Union[
+    Annotated[Demo, tyro.conf.subcommand("demo")],
+    Annotated[Bench, tyro.conf.subcommand("bench")],
+]
+
+
+def main(argv: list[str] | None = None) -> None:
+    cmd = tyro.cli(Commands, args=argv)
+    runners = {Demo: run_demo, Bench: run_bench}
+    try:
+        res = runners[type(cmd)](cmd)
+    except ValueError as e:
+        raise SystemExit(f"vfi: error: {e}") from None
+    print(json.dumps(res))
+
+
+if __name__ == "__main__":
+    main()
