@@ -405,6 +405,19 @@ class PanelInsertEnv(BaseEnv):
         # Joint force is parent -> child; the sensor carries its negative.
         return -np.concatenate([f, tau])
 
+    def ft_payload_truth(self) -> dict:
+        """The 'CMM' reference for F/T calibration: true bias and the mass and
+        centre of mass (in F) of everything below the sensor."""
+        X_WF = _mat(self.agent.robot.links_map[FLANGE_LINK].pose)
+        bodies = [self.agent.robot.links_map[n]._objs[0] for n in ("panda_hand", "panda_leftfinger", "panda_rightfinger")]
+        bodies.append(self.plug._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent))
+        m_tot, mc = 0.0, np.zeros(3)
+        for b in bodies:
+            X = _mat(b.get_entity_pose()) @ _mat(b.get_cmass_local_pose())
+            m_tot += b.mass
+            mc += b.mass * (inv(X_WF) @ X)[:3, 3]
+        return dict(mass=m_tot, com_F=mc / m_tot, bias=self.ft_sensor.bias + self.ft_sensor.drift)
+
     def read_ft(self) -> np.ndarray:
         return self.ft_sensor.measure(self.ft_true(), 1.0 / SIM_FREQ)
 

@@ -34,6 +34,7 @@ class PandaVfi(Panda):
             damping=self.gripper_damping,
             force_limit=self.gripper_force_limit,
             normalize_action=False,
+            mimic={self.gripper_joint_names[0]: {"joint": self.gripper_joint_names[1]}},
         )
         return dict(impedance=dict(arm=arm, gripper=gripper, balance_passive_force=False))
 

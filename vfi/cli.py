@@ -8,7 +8,6 @@ import os
 import statistics
 import time
 from dataclasses import dataclass, field
-from typing import Annotated, Union
 
 import numpy as np
 import tyro
@@ -139,20 +138,61 @@ def run_bench(a: Bench) -> dict:
     return res
 
 
-Commands = Union[
-    Annotated[Demo, tyro.conf.subcommand("demo")],
-    Annotated[Bench, tyro.conf.subcommand("bench")],
-]
+@dataclass
+class CalibrateFt:
+    """F/T bias and payload from static poses; written to DIR/ft.json and
+    compared with the cell's true values."""
+
+    socket: str = "hdmi"
+    """Plug type held during calibration (part of the payload)."""
+    seed: int = 0
+    """Episode seed."""
+    poses: int = 12
+    """Static poses."""
+    out: str = "out/calib"
+    """Output directory."""
+
+
+def run_calibrate_ft(a: CalibrateFt) -> dict:
+    from calibration.ft import run_ft_calibration
+    from tasks.interface import CellArm
+
+    env = _make_env(a.socket)
+    env.reset(seed=a.seed)
+    u = env.unwrapped
+    cal = run_ft_calibration(CellArm(u), a.poses, seed=a.seed)
+    path = cal.save(os.path.join(a.out, "ft.json"))
+    truth = u.ft_payload_truth()
+    env.close()
+    return dict(command="calibrate ft", file=path, mass_kg=round(cal.mass, 4), mass_true_kg=round(truth["mass"], 4),
+                com_err_mm=round(float(np.linalg.norm(cal.com_F - truth["com_F"])) * 1e3, 3),
+                bias_force_err_n=round(float(np.linalg.norm(cal.bias[:3] - truth["bias"][:3])), 3),
+                bias_torque_err_nm=round(float(np.linalg.norm(cal.bias[3:] - truth["bias"][3:])), 4),
+                residual_force_rms_n=round(cal.residual_force_rms, 3))
+
+
+COMMANDS = {
+    ("demo",): (Demo, run_demo),
+    ("bench",): (Bench, run_bench),
+    ("calibrate", "ft"): (CalibrateFt, run_calibrate_ft),
+}
 
 
 def main(argv: list[str] | None = None) -> None:
-    cmd = tyro.cli(Commands, args=argv)
-    runners = {Demo: run_demo, Bench: run_bench}
-    try:
-        res = runners[type(cmd)](cmd)
-    except ValueError as e:
-        raise SystemExit(f"vfi: error: {e}") from None
-    print(json.dumps(res))
+    import sys
+
+    argv = sys.argv[1:] if argv is None else argv
+    for key, (cls, runner) in sorted(COMMANDS.items(), key=lambda kv: -len(kv[0])):
+        if tuple(argv[: len(key)]) == key:
+            cfg = tyro.cli(cls, args=argv[len(key):], prog="vfi " + " ".join(key))
+            try:
+                res = runner(cfg)
+            except ValueError as e:
+                raise SystemExit(f"vfi: error: {e}") from None
+            print(json.dumps(res))
+            return
+    names = ", ".join(" ".join(k) for k in COMMANDS)
+    raise SystemExit(f"vfi: unknown command {' '.join(argv[:2])!r}; commands: {names}")
 
 
 if __name__ == "__main__":
