@@ -1,0 +1,18 @@
+"""Episode-level strategies, one small explicit registry (LeRobot style)."""
+
+from __future__ import annotations
+
+from policies.base import EpisodeContext, Policy, PolicyOutcome
+from policies.bounds import BlindPolicy, OraclePolicy
+
+POLICIES: dict[str, type] = {"oracle": OraclePolicy, "blind": BlindPolicy}
+
+
+def make_policy(name: str) -> Policy:
+    try:
+        return POLICIES[name]()
+    except KeyError:
+        raise ValueError(f"unknown policy {name!r}; known policies: {', '.join(sorted(POLICIES))}") from None
+
+
+__all__ = ["POLICIES", "EpisodeContext", "Policy", "PolicyOutcome", "make_policy"]

@@ -19,7 +19,7 @@ class CellArm:
     dt = 1.0 / CONTROL_FREQ
 
     def __init__(self, env: PanelInsertEnv):
-        self.env = env
+        self._env = env  # private: policies hold a CellArm and must not reach the simulator
         self.ctrl: CartesianImpedanceController = env.agent.controller.controllers["arm"]
         spec = env.connector
         self.X_HT = nominal_grasp(spec)
@@ -29,18 +29,22 @@ class CellArm:
         self.ctrl.set_payload(spec.plug_mass_kg, (self.X_HT @ np.r_[p_Pcom, 1.0])[:3])
         self.ctrl.hold_current()
         self.steps = 0
+        self.on_step = None
+        """Optional callback after every control step (video capture)."""
 
     def step(self, X_WD: np.ndarray) -> np.ndarray:
         a = np.concatenate([CartesianImpedanceController.action_from_pose(X_WD), [GRIPPER_CMD]])
-        self.env.step(a)
+        self._env.step(a)
         self.steps += 1
-        return self.env.drain_ft()
+        if self.on_step is not None:
+            self.on_step()
+        return self._env.drain_ft()
 
     def tool_pose(self) -> np.ndarray:
         return self.ctrl.tool_pose()
 
     def tool_R_WF(self) -> np.ndarray:
-        q = self.env.agent.robot._objs[0].get_qpos()
+        q = self._env.agent.robot._objs[0].get_qpos()
         return self.ctrl.model.frame_pose(q, FLANGE_LINK)[:3, :3]
 
     def set_stiffness(self, K, R_Wk=None):
@@ -51,6 +55,6 @@ class CellArm:
         return self.steps * self.dt
 
     def observe(self, cameras=()) -> Observation:
-        return self.env.observe(cameras)
+        return self._env.observe(cameras)
 
 

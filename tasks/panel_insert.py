@@ -154,8 +154,8 @@ class PanelInsertEnv(BaseEnv):
 
     **Success Conditions:**
     - the plug tip is within ``seat_tolerance`` of the full insertion depth of a
-      port of the target type (the back stop makes deeper impossible); being
-      that deep implies being inside the opening's clearance.
+      port of the target type (the back stop makes deeper impossible) and
+      laterally within that opening's clearance.
     """
 
     SUPPORTED_ROBOTS = ["panda_vfi"]
@@ -376,11 +376,23 @@ class PanelInsertEnv(BaseEnv):
             out.append((float(-p[2]), p[:2].copy()))
         return out
 
-    def evaluate(self):
+    def seated(self) -> tuple[bool, float]:
+        """(seated in some port of the target type, tip depth at the port
+        nearest the tip laterally). Seated = at full depth within the seat
+        tolerance and laterally inside the opening's clearance (a plug that
+        missed the panel can be 'deep' beside it)."""
+        spec = self.connector
+        cx, cy = spec.clearance
+        slack = 1e-4
         s = self.seating()
-        depth = max(d for d, _ in s)
-        ok = depth >= self.connector.insertion_depth - self.connector.seat_tolerance
-        return dict(success=torch.tensor([bool(ok)]), seat_depth=torch.tensor([depth]))
+        ok = any(d >= spec.insertion_depth - spec.seat_tolerance and abs(p[0]) <= cx + slack and abs(p[1]) <= cy + slack
+                 for d, p in s)
+        depth = min(s, key=lambda dp: float(np.linalg.norm(dp[1])))[0]
+        return bool(ok), depth
+
+    def evaluate(self):
+        ok, depth = self.seated()
+        return dict(success=torch.tensor([ok]), seat_depth=torch.tensor([depth]))
 
     def _get_obs_extra(self, info: dict):
         return dict()

@@ -30,8 +30,8 @@ def scripted_insert(env: PanelInsertEnv, offset_xy=(0.0, 0.0), force_limit: floa
     X_Ws = env.target_socket_pose @ make_pose(p=np.array([offset_xy[0], offset_xy[1], 0.0]))
     r = move_linear(arm, pre_insertion_pose(X_Ws, start_dz))
     if not r.ok:
-        return ScriptedResult(False, env.seating()[0][0], 0.0, r.reason)
+        return ScriptedResult(False, env.seated()[1], 0.0, r.reason)
     watch = ForceWatch(tare(arm), force_limit)
     r = insert_compliant(arm, X_Ws, start_dz, env.connector.insertion_depth, speed, watch)
-    depth = max(d for d, _ in env.seating())
-    return ScriptedResult(bool(env.evaluate()["success"].item()), depth, watch.peak, r.reason)
+    ok, depth = env.seated()
+    return ScriptedResult(ok, depth, watch.peak, r.reason)

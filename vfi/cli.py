@@ -171,8 +171,42 @@ def run_calibrate_ft(a: CalibrateFt) -> dict:
                 residual_force_rms_n=round(cal.residual_force_rms, 3))
 
 
+def run_trial_cmd(a) -> dict:
+    from vfi.experiment import run_trial, summary_table
+
+    summary = run_trial(a)
+    print(summary_table(summary))
+    return dict(command="trial", out=a.out, summary=summary)
+
+
+@dataclass
+class Report:
+    """Markdown report and PNG plots of one or more results files."""
+
+    files: tyro.conf.Positional[list[str]]
+    """Results files (JSON lines)."""
+    out: str = "out/report"
+    """Output directory."""
+    seed: int = 0
+    """Unused (every subcommand takes --seed)."""
+
+
+def run_report(a: Report) -> dict:
+    from vfi.report import write_report
+
+    return dict(command="report", **write_report(a.files, a.out))
+
+
+def _trial_cls():
+    from vfi.experiment import TrialConfig
+
+    return TrialConfig
+
+
 COMMANDS = {
     ("demo",): (Demo, run_demo),
+    ("trial",): (_trial_cls, run_trial_cmd),
+    ("report",): (Report, run_report),
     ("bench",): (Bench, run_bench),
     ("calibrate", "ft"): (CalibrateFt, run_calibrate_ft),
 }
@@ -184,6 +218,7 @@ def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     for key, (cls, runner) in sorted(COMMANDS.items(), key=lambda kv: -len(kv[0])):
         if tuple(argv[: len(key)]) == key:
+            cls = cls if isinstance(cls, type) else cls()
             cfg = tyro.cli(cls, args=argv[len(key):], prog="vfi " + " ".join(key))
             try:
                 res = runner(cfg)

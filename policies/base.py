@@ -1,0 +1,58 @@
+"""The policy interface: what an episode-level strategy sees and returns.
+
+A policy gets an :class:`EpisodeContext` (the arm, nominal data, calibration
+directory) and never the simulator's truth. The one sanctioned exception is
+``oracle_X_Ws``, filled in by the runner only for the ``oracle`` policy and
+marked as such in the results.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from vfi.config import CellConfig
+from vfi.connectors import ConnectorSpec
+
+
+@dataclass
+class EpisodeContext:
+    arm: object
+    """A :class:`vfi.control.motion.Arm` with ``observe()`` and ``t``."""
+    spec: ConnectorSpec
+    """Nominal data of the plug/socket type."""
+    cell: CellConfig
+    """The cell's nominal configuration (nominal panel position)."""
+    X_panel_s_cad: list[np.ndarray]
+    """CAD pose of every port in the panel frame (the board drawing)."""
+    port_types: list[str]
+    """CAD port types, left to right (the board drawing)."""
+    calib_dir: str | None = None
+    """Directory with calibration files, if any."""
+    force_limit: float = 40.0
+    """Wrench bound that stops a motion (N)."""
+    oracle_X_Ws: np.ndarray | None = None
+    """True target socket pose: set for the oracle policy only."""
+
+
+@dataclass
+class PolicyOutcome:
+    X_Ws_est: np.ndarray | None
+    """The socket pose the policy inserted at (its estimate)."""
+    t_detect_s: float = 0.0
+    """Wall-clock time of perception (s)."""
+    t_insert_s: float = 0.0
+    """Simulated time from having the pose to the end of insertion (s)."""
+    attempts: int = 1
+    peak_force_n: float = 0.0
+    failure: str | None = None
+    """Why the policy stopped early, or None."""
+    extra: dict = field(default_factory=dict)
+
+
+class Policy(Protocol):
+    name: str
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome: ...

@@ -1,0 +1,60 @@
+"""The two policies that bound every result: oracle (true pose) and blind
+(nominal pose). Both move to the pre-insertion pose (0, 0, dz) in the socket
+frame and insert compliantly with no search (seed 000, III-C)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from policies.base import EpisodeContext, PolicyOutcome
+from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
+from vfi.geometry import make_pose, rot_z
+
+PRE_INSERTION_DZ = 0.01
+"""Delta z_0 of seed 000's pre-insertion pose (m)."""
+INSERT_SPEED = 0.01
+"""Insertion speed along the socket axis (m/s)."""
+
+
+def insert_at(ctx: EpisodeContext, X_Ws: np.ndarray) -> PolicyOutcome:
+    """Pre-insertion pose, tare, compliant insertion; shared by policies."""
+    arm = ctx.arm
+    t0 = arm.t
+    watch = ForceWatch(np.zeros(6), ctx.force_limit)
+    r = move_linear(arm, pre_insertion_pose(X_Ws, PRE_INSERTION_DZ + 0.03))
+    if r.ok:
+        watch = ForceWatch(tare(arm), ctx.force_limit)
+        r = move_linear(arm, pre_insertion_pose(X_Ws, PRE_INSERTION_DZ), speed=0.05, watch=watch)
+    if r.ok:
+        r = insert_compliant(arm, X_Ws, PRE_INSERTION_DZ, ctx.spec.insertion_depth, INSERT_SPEED, watch)
+    return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, peak_force_n=watch.peak, failure=r.reason)
+
+
+class OraclePolicy:
+    """Upper bound: inserts at the true socket pose (sanctioned truth)."""
+
+    name = "oracle"
+    uses_truth = True
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        if ctx.oracle_X_Ws is None:
+            raise ValueError("the oracle policy needs the runner's true socket pose")
+        return insert_at(ctx, ctx.oracle_X_Ws)
+
+
+def nominal_panel_pose(ctx: EpisodeContext) -> np.ndarray:
+    """The panel where the fixture drawing puts it (task config), x along
+    world y, face up."""
+    return make_pose(rot_z(np.pi / 2), np.asarray(ctx.cell.panel_xyz, float))
+
+
+class BlindPolicy:
+    """Lower bound: inserts at the nominal pose of the target-type port
+    (leftmost of that type on the drawing)."""
+
+    name = "blind"
+    uses_truth = False
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        i = ctx.port_types.index(ctx.spec.name)
+        return insert_at(ctx, nominal_panel_pose(ctx) @ ctx.X_panel_s_cad[i])
