@@ -44,7 +44,7 @@ class FTCalibration:
             residual_torque_rms_nm=self.residual_torque_rms, n_poses=self.n_poses))
 
     @staticmethod
-    def load(path: str) -> "FTCalibration":
+    def load(path: str) -> FTCalibration:
         d = load_json(path, SCHEMA, dict(bias=(float, 6), mass_kg=(float, None), com_F_m=(float, 3),
                                          residual_force_rms_n=(float, None), residual_torque_rms_nm=(float, None),
                                          n_poses=(int, None)))

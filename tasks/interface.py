@@ -7,7 +7,6 @@ import numpy as np
 
 from tasks.panel_insert import CONTROL_FREQ, FLANGE_LINK, PanelInsertEnv, nominal_grasp, plug_com_from_tip
 from vfi.control.controller import CartesianImpedanceController
-from vfi.geometry import make_pose
 from vfi.observation import Observation
 
 GRIPPER_CMD = 0.004

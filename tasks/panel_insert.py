@@ -205,7 +205,7 @@ class PanelInsertEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        X = look_at(np.array([0.1, -0.55, 0.55]), np.asarray(self.cell.panel_xyz))
+        X = look_at(np.array([0.38, -0.28, 0.30]), np.asarray(self.cell.panel_xyz) + np.array([0.0, 0.0, 0.04]))
         return [CameraConfig("overview", pose=_pose(cv_cam_to_sapien(X)), width=640, height=480,
                              fov=np.radians(45), near=0.05, far=5.0, shader_pack="default")]
 
@@ -350,6 +350,7 @@ class PanelInsertEnv(BaseEnv):
         self.depth_model = DepthNoiseModel()
         self.image_model = ImageNoiseModel()
         self.ft_buffer: list[np.ndarray] = []
+        self._disturbance = None
 
     # ---------------------------------------------------------- truth (scoring)
     def socket_poses(self) -> list[np.ndarray]:
@@ -432,6 +433,16 @@ class PanelInsertEnv(BaseEnv):
 
     def read_ft(self) -> np.ndarray:
         return self.ft_sensor.measure(self.ft_true(), 1.0 / SIM_FREQ)
+
+    def apply_disturbance(self, force_W: np.ndarray | None, point_W: np.ndarray | None = None) -> None:
+        """A persistent external force on the hand at a world point (test
+        rig for stiffness measurements); None clears it."""
+        self._disturbance = None if force_W is None else (np.asarray(force_W, float), np.asarray(point_W, float))
+
+    def _before_simulation_step(self):
+        d = getattr(self, "_disturbance", None)
+        if d is not None:
+            self.agent.robot.links_map["panda_hand"]._objs[0].add_force_at_point(d[0], d[1])
 
     def _after_simulation_step(self):
         # The F/T sensor samples at the simulation rate (500 Hz).

@@ -17,10 +17,14 @@ from vfi.connectors import CONNECTORS
 
 @dataclass
 class Demo:
-    """Build the cell, render the three camera views and write a montage."""
+    """The main job on shipped defaults: the cell's three camera views as a
+    montage, then a few oracle and blind episodes per socket type with their
+    results files, a summary table and a PNG strip of one episode."""
 
     socket: str = "hdmi"
-    """Target connector type."""
+    """Connector type of the camera montage."""
+    episodes: int = 2
+    """Episodes per policy and socket type."""
     seed: int = 0
     """Episode seed."""
     out: str = "out/demo"
@@ -98,8 +102,25 @@ def run_demo(a: Demo) -> dict:
     path = os.path.join(a.out, "views.png")
     cv2.imwrite(path, cv2.cvtColor(_montage(frames), cv2.COLOR_RGB2BGR))
     env.close()
+    from vfi.experiment import TrialConfig, read_results, run_trial, summarize, summary_table
+
+    records = []
+    for name in CONNECTORS:
+        for pol in ("oracle", "blind"):
+            cfg = TrialConfig(policy=pol, socket=name, episodes=a.episodes, seed=a.seed, perturb=a.perturb,
+                              out=os.path.join(a.out, f"{pol}_{name}.jsonl"),
+                              video=os.path.join(a.out, "episode_strip.png") if (pol, name) == ("oracle", a.socket) else None)
+            run_trial(cfg)
+            records += read_results(cfg.out)
+    summary = summarize(records)
+    table = summary_table(summary)
+    with open(os.path.join(a.out, "summary.md"), "w") as f:
+        f.write(table + "\n")
+    print(table)
     return dict(command="demo", socket=a.socket, seed=a.seed, ports=list(u.layout.types), montage=path,
-                render_s=round(t_render, 3), depth_valid_fraction=round(float((d > 0).mean()), 3))
+                render_s=round(t_render, 3), depth_valid_fraction=round(float((d > 0).mean()), 3),
+                strip=os.path.join(a.out, "episode_strip.png"),
+                success={k: f"{v['success']}/{v['n']}" for k, v in summary.items()})
 
 
 def run_bench(a: Bench) -> dict:

@@ -49,7 +49,7 @@ class CellConfig:
     panel_xyz: tuple[float, float, float] = field(default=(0.55, 0.0, 0.08))
     """Nominal position of the panel face centre in the world (m)."""
 
-    def validate(self) -> "CellConfig":
+    def validate(self) -> CellConfig:
         """Raise ValueError on settings no cell can have."""
         if self.n_ports < 3 or self.n_ports > 8:
             raise ValueError(f"n_ports={self.n_ports}: the panel holds 3 to 8 ports")

@@ -48,7 +48,8 @@ class TrialConfig:
     calib_dir: str | None = None
     """Directory of calibration files handed to the policy."""
     video: str | None = None
-    """Write an MP4 of the first episode to this path (overview camera)."""
+    """Record the first episode (overview camera): an MP4, or a PNG strip of
+    six frames if the path ends in .png."""
 
 
 def code_version() -> str:
@@ -64,8 +65,11 @@ def code_version() -> str:
 
 def campaign_config(cfg: TrialConfig, cell: CellConfig) -> dict:
     """Everything needed to re-run an episode, recorded in every line."""
-    return dict(policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb),
-                cell=cell.to_dict(), force_limit=cfg.force_limit, calib_dir=cfg.calib_dir, code_version=code_version())
+    cfg_dict = dict(policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb),
+                    cell=cell.to_dict(), force_limit=cfg.force_limit, calib_dir=cfg.calib_dir,
+                    code_version=code_version())
+    # Normalised through JSON so it compares equal to what a file holds.
+    return json.loads(json.dumps(cfg_dict))
 
 
 def read_results(path: str) -> list[dict]:
@@ -199,6 +203,10 @@ def _write_video(path: str, frames: list) -> None:
     if not frames:
         return
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    if path.endswith(".png"):
+        pick = [frames[int(k)] for k in np.linspace(0, len(frames) - 1, 6)]
+        cv2.imwrite(path, cv2.cvtColor(np.concatenate([f[::2, ::2] for f in pick], axis=1), cv2.COLOR_RGB2BGR))
+        return
     h, w = frames[0].shape[:2]
     vw = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"mp4v"), 50 // 3, (w, h))
     for fr in frames:

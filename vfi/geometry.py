@@ -152,9 +152,10 @@ def backproject(K: np.ndarray, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
     return (uv1 @ np.linalg.inv(K).T) * np.asarray(z, dtype=float).reshape(-1, 1)
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0, 0, 1.0])) -> np.ndarray:
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
     """World pose of an OpenCV camera at ``eye`` whose optical axis (+z) points
-    at ``target``; image 'up' (-y) is as close to ``up`` as possible."""
+    at ``target``; image 'up' (-y) is as close to ``up`` (default +z) as possible."""
+    up = np.array([0.0, 0.0, 1.0]) if up is None else up
     z = np.asarray(target, float) - np.asarray(eye, float)
     z /= np.linalg.norm(z)
     x = np.cross(z, up)

@@ -99,7 +99,7 @@ class FTSensorModel:
     drift: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @staticmethod
-    def with_random_bias(rng: np.random.Generator, scale: float = 1.0) -> "FTSensorModel":
+    def with_random_bias(rng: np.random.Generator, scale: float = 1.0) -> FTSensorModel:
         bias = scale * rng.normal(0, [1.5, 1.5, 2.5, 0.05, 0.05, 0.03])
         return FTSensorModel(rng=rng, bias=bias, scale=scale)
 

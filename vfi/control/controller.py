@@ -23,7 +23,7 @@ from vfi.geometry import R_to_rotvec, make_pose, rotvec_to_R
 class CartesianImpedanceController(BaseController):
     """Action: target pose of the tool frame in the world, [p (m); rotvec (rad)]."""
 
-    config: "CartesianImpedanceControllerConfig"
+    config: CartesianImpedanceControllerConfig
     sets_target_qpos = False
     sets_target_qvel = False
 

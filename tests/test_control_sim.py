@@ -1,0 +1,122 @@
+"""Simulation tests of the controller, the force limit, and the runner."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tasks  # noqa: F401
+from tasks.interface import CellArm
+from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
+from vfi.experiment import WALL_CLOCK_FIELDS, TrialConfig, read_results, run_trial
+from vfi.geometry import make_pose
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make("VfiPanelInsert-v1", socket_type="usb-a", obs_mode="none", reward_mode="sparse")
+    yield e
+    e.close()
+
+
+def measure_stiffness(env, K=2000.0, F=10.0):
+    """Static TCP displacement under a known external force, per axis."""
+    env.reset(seed=0)
+    u = env.unwrapped
+    arm = CellArm(u)
+    arm.set_stiffness([K, K, K, 60, 60, 60])
+    X0 = arm.tool_pose()
+    for _ in range(20):
+        arm.step(X0)
+    out = []
+    for axis in range(3):
+        f = np.zeros(3)
+        f[axis] = F
+        u.apply_disturbance(f, arm.tool_pose()[:3, 3])
+        for _ in range(60):
+            arm.step(X0)
+        d = arm.tool_pose()[axis, 3] - X0[axis, 3]
+        u.apply_disturbance(None)
+        for _ in range(40):
+            arm.step(X0)
+        out.append(F / d)
+    return np.array(out)
+
+
+def test_impedance_stiffness_within_5_percent(env):
+    k = measure_stiffness(env)
+    assert np.all(np.abs(k / 2000.0 - 1) < 0.05), k
+
+
+def test_tracking_of_a_5cm_move(env):
+    env.reset(seed=1)
+    arm = CellArm(env.unwrapped)
+    X0 = arm.tool_pose()
+    X1 = X0 @ make_pose(p=np.array([0.05, 0.0, 0.0]))
+    r = move_linear(arm, X1, speed=0.1)
+    assert r.ok
+    assert np.linalg.norm(arm.tool_pose()[:3, 3] - X1[:3, 3]) < 5e-5
+    assert r.t < 1.5
+
+
+def test_misaligned_press_stops_at_the_force_bound(env):
+    env.reset(seed=2)
+    u = env.unwrapped
+    arm = CellArm(u)
+    X_Ws = u.target_socket_pose @ make_pose(p=np.array([0.003, 0.0, 0.0]))
+    assert move_linear(arm, pre_insertion_pose(X_Ws, 0.005)).ok
+    w = ForceWatch(tare(arm), 6.0)
+    r = insert_compliant(arm, X_Ws, 0.005, u.connector.insertion_depth, 0.01, w,
+                         stiffness=(2000, 2000, 3000, 60, 60, 60))
+    assert r.reason == "force_limit" and not r.ok
+    assert 6.0 < w.peak < 9.0
+    assert not u.seated()[0]
+
+
+def _strip(recs):
+    return [{k: v for k, v in r.items() if k not in WALL_CLOCK_FIELDS} for r in recs]
+
+
+def test_sigkill_and_resume_loses_and_duplicates_nothing(tmp_path):
+    ref = str(tmp_path / "ref.jsonl")
+    run_trial(TrialConfig(policy="oracle", socket="usb-a", episodes=3, seed=7, out=ref), progress=False)
+    out = str(tmp_path / "killed.jsonl")
+    cmd = [sys.executable, "-m", "vfi.cli", "trial", "--policy", "oracle", "--socket", "usb-a", "--episodes", "3",
+           "--seed", "7", "--out", out]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        if os.path.exists(out) and open(out).read().count("\n") >= 1:
+            break
+        time.sleep(0.05)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    n_before = len(read_results(out))
+    assert 1 <= n_before < 3
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
+    got = read_results(out)
+    assert [r["episode"] for r in got] == [0, 1, 2]
+    assert _strip(got) == _strip(read_results(ref))
+
+
+def test_trial_bad_input_is_a_clear_error(tmp_path):
+    from vfi.cli import main
+
+    for argv, msg in ((["--policy", "magic"], "unknown policy"), (["--socket", "vga"], "unknown socket type"),
+                      (["--perturb", "panel_pos_range"], "KEY=VALUE")):
+        with pytest.raises(SystemExit, match=msg):
+            main(["trial", "--out", str(tmp_path / "x.jsonl"), *argv])
+    other = tmp_path / "other.jsonl"
+    body = json.dumps(dict(episode=0, config=dict(policy="blind"))) + "\n"
+    other.write_text(body)
+    with pytest.raises(SystemExit, match="different configuration"):
+        main(["trial", "--out", str(other), "--episodes", "1"])
+    assert other.read_text() == body
