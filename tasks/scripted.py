@@ -35,3 +35,48 @@ def scripted_insert(env: PanelInsertEnv, offset_xy=(0.0, 0.0), force_limit: floa
     r = insert_compliant(arm, X_Ws, start_dz, env.connector.insertion_depth, speed, watch)
     ok, depth = env.seated()
     return ScriptedResult(ok, depth, watch.peak, r.reason)
+
+
+def measure_stiffness(env: PanelInsertEnv, K: float = 2000.0, F: float = 10.0, settle_steps: int = 60) -> np.ndarray:
+    """TCP stiffness per world axis: F over the static displacement under a
+    known external force at the tool point (a test rig, like hanging a weight)."""
+    arm = CellArm(env)
+    arm.set_stiffness([K, K, K, 60, 60, 60])
+    X0 = arm.tool_pose()
+    for _ in range(20):
+        arm.step(X0)
+    out = []
+    for axis in range(3):
+        f = np.zeros(3)
+        f[axis] = F
+        env.apply_disturbance(f, arm.tool_pose()[:3, 3])
+        for _ in range(settle_steps):
+            arm.step(X0)
+        d = arm.tool_pose()[axis, 3] - X0[axis, 3]
+        env.apply_disturbance(None)
+        for _ in range(40):
+            arm.step(X0)
+        out.append(F / d)
+    return np.array(out)
+
+
+def measure_tracking(env: PanelInsertEnv, distance: float = 0.05, speed: float = 0.1) -> dict:
+    """Track a straight 5 cm move: largest deviation from the commanded
+    waypoint during the move, error at its end and after settling."""
+    from vfi.control.motion import interpolate_poses
+
+    arm = CellArm(env)
+    X0 = arm.tool_pose()
+    X1 = X0 @ make_pose(p=np.array([distance, 0.0, 0.0]))
+    n = int(np.ceil(distance / speed / arm.dt))
+    dev = []
+    for X in interpolate_poses(X0, X1, n):
+        arm.step(X)
+        dev.append(float(np.linalg.norm(arm.tool_pose()[:3, 3] - X[:3, 3])))
+    end = float(np.linalg.norm(arm.tool_pose()[:3, 3] - X1[:3, 3]))
+    k = 0
+    while np.linalg.norm(arm.tool_pose()[:3, 3] - X1[:3, 3]) > 1e-5 and k < 200:
+        arm.step(X1)
+        k += 1
+    return dict(max_dev_mm=max(dev) * 1e3, end_err_mm=end * 1e3, settle_to_10um_s=k * arm.dt,
+                final_err_mm=float(np.linalg.norm(arm.tool_pose()[:3, 3] - X1[:3, 3])) * 1e3)

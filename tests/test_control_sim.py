@@ -13,6 +13,7 @@ import pytest
 
 import tasks  # noqa: F401
 from tasks.interface import CellArm
+from tasks.scripted import measure_stiffness, measure_tracking
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
 from vfi.experiment import WALL_CLOCK_FIELDS, TrialConfig, read_results, run_trial
 from vfi.geometry import make_pose
@@ -27,44 +28,19 @@ def env():
     e.close()
 
 
-def measure_stiffness(env, K=2000.0, F=10.0):
-    """Static TCP displacement under a known external force, per axis."""
-    env.reset(seed=0)
-    u = env.unwrapped
-    arm = CellArm(u)
-    arm.set_stiffness([K, K, K, 60, 60, 60])
-    X0 = arm.tool_pose()
-    for _ in range(20):
-        arm.step(X0)
-    out = []
-    for axis in range(3):
-        f = np.zeros(3)
-        f[axis] = F
-        u.apply_disturbance(f, arm.tool_pose()[:3, 3])
-        for _ in range(60):
-            arm.step(X0)
-        d = arm.tool_pose()[axis, 3] - X0[axis, 3]
-        u.apply_disturbance(None)
-        for _ in range(40):
-            arm.step(X0)
-        out.append(F / d)
-    return np.array(out)
-
-
 def test_impedance_stiffness_within_5_percent(env):
-    k = measure_stiffness(env)
+    env.reset(seed=0)
+    k = measure_stiffness(env.unwrapped)
     assert np.all(np.abs(k / 2000.0 - 1) < 0.05), k
 
 
 def test_tracking_of_a_5cm_move(env):
     env.reset(seed=1)
+    r = measure_tracking(env.unwrapped)
+    assert r["max_dev_mm"] < 2.0 and r["final_err_mm"] < 0.01 and r["settle_to_10um_s"] < 1.0, r
     arm = CellArm(env.unwrapped)
-    X0 = arm.tool_pose()
-    X1 = X0 @ make_pose(p=np.array([0.05, 0.0, 0.0]))
-    r = move_linear(arm, X1, speed=0.1)
-    assert r.ok
-    assert np.linalg.norm(arm.tool_pose()[:3, 3] - X1[:3, 3]) < 5e-5
-    assert r.t < 1.5
+    X1 = arm.tool_pose() @ make_pose(p=np.array([0.0, 0.05, 0.0]))
+    assert move_linear(arm, X1, speed=0.1).ok
 
 
 def test_misaligned_press_stops_at_the_force_bound(env):

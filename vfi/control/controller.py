@@ -36,6 +36,8 @@ class CartesianImpedanceController(BaseController):
         self.q_null = np.asarray(self.config.q_null, float)
         self.X_WD: np.ndarray | None = None
         self.v_d = np.zeros(6)
+        self._X_from = None
+        self._k = 0
         self._px = self.articulation._objs[0]
 
     def set_drive_property(self):
@@ -66,21 +68,27 @@ class CartesianImpedanceController(BaseController):
     def reset(self):
         self.X_WD = None
         self.v_d = np.zeros(6)
+        self._X_from = None
+        self._k = 0
 
     def set_action(self, action):
         a = np.asarray(action, float).reshape(-1)[:6]
         X_new = make_pose(rotvec_to_R(a[3:]), a[:3])
-        # Feed-forward twist of the moving target: damping then acts on the
-        # velocity error only, so a steady move neither lags nor, through the
-        # inertia-coupled damping matrix, pushes sideways.
-        if self.X_WD is not None:
-            self.v_d = pose_error_twist(self.X_WD, X_new) * self.control_freq
-        self.X_WD = X_new
+        # The target moves continuously from the last one to the new one over
+        # the control period, with its feed-forward twist: damping then acts on
+        # the velocity error only, so a steady move neither lags nor, through
+        # the inertia-coupled damping matrix, pushes sideways.
+        self._X_from = X_new if self.X_WD is None else self.X_WD
+        self._twist = pose_error_twist(self._X_from, X_new)
+        self.v_d = self._twist * self.control_freq
+        self._X_to = X_new
+        self._k = 0
 
     def hold_current(self) -> np.ndarray:
         """Target the current tool pose (no jump at switch-on); returns it."""
         self.X_WD = self.tool_pose()
         self.v_d = np.zeros(6)
+        self._X_from = None
         return self.X_WD
 
     def before_simulation_step(self):
@@ -88,6 +96,11 @@ class CartesianImpedanceController(BaseController):
         dq = self._px.get_qvel()
         if self.X_WD is None:
             self.X_WD = self.model.tool_pose(q)
+        if self._X_from is not None:
+            self._k = min(self._k + 1, self._sim_steps)
+            s = self._k / self._sim_steps
+            X = make_pose(rotvec_to_R(s * self._twist[3:]) @ self._X_from[:3, :3], self._X_from[:3, 3] + s * self._twist[:3])
+            self.X_WD = X
         st = self.model.state(q, dq)
         e = pose_error_twist(st.X_WT, self.X_WD)
         tau = cartesian_impedance_torque(
