@@ -31,7 +31,7 @@ if need_mesa; then
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq
   apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers libvulkan1 >/dev/null
-  apt-get install -y -qq libgl1 libegl1 libglib2.0-0 ffmpeg >/dev/null
+  apt-get install -y -qq libgl1 libegl1 libglib2.0-0 >/dev/null
 fi
 
 if [ ! -x .venv/bin/python ]; then

@@ -96,3 +96,18 @@ def test_trial_bad_input_is_a_clear_error(tmp_path):
     with pytest.raises(SystemExit, match="different configuration"):
         main(["trial", "--out", str(other), "--episodes", "1"])
     assert other.read_text() == body
+
+
+def test_move_until_contact_finds_the_face_and_retreat_backs_out(env):
+    from vfi.control.motion import move_until_contact, retreat
+
+    env.reset(seed=4, options=dict(panel_pose=dict(dxyz=(0, 0, 0), abg_deg=(0, 0, 0))))
+    u = env.unwrapped
+    arm = CellArm(u)
+    X_Ws = u.target_socket_pose @ make_pose(p=np.array([0.004, 0.0, 0.0]))  # beside the opening: solid face
+    assert move_linear(arm, pre_insertion_pose(X_Ws, 0.005)).ok
+    w = ForceWatch(tare(arm), 30.0)
+    r = move_until_contact(arm, pre_insertion_pose(X_Ws, 0.005), -X_Ws[:3, 2], 0.01, 0.015, 2.0, w)
+    assert r.ok and r.travel == pytest.approx(0.005, abs=0.0015), r
+    assert retreat(arm, X_Ws, 0.01).ok
+    assert (np.linalg.inv(X_Ws) @ arm.tool_pose())[2, 3] == pytest.approx(0.01, abs=1e-4)

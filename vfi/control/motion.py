@@ -176,3 +176,11 @@ def insert_compliant(arm: Arm, X_Ws: np.ndarray, start_dz: float, depth: float, 
             arm.step(arm.tool_pose())
             return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
     return MotionResult(True, None, (n + dwell_steps) * arm.dt, watch.peak)
+
+
+def retreat(arm: Arm, X_Ws: np.ndarray, dz: float, speed: float = 0.02, watch: ForceWatch | None = None) -> MotionResult:
+    """Back out along the socket's +z to (0, 0, dz) in the socket frame, keeping
+    the current lateral position (the plug may sit off-centre)."""
+    X_sT = np.linalg.inv(X_Ws) @ arm.tool_pose()
+    X_goal = X_Ws @ make_pose(p=np.array([X_sT[0, 3], X_sT[1, 3], dz]))
+    return move_linear(arm, X_goal, speed=speed, watch=watch)
