@@ -479,13 +479,6 @@ class PanelInsertEnv(BaseEnv):
             cameras=self.render_cameras(cameras) if cameras else {},
         )
 
-    def segmentation(self, name: str = "wrist") -> tuple[np.ndarray, dict[str, int]]:
-        """Per-pixel actor ids of the last render (for auto-labelling only)."""
-        cam = self.scene.sensors[name].camera._render_cameras[0]
-        seg = cam.get_picture("Segmentation")[..., 1]
-        ids = {"panel": self.panel._objs[0].per_scene_id, "plug": self.plug._objs[0].per_scene_id}
-        return seg, ids
-
     def true_camera_pose(self, name: str) -> np.ndarray:
         """X_WC (OpenCV axes) of a camera: the 'CMM' reference for calibration."""
         cam = self.scene.sensors[name].camera._render_cameras[0]
