@@ -13,6 +13,7 @@ from mani_skill.agents.registration import register_agent
 from mani_skill.agents.robots.panda import Panda
 
 from vfi.control.controller import CartesianImpedanceControllerConfig
+from vfi.control.robot_model import HOME_Q
 
 ROBOT_COLLISION_BIT = 29
 """Group-2 collision bit shared by the robot links and the grasped plug: the
@@ -44,5 +45,5 @@ class PandaVfi(Panda):
             link.set_collision_group_bit(group=2, bit_idx=ROBOT_COLLISION_BIT, bit=1)
 
 
-HOME_QPOS = np.array([0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.785 - np.pi / 2, 0.004, 0.004])
-"""Seed configuration for the home pose (hand down, x_H along world y)."""
+HOME_QPOS = np.concatenate([HOME_Q, [0.004, 0.004]])
+"""Initial joint positions: the home arm configuration, fingers at the plug."""

@@ -7,7 +7,6 @@ command resumes after the last complete episode.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -262,7 +261,3 @@ def summary_table(summary: dict) -> str:
                      f"{s['peak_force_mean_n']} / {s['peak_force_p95_n']} | "
                      f"{', '.join(f'{k}: {v}' for k, v in s['failures'].items()) or '-'} |")
     return "\n".join(lines)
-
-
-def replace(cfg: TrialConfig, **kw) -> TrialConfig:
-    return dataclasses.replace(cfg, **kw)

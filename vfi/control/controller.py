@@ -16,7 +16,7 @@ from gymnasium import spaces
 from mani_skill.agents.controllers.base_controller import BaseController, ControllerConfig
 
 from vfi.control.impedance import cartesian_impedance_torque, pose_error_twist
-from vfi.control.robot_model import ARM_DOF, TAU_MAX, PandaModel
+from vfi.control.robot_model import ARM_DOF, HOME_Q, TAU_MAX, PandaModel
 from vfi.geometry import R_to_rotvec, make_pose, rotvec_to_R
 
 
@@ -122,7 +122,7 @@ class CartesianImpedanceControllerConfig(ControllerConfig):
     """Diagonal stiffness [N/m x3, N m/rad x3] in world axes."""
     damping_ratio: float = 1.0
     """zeta of the inertia-scaled damping."""
-    q_null: tuple = (0.0, -0.2, 0.0, -2.2, 0.0, 2.0, -0.785)
+    q_null: tuple = tuple(HOME_Q)
     """Null-space posture (rad): the home configuration, so the posture term
     never saturates a wrist joint (a clipped null-space torque leaks into the
     task space)."""

@@ -17,6 +17,8 @@ import pinocchio as pin
 ARM_DOF = 7
 TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 """Franka Emika Panda joint torque limits (N m), data sheet."""
+HOME_Q = np.array([0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.785 - np.pi / 2])
+"""Home arm configuration: hand pointing down, x_H along world y."""
 
 
 def panda_urdf_path() -> str:
@@ -46,7 +48,6 @@ class PandaModel:
         self.model = pin.buildModelFromUrdf(panda_urdf_path())
         self.data = self.model.createData()
         self.hand_frame = self.model.getFrameId("panda_hand")
-        self.flange_frame = self.model.getFrameId("panda_link8")
         self.X_WB = np.eye(4) if X_WB is None else X_WB
         self._hand_joint = self.model.frames[self.hand_frame].parentJoint
         self._hand_placement = self.model.frames[self.hand_frame].placement.copy()
@@ -55,10 +56,6 @@ class PandaModel:
             pin.Frame("tool", self._hand_joint, self.hand_frame, self._hand_placement, pin.FrameType.OP_FRAME)
         )
         self.data = self.model.createData()
-
-    @property
-    def nq(self) -> int:
-        return self.model.nq
 
     def set_tool(self, X_HT: np.ndarray) -> None:
         """Place the controlled tool frame T relative to the hand frame H."""
@@ -91,20 +88,3 @@ class PandaModel:
         M = np.triu(M) + np.triu(M, 1).T
         X_WT = self.X_WB @ self.data.oMf[self.tool_frame].homogeneous
         return RobotState(X_WT=X_WT, J=J, M=M, h=self.data.nle[:ARM_DOF].copy())
-
-    def ik(self, X_WT_target: np.ndarray, q0: np.ndarray, iters: int = 200, tol: float = 1e-6) -> np.ndarray:
-        """Damped least-squares IK for the tool frame (used to seed poses)."""
-        q = np.array(q0, float)
-        X_BT = np.linalg.inv(self.X_WB) @ X_WT_target
-        target = pin.SE3(X_BT[:3, :3], X_BT[:3, 3])
-        for _ in range(iters):
-            pin.framesForwardKinematics(self.model, self.data, q)
-            err = pin.log6(self.data.oMf[self.tool_frame].actInv(target)).vector
-            if np.linalg.norm(err) < tol:
-                break
-            J = pin.computeFrameJacobian(self.model, self.data, q, self.tool_frame, pin.ReferenceFrame.LOCAL)[:, :ARM_DOF]
-            dq = J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(6), err)
-            q[:ARM_DOF] += dq
-            lo, hi = self.model.lowerPositionLimit[:ARM_DOF], self.model.upperPositionLimit[:ARM_DOF]
-            q[:ARM_DOF] = np.clip(q[:ARM_DOF], lo, hi)
-        return q
