@@ -73,23 +73,28 @@ def edge_points(resp: np.ndarray, window: tuple[int, int, int, int], polarity: i
     return np.column_stack([u[keep], v[keep]])
 
 
-def fit_line(points: np.ndarray, min_points: int = 8, inlier_px: float = 0.6) -> Line:
-    """Least-squares line u = a v + b, robust to outliers (RANSAC, then a
-    least-squares refit on the inliers): the 1/sqrt(N) benefit of seed 002's
-    interpolation."""
-    from sklearn.linear_model import LinearRegression, RANSACRegressor
-
+def fit_line(points: np.ndarray, min_points: int = 8, inlier_px: float = 0.6, iters: int = 4) -> Line:
+    """Least-squares line u = a v + b, robust to outliers by iterative
+    trimming (refit on the points within ``inlier_px`` of the previous fit,
+    starting from a median-anchored fit): the 1/sqrt(N) benefit of seed 002's
+    interpolation without letting a stray edge pull the line. Numpy only:
+    ~0.1 ms, where a RANSAC estimator took ~8 ms per edge."""
     pts = np.asarray(points, float)
     if len(pts) < min_points:
         raise EdgeError(f"too few edge points ({len(pts)} < {min_points})")
-    v, u = pts[:, 1:2], pts[:, 0]
-    ransac = RANSACRegressor(LinearRegression(), residual_threshold=inlier_px, random_state=0, min_samples=2)
-    ransac.fit(v, u)
-    inl = ransac.inlier_mask_
-    if inl.sum() < min_points:
-        raise EdgeError(f"too few edge inliers ({int(inl.sum())} < {min_points})")
-    a, b = np.polyfit(v[inl, 0], u[inl], 1)
-    res = u[inl] - (a * v[inl, 0] + b)
+    v, u = pts[:, 1], pts[:, 0]
+    # Start: slope from the two halves' medians, intercept through the median.
+    mid = np.median(v)
+    lo, hi = v <= mid, v > mid
+    a = (np.median(u[hi]) - np.median(u[lo])) / max(np.median(v[hi]) - np.median(v[lo]), 1e-9) if hi.any() else 0.0
+    b = float(np.median(u - a * v))
+    inl = np.ones(len(u), bool)
+    for _ in range(iters):
+        inl = np.abs(u - (a * v + b)) <= max(inlier_px, 1e-6)
+        if inl.sum() < min_points:
+            raise EdgeError(f"too few edge inliers ({int(inl.sum())} < {min_points})")
+        a, b = np.polyfit(v[inl], u[inl], 1)
+    res = u[inl] - (a * v[inl] + b)
     return Line(float(a), float(b), float(np.sqrt(np.mean(res**2))), int(inl.sum()))
 
 
