@@ -77,8 +77,8 @@ def fit_line(points: np.ndarray, min_points: int = 8, inlier_px: float = 0.6, it
     """Least-squares line u = a v + b, robust to outliers by iterative
     trimming (refit on the points within ``inlier_px`` of the previous fit,
     starting from a median-anchored fit): the 1/sqrt(N) benefit of seed 002's
-    interpolation without letting a stray edge pull the line. Numpy only:
-    ~0.1 ms, where a RANSAC estimator took ~8 ms per edge."""
+    interpolation without letting a stray edge pull the line. Numpy only: a
+    whole edge (kernel, points, fit) takes ~1 ms here, ~8 ms with sklearn RANSAC."""
     pts = np.asarray(points, float)
     if len(pts) < min_points:
         raise EdgeError(f"too few edge points ({len(pts)} < {min_points})")
