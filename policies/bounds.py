@@ -14,6 +14,8 @@ PRE_INSERTION_DZ = 0.01
 """Delta z_0 of seed 000's pre-insertion pose (m)."""
 INSERT_SPEED = 0.01
 """Insertion speed along the socket axis (m/s)."""
+MAX_REPRESS = 2
+"""Re-seats allowed when the plug stalls short of depth (same pose, no search)."""
 
 
 def insert_at(ctx: EpisodeContext, X_Ws: np.ndarray) -> PolicyOutcome:
@@ -26,8 +28,9 @@ def insert_at(ctx: EpisodeContext, X_Ws: np.ndarray) -> PolicyOutcome:
         watch = ForceWatch(tare(arm), ctx.force_limit)
         r = move_linear(arm, pre_insertion_pose(X_Ws, PRE_INSERTION_DZ), speed=0.05, watch=watch)
     if r.ok:
-        r = insert_compliant(arm, X_Ws, PRE_INSERTION_DZ, ctx.spec.insertion_depth, INSERT_SPEED, watch)
-    return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, peak_force_n=watch.peak, failure=r.reason)
+        r = insert_compliant(arm, X_Ws, PRE_INSERTION_DZ, ctx.spec.insertion_depth, INSERT_SPEED, watch,
+                             max_repress=MAX_REPRESS)
+    return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, attempts=r.attempts, peak_force_n=watch.peak, failure=r.reason)
 
 
 class OraclePolicy:

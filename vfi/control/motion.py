@@ -46,6 +46,8 @@ class MotionResult:
     """Largest tared force magnitude seen (N)."""
     travel: float = 0.0
     """Distance moved along the commanded axis (m), for guarded moves."""
+    attempts: int = 1
+    """Presses of an insertion (re-seats after a stall count)."""
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
@@ -162,20 +164,40 @@ chamfer can steer the plug, stiffer along the insertion axis."""
 
 def insert_compliant(arm: Arm, X_Ws: np.ndarray, start_dz: float, depth: float, speed: float,
                      watch: ForceWatch, overshoot: float = 0.002, dwell_steps: int = 15,
-                     stiffness=INSERT_STIFFNESS) -> MotionResult:
+                     stiffness=INSERT_STIFFNESS, max_repress: int = 0, stall_gap: float = 0.0015,
+                     lift: float = 0.001) -> MotionResult:
     """Compliant insertion along the socket's -z from (0, 0, start_dz) to
     ``depth`` (+ ``overshoot``, pressing against the back stop with the
     impedance stiffness). The plug stays axis-aligned with the estimated
-    socket; the impedance absorbs the residual lateral error (seed 000, III-C)."""
+    socket; the impedance absorbs the residual lateral error (seed 000, III-C).
+
+    With ``max_repress`` > 0 a plug that stalls short of depth (the commanded
+    depth runs ``stall_gap`` ahead of the encoder-measured one) is lifted by
+    ``lift`` and pressed again, at the same pose: a re-seat, not a search.
+    The result's ``attempts`` counts the presses."""
     arm.set_stiffness(stiffness, X_Ws[:3, :3])
+    X_sW = np.linalg.inv(X_Ws)
     z_end = -depth - overshoot
-    n = max(1, int(np.ceil((start_dz - z_end) / (speed * arm.dt))))
-    for k in range(1, n + dwell_steps + 1):
-        z = start_dz + (z_end - start_dz) * min(k, n) / n
+    step = speed * arm.dt
+    max_steps = int(np.ceil((start_dz - z_end) / step)) * (max_repress + 2) + dwell_steps
+    z, k, dwell, attempts = start_dz, 0, 0, 1
+    while dwell < dwell_steps and k < max_steps:
+        z = max(z - step, z_end)
+        dwell += z == z_end
+        k += 1
         if watch.update(arm.step(pre_insertion_pose(X_Ws, z))) > watch.limit:
             arm.step(arm.tool_pose())
-            return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
-    return MotionResult(True, None, (n + dwell_steps) * arm.dt, watch.peak)
+            return MotionResult(False, "force_limit", k * arm.dt, watch.peak, attempts=attempts)
+        z_meas = (X_sW @ arm.tool_pose())[2, 3]
+        if attempts <= max_repress and z_meas - z > stall_gap and z_meas > -depth + 5e-4:
+            z_up = z_meas + lift
+            while z < z_up:
+                z = min(z + 2 * step, z_up)
+                k += 1
+                watch.update(arm.step(pre_insertion_pose(X_Ws, z)))
+            attempts += 1
+            dwell = 0
+    return MotionResult(True, None, k * arm.dt, watch.peak, attempts=attempts)
 
 
 def retreat(arm: Arm, X_Ws: np.ndarray, dz: float, speed: float = 0.02, watch: ForceWatch | None = None) -> MotionResult:
