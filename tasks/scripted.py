@@ -80,3 +80,38 @@ def measure_tracking(env: PanelInsertEnv, distance: float = 0.05, speed: float =
         k += 1
     return dict(max_dev_mm=max(dev) * 1e3, end_err_mm=end * 1e3, settle_to_10um_s=k * arm.dt,
                 final_err_mm=float(np.linalg.norm(arm.tool_pose()[:3, 3] - X1[:3, 3])) * 1e3)
+
+
+def measure_press(env: PanelInsertEnv, k: float = 1000.0, force: float = 10.0) -> dict:
+    """Command a ``force`` newton press of the plug on a solid patch of the
+    panel face (impedance target ``force / k`` below the resting tool, set
+    twice so the grasp compliance is taken up), read the tared F/T sensor,
+    then slide 8 mm while pressing and read the tangential (friction) force."""
+    arm = CellArm(env)
+    i = env.target_index
+    cx = env.layout.centres_mm[i][0] + env.connector.cell_mm[0] / 2 + 2.0
+    X_Wface = env._X_W_panel @ make_pose(p=np.array([cx * 1e-3, 0.0, 0.0]))
+    n = X_Wface[:3, 2]
+    move_linear(arm, pre_insertion_pose(X_Wface, 0.004))
+    t0 = tare(arm, 10)
+    arm.set_stiffness([3000, 3000, k, 60, 60, 60], X_Wface[:3, :3])
+    X_press = pre_insertion_pose(X_Wface, -force / k)
+    for _ in range(3):
+        for _ in range(50):
+            arm.step(X_press)
+        X_press = arm.tool_pose().copy()
+        X_press[:3, :3] = X_Wface[:3, :3]
+        X_press[:3, 3] -= n * force / k
+    for _ in range(25):
+        arm.step(X_press)
+    readings = np.vstack([arm.step(X_press) for _ in range(10)])
+    f_W = arm.tool_R_WF() @ (readings.mean(0)[:3] - t0[:3])
+    commanded = k * (arm.tool_pose()[:3, 3] - X_press[:3, 3]) @ n
+    tang = []
+    for j in range(1, 40):
+        r = arm.step(X_press @ make_pose(p=np.array([0.0, 0.0002 * j, 0.0])))
+        if j > 20:
+            tang.append(arm.tool_R_WF() @ (r.mean(0)[:3] - t0[:3]))
+    ft = np.mean(tang, axis=0)
+    return dict(commanded_n=float(commanded), read_normal_n=float(f_W @ n),
+                slide_tangential_n=float(ft @ X_press[:3, 1]), slide_normal_n=float(ft @ n))

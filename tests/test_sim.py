@@ -6,11 +6,11 @@ import pytest
 
 import tasks  # noqa: F401
 from tasks.interface import CellArm
-from tasks.scripted import scripted_insert
+from tasks.scripted import measure_press, scripted_insert
 from vfi.config import CellConfig
 from vfi.connectors import CONNECTORS
-from vfi.control.motion import ForceWatch, move_linear, pre_insertion_pose, tare
-from vfi.geometry import inv, make_pose, project, sapien_cam_to_cv
+from vfi.control.motion import move_linear, pre_insertion_pose
+from vfi.geometry import inv, project, sapien_cam_to_cv
 
 pytestmark = pytest.mark.sim
 
@@ -122,34 +122,10 @@ def test_aligned_plug_seats_and_offset_plug_never_does(name):
 def test_ft_press_reads_commanded_force_and_friction(hdmi_env):
     env = hdmi_env
     env.reset(seed=3, options=dict(panel_pose=dict(dxyz=(0, 0, 0), abg_deg=(0, 0, 0))))
-    u = env.unwrapped
-    arm = CellArm(u)
-    # A solid patch of the face between two ports (truth used to place it).
-    i = u.target_index
-    cx = u.layout.centres_mm[i][0] + CONNECTORS[u.layout.types[i]].cell_mm[0] / 2 + 2.0
-    X_Wface = u._X_W_panel @ make_pose(p=np.array([cx * 1e-3, 0.0, 0.0]))
-    assert move_linear(arm, pre_insertion_pose(X_Wface, 0.004)).ok
-    t0 = tare(arm, 10)
-    k = 1000.0
-    arm.set_stiffness([3000, 3000, k, 60, 60, 60], X_Wface[:3, :3])
-    X_press = pre_insertion_pose(X_Wface, -0.010)
-    for _ in range(75):
-        arm.step(X_press)
-    readings = np.vstack([arm.step(X_press) for _ in range(10)])
-    f_W = arm.tool_R_WF() @ (readings.mean(0)[:3] - t0[:3])
-    commanded = k * (arm.tool_pose()[2, 3] - X_press[2, 3])
-    assert commanded == pytest.approx(10.0, abs=1.0)  # the grasp compliance takes ~0.5 mm
-    assert f_W[2] == pytest.approx(commanded, abs=0.3)
-    # Sliding while pressing: friction shows up tangentially, opposing motion.
-    w = ForceWatch(t0, 60.0)
-    tang = []
-    for j in range(1, 40):
-        Xs = X_press @ make_pose(p=np.array([0.0, 0.0002 * j, 0.0]))
-        r = arm.step(Xs)
-        w.update(r)
-        if j > 20:
-            tang.append(arm.tool_R_WF() @ (r.mean(0)[:3] - t0[:3]))
-    ft = np.mean(tang, axis=0)
-    slide_dir = X_press[:3, 1]
-    assert ft @ slide_dir < -0.5  # opposes the slide
-    assert abs(ft @ slide_dir) / ft[2] == pytest.approx(0.15, abs=0.06)  # dynamic friction of the cell
+    r = measure_press(env.unwrapped)
+    assert r["commanded_n"] == pytest.approx(10.0, abs=0.05)
+    assert r["read_normal_n"] == pytest.approx(r["commanded_n"], abs=0.3)
+    # Sliding while pressing: friction shows up tangentially, opposing motion,
+    # at the cell's dynamic friction coefficient.
+    assert r["slide_tangential_n"] < -0.5
+    assert abs(r["slide_tangential_n"]) / r["slide_normal_n"] == pytest.approx(0.15, abs=0.06)
