@@ -111,3 +111,15 @@ def test_move_until_contact_finds_the_face_and_retreat_backs_out(env):
     assert r.ok and r.travel == pytest.approx(0.005, abs=0.0015), r
     assert retreat(arm, X_Ws, 0.01).ok
     assert (np.linalg.inv(X_Ws) @ arm.tool_pose())[2, 3] == pytest.approx(0.01, abs=1e-4)
+
+
+def test_bench_reports_sane_orders_of_magnitude(tmp_path):
+    from vfi.cli import Bench, run_bench
+
+    r = run_bench(Bench(repeats=2, out=str(tmp_path)))
+    # Loose bounds (an order of magnitude around this machine's medians).
+    assert 0.01 < r["reset_s_median"] < 2.0
+    assert 0.001 < r["step_s_median"] < 0.2
+    for cam in ("wrist", "mono1", "mono2"):
+        assert 0.01 < r[f"render_{cam}_s_median"] < 2.0
+    assert json.load(open(tmp_path / "bench.json")) == r

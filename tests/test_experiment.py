@@ -79,3 +79,17 @@ def test_privilege_boundary():
 def test_observation_carries_sensor_data_only():
     assert {f.name for f in dataclasses.fields(Observation)} == {"t", "q", "dq", "ft", "cameras"}
     assert {f.name for f in dataclasses.fields(CameraFrame)} == {"image", "K", "depth"}
+
+
+def test_report_writes_markdown_and_plot(tmp_path):
+    from vfi.report import write_report
+
+    cfg = dict(policy="oracle", socket="hdmi")
+    p = tmp_path / "r.jsonl"
+    p.write_text("\n".join(json.dumps(_rec(i, cfg)) for i in range(6)) + "\n")
+    out = write_report([str(p)], str(tmp_path / "rep"))
+    md = open(out["markdown"]).read()
+    assert "oracle/hdmi | 6 | 3 (50.0%)" in md
+    assert pathlib.Path(out["plot"]).stat().st_size > 1000
+    with pytest.raises(ValueError, match="does not exist"):
+        write_report([str(tmp_path / "none.jsonl")], str(tmp_path / "rep"))

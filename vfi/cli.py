@@ -134,6 +134,12 @@ def run_bench(a: Bench) -> dict:
     t_make = time.time() - t
     u = env.unwrapped
     resets, steps, renders = [], [], {n: [] for n in ("wrist", "mono1", "mono2")}
+    # The first render of a process compiles the shaders (5-15 s here): warm
+    # up once so the medians time rendering, not compilation.
+    env.reset(seed=a.seed)
+    t = time.perf_counter()
+    u.render_cameras()
+    t_first_render = time.perf_counter() - t
     for i in tqdm(range(a.repeats), desc="bench"):
         t = time.perf_counter()
         env.reset(seed=a.seed + i)
@@ -149,7 +155,7 @@ def run_bench(a: Bench) -> dict:
             u.render_cameras((n,))
             renders[n].append(time.perf_counter() - t)
     env.close()
-    res = dict(command="bench", socket=a.socket, make_s=round(t_make, 2),
+    res = dict(command="bench", socket=a.socket, make_s=round(t_make, 2), first_render_s=round(t_first_render, 2),
                reset_s_median=round(statistics.median(resets), 4),
                step_s_median=round(statistics.median(steps), 4),
                sim_substeps_per_step=10,
