@@ -93,3 +93,10 @@ def test_report_writes_markdown_and_plot(tmp_path):
     assert pathlib.Path(out["plot"]).stat().st_size > 1000
     with pytest.raises(ValueError, match="does not exist"):
         write_report([str(tmp_path / "none.jsonl")], str(tmp_path / "rep"))
+
+
+def test_video_paths():
+    from vfi.experiment import video_path
+
+    assert video_path("out/v.mp4", 3, 1) == "out/v.mp4"
+    assert video_path("out/v.mp4", 3, 2) == "out/v_ep3.mp4"

@@ -47,8 +47,11 @@ class TrialConfig:
     calib_dir: str | None = None
     """Directory of calibration files handed to the policy."""
     video: str | None = None
-    """Record the first episode (overview camera): an MP4, or a PNG strip of
-    six frames if the path ends in .png."""
+    """Record chosen episodes (overview camera) to this path: an MP4, or a PNG
+    strip of six frames if it ends in .png; with several episodes the episode
+    index is appended to the name."""
+    video_episodes: list[int] = field(default_factory=lambda: [0])
+    """Episode indices to record with --video."""
 
 
 def code_version() -> str:
@@ -161,7 +164,7 @@ def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
             t_wall = time.time()
             env.reset(seed=cfg.seed + i)
             arm = CellArm(u)
-            frames = _attach_video(u, arm) if (cfg.video and i == 0) else None
+            frames = _attach_video(u, arm) if (cfg.video and i in cfg.video_episodes) else None
             ctx = EpisodeContext(
                 arm=arm, spec=u.connector, cell=cell,
                 X_panel_s_cad=[socket_pose_in_panel(u.layout, k) for k in range(len(u.layout.types))],
@@ -177,9 +180,17 @@ def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
             f.flush()
             os.fsync(f.fileno())
             if frames is not None:
-                _write_video(cfg.video, frames)
+                _write_video(video_path(cfg.video, i, len(cfg.video_episodes)), frames)
     env.close()
     return summarize(read_results(cfg.out))
+
+
+def video_path(path: str, episode: int, n_recorded: int) -> str:
+    """The file for one recorded episode (index appended when several)."""
+    if n_recorded <= 1:
+        return path
+    stem, ext = os.path.splitext(path)
+    return f"{stem}_ep{episode}{ext}"
 
 
 def _attach_video(env, arm, every: int = 3) -> list:
