@@ -8,7 +8,6 @@ import numpy as np
 
 from policies.base import EpisodeContext, PolicyOutcome
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
-from vfi.geometry import make_pose, rot_z
 
 PRE_INSERTION_DZ = 0.01
 """Delta z_0 of seed 000's pre-insertion pose (m)."""
@@ -45,12 +44,6 @@ class OraclePolicy:
         return insert_at(ctx, ctx.oracle_X_Ws)
 
 
-def nominal_panel_pose(ctx: EpisodeContext) -> np.ndarray:
-    """The panel where the fixture drawing puts it (task config), x along
-    world y, face up."""
-    return make_pose(rot_z(np.pi / 2), np.asarray(ctx.cell.panel_xyz, float))
-
-
 class BlindPolicy:
     """Lower bound: inserts at the nominal pose of the target-type port
     (leftmost of that type on the drawing)."""
@@ -60,4 +53,4 @@ class BlindPolicy:
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
         i = ctx.port_types.index(ctx.spec.name)
-        return insert_at(ctx, nominal_panel_pose(ctx) @ ctx.X_panel_s_cad[i])
+        return insert_at(ctx, ctx.cell.X_W_panel_nominal() @ ctx.X_panel_s_cad[i])

@@ -311,15 +311,13 @@ class PanelInsertEnv(BaseEnv):
         cell = self.cell
         pp = options.get("panel_pose")
         if pp is not None:
-            dxyz, abg = _check_panel_pose(pp, cell)
+            dxyz, abg = _check_panel_pose(pp)
         else:
             r = cell.panel_pos_range
             dxyz = np.array([rng.uniform(-r, r), rng.uniform(-r, r), rng.uniform(-cell.panel_z_range, cell.panel_z_range)])
             abg = rng.uniform(-cell.panel_rot_range_deg, cell.panel_rot_range_deg, 3)
-        # Nominal panel frame: x along world y (ports left to right seen from
-        # the robot), z up.
-        R = euler_xyz_to_R(*np.radians(abg)) @ rot_z(np.pi / 2)
-        self._X_W_panel = make_pose(R, np.asarray(cell.panel_xyz) + dxyz)
+        X_nom = cell.X_W_panel_nominal()
+        self._X_W_panel = make_pose(euler_xyz_to_R(*np.radians(abg)) @ X_nom[:3, :3], X_nom[:3, 3] + dxyz)
         self.panel_offset = dict(dxyz=[float(v) for v in dxyz], abg_deg=[float(v) for v in abg])
         self.panel.set_pose(Pose.create(_pose(self._X_W_panel)))
         ge = options.get("grasp_error")
@@ -504,7 +502,7 @@ def nominal_grasp(spec) -> np.ndarray:
     return make_pose(rot_x(np.pi), np.array([0.0, 0.0, tip]))
 
 
-def _check_panel_pose(pp: dict, cell: CellConfig) -> tuple[np.ndarray, np.ndarray]:
+def _check_panel_pose(pp: dict) -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(pp, dict) or set(pp) - {"dxyz", "abg_deg"}:
         raise ValueError(f"reset option panel_pose={pp!r}: expected dict(dxyz=(dx, dy, dz), abg_deg=(a, b, g))")
     dxyz = np.asarray(pp.get("dxyz", (0, 0, 0)), float)

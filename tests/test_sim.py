@@ -74,9 +74,9 @@ def test_reset_option_sets_panel_pose_exactly(hdmi_env):
     hdmi_env.reset(seed=5, options=dict(panel_pose=dict(dxyz=(0.01, -0.02, 0.0), abg_deg=(5, -10, 0))))
     u = hdmi_env.unwrapped
     assert u.panel_offset["abg_deg"] == [5.0, -10.0, 0.0]
-    from vfi.geometry import R_to_euler_xyz, rot_z
+    from vfi.geometry import R_to_euler_xyz
 
-    R = u._X_W_panel[:3, :3] @ rot_z(np.pi / 2).T
+    R = u._X_W_panel[:3, :3] @ u.cell.X_W_panel_nominal()[:3, :3].T
     assert np.allclose(np.degrees(R_to_euler_xyz(R)), [5, -10, 0], atol=1e-6)
 
 

@@ -9,6 +9,10 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from vfi.geometry import make_pose, rot_z
+
 
 @dataclass(frozen=True)
 class CellConfig:
@@ -68,6 +72,12 @@ class CellConfig:
         if not 0 <= self.n_distractors <= 20:
             raise ValueError(f"n_distractors={self.n_distractors}: must be within [0, 20]")
         return self
+
+    def X_W_panel_nominal(self) -> np.ndarray:
+        """Nominal pose of the panel frame in the world (the fixture drawing):
+        face centre at ``panel_xyz``, panel x along world y (ports left to
+        right seen from the robot), z up."""
+        return make_pose(rot_z(np.pi / 2), np.asarray(self.panel_xyz, float))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
