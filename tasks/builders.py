@@ -19,6 +19,7 @@ import numpy as np
 
 from vfi.connectors import MM, Box2, ConnectorSpec
 from vfi.geometry import make_pose, rot_x, rot_z
+from vfi.hardware import plug_length_mm
 
 PANEL_RGBA = (0.55, 0.56, 0.58, 1.0)
 BACKSTOP_MM = 2.0
@@ -184,11 +185,6 @@ def _fill_edge(f: Box2, c: float) -> tuple[float, float, float, float]:
     t = np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))])
     e, xm = float(mid @ n_wall), float(mid @ t)
     return (float(ang), e, xm - half_len - c, xm + half_len + c)
-
-
-def plug_length_mm(spec: ConnectorSpec) -> float:
-    """Length of the plug's metal/plastic body in front of the overmold."""
-    return spec.insertion_depth_mm + 3.0
 
 
 def plug_prims(spec: ConnectorSpec) -> list[BoxPrim]:

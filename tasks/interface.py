@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from tasks.panel_insert import CONTROL_FREQ, FLANGE_LINK, PanelInsertEnv, nominal_grasp, plug_com_from_tip
+from tasks.panel_insert import CONTROL_FREQ, FLANGE_LINK, PanelInsertEnv
 from vfi.control.controller import CartesianImpedanceController
+from vfi.hardware import nominal_grasp, plug_com_from_tip
 from vfi.observation import Observation
 
 GRIPPER_CMD = 0.004

@@ -21,7 +21,6 @@ from mani_skill.utils.structs.types import DefaultMaterialsConfig, SceneConfig, 
 from tasks.builders import (
     panel_layout,
     panel_prims,
-    plug_length_mm,
     plug_prims,
     socket_pose_in_panel,
 )
@@ -36,10 +35,23 @@ from vfi.geometry import (
     look_at,
     make_pose,
     quat_wxyz_to_R,
-    rot_x,
     rot_z,
     rotvec_to_R,
     sapien_cam_to_cv,
+)
+from vfi.hardware import (
+    MONO_F_NOMINAL,
+    MONO_H,
+    MONO_VIEW_AZIMUTHS_DEG,
+    MONO_W,
+    WRIST_H,
+    WRIST_K_NOMINAL,
+    WRIST_W,
+    X_HC_CAD,
+    mono_camera_poses,
+    mono_K,
+    nominal_grasp,
+    plug_com_from_tip,
 )
 from vfi.observation import CameraFrame, Observation
 from vfi.sensors import DepthNoiseModel, FTSensorModel, ImageNoiseModel, to_mono
@@ -63,27 +75,8 @@ CONTACT_OFFSET = 1e-4
 """Per-shape contact offset (m): 10 mm brought lead-in jams back, 0.02 mm
 detected contacts too late (NOTES-sim.md)."""
 
-WRIST_W, WRIST_H = 640, 480
-WRIST_K_NOMINAL = np.array([[605.0, 0, 320.0], [0, 605.0, 240.0], [0, 0, 1]])
-"""RealSense D435 colour stream at 640x480 (69 x 42 deg), aligned depth."""
-X_HC_CAD = make_pose(np.eye(3), np.array([-0.065, 0.0, 0.045]))
-"""CAD mount of the wrist camera in the hand frame H (OpenCV axes: x_C = x_H,
-y_C = y_H, optical axis along the approach axis z_H)."""
-MONO_W, MONO_H = 756, 567
-MONO_F_NOMINAL = 3150.0
-"""CCIR 756x567 with a ~13.7 deg lens at 1 m: about 0.32 mm per pixel."""
-MONO_DISTANCE = 1.0
-MONO_TILT_DEG = 30.0
-MONO_VIEW_AZIMUTHS_DEG = (90.0, 180.0)
-"""Viewing directions in the horizontal plane: camera 1 looks along +y from the
-robot's right, camera 2 along -x from the far side of the panel; perpendicular
-axes, both outside the arm's workspace."""
 FT_LINK = "panda_hand"
 FLANGE_LINK = "panda_link8"
-
-
-def _mono_K(f: float) -> np.ndarray:
-    return np.array([[f, 0, MONO_W / 2], [0, f, MONO_H / 2], [0, 0, 1]])
 
 
 def _pose(X: np.ndarray) -> sapien.Pose:
@@ -115,19 +108,13 @@ def _hardware(cell: CellConfig) -> dict:
     Kw[1, 1] *= 1 + rng.uniform(-e, e)
     Kw[0, 2] += rng.uniform(-2, 2)
     Kw[1, 2] += rng.uniform(-2, 2)
-    Km = [_mono_K(MONO_F_NOMINAL * (1 + rng.uniform(-e, e))) for _ in MONO_VIEW_AZIMUTHS_DEG]
+    Km = [mono_K(MONO_F_NOMINAL * (1 + rng.uniform(-e, e))) for _ in MONO_VIEW_AZIMUTHS_DEG]
     return dict(X_HC=X_HC, K_wrist=Kw, K_mono=Km, ft_seed=int(rng.integers(2**31)))
 
 
-def mono_camera_poses(cell: CellConfig) -> list[np.ndarray]:
-    """True world poses (OpenCV axes) of the two fixed monochrome cameras."""
-    target = np.asarray(cell.panel_xyz) + np.array([0.0, 0.0, 0.012])
-    poses = []
-    for az in MONO_VIEW_AZIMUTHS_DEG:
-        a, t = np.radians(az), np.radians(MONO_TILT_DEG)
-        back = np.array([-np.cos(a) * np.cos(t), -np.sin(a) * np.cos(t), np.sin(t)])
-        poses.append(look_at(target + MONO_DISTANCE * back, target))
-    return poses
+def true_mono_camera_poses(cell: CellConfig) -> list[np.ndarray]:
+    """True world poses (OpenCV axes) of the two fixed monochrome cameras (as drawn)."""
+    return mono_camera_poses(cell.panel_xyz)
 
 
 @register_env("VfiPanelInsert-v1", max_episode_steps=1_000_000)
@@ -199,7 +186,7 @@ class PanelInsertEnv(BaseEnv):
         monos = [
             CameraConfig(f"mono{i + 1}", pose=_pose(cv_cam_to_sapien(X)), width=MONO_W, height=MONO_H,
                          intrinsic=K, near=0.3, far=3.0, shader_pack="default")
-            for i, (X, K) in enumerate(zip(mono_camera_poses(self.cell), self.hw["K_mono"]))
+            for i, (X, K) in enumerate(zip(true_mono_camera_poses(self.cell), self.hw["K_mono"]))
         ]
         return [wrist, *monos]
 
@@ -467,7 +454,7 @@ class PanelInsertEnv(BaseEnv):
                 frames[name] = CameraFrame(img, WRIST_K_NOMINAL.copy(), depth)
             else:
                 img = self.image_model.apply(to_mono(rgb), self.noise_rng, self.cell.image_noise_scale)
-                frames[name] = CameraFrame(img, _mono_K(MONO_F_NOMINAL))
+                frames[name] = CameraFrame(img, mono_K(MONO_F_NOMINAL))
         return frames
 
     def observe(self, cameras=()) -> Observation:
@@ -489,17 +476,6 @@ class PanelInsertEnv(BaseEnv):
 GRIP_STIFFNESS = (2.0e4, 100.0)
 """Grasp stiffness: translational (N/m) and rotational (N m/rad) at the tip."""
 GRIP_DAMPING = (20.0, 0.1)
-
-
-def plug_com_from_tip(spec) -> float:
-    """Plug centre of mass on its axis, from the tip (m): the overmold centre."""
-    return (plug_length_mm(spec) + spec.overmold_mm[2] / 2) * MM
-
-
-def nominal_grasp(spec) -> np.ndarray:
-    """X_HP of the nominal grasp of a plug type (data a policy may use)."""
-    tip = 0.1034 + plug_com_from_tip(spec)
-    return make_pose(rot_x(np.pi), np.array([0.0, 0.0, tip]))
 
 
 def _check_panel_pose(pp: dict) -> tuple[np.ndarray, np.ndarray]:
