@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import numpy as np
 import sapien
 import sapien.physx as physx
@@ -38,6 +39,7 @@ from vfi.geometry import (
     rot_z,
     rotvec_to_R,
     sapien_cam_to_cv,
+    transform_points,
 )
 from vfi.hardware import (
     MONO_F_NOMINAL,
@@ -75,8 +77,26 @@ CONTACT_OFFSET = 1e-4
 """Per-shape contact offset (m): 10 mm brought lead-in jams back, 0.02 mm
 detected contacts too late (NOTES-sim.md)."""
 
+MONO_SUPERSAMPLE = 8
+"""Samples per pixel side in the mono cameras' tool window: a CCD pixel
+integrates light over its area; SAPIEN's rasteriser samples pixel centres, so
+an edge would move in whole-pixel steps (0.32 mm) without this."""
+MONO_WINDOW_PX = 144
+"""Side of the mono cameras' supersampled window around the tool (px, ~46 mm)."""
+MONO_PSF_SIGMA_PX = 0.6
+"""Lens blur of the mono cameras (Gaussian sigma, px)."""
+MONO_STROBE_RGB = (1.2, 1.2, 1.15)
+"""Intensity of each mono camera's lamp (a point source beside the lens, fired
+only during that camera's exposure, as strobed machine-vision lights are)."""
+MONO_ROOM_LIGHT = 0.2
+"""Share of the room light a mono exposure collects: its shutter is open for
+the strobe pulse only, so the lamp dominates (seed 002, section 7)."""
 FT_LINK = "panda_hand"
 FLANGE_LINK = "panda_link8"
+
+
+def _rgb8(cam) -> np.ndarray:
+    return (np.clip(cam.get_picture("Color")[..., :3], 0, 1) * 255).astype(np.uint8)
 
 
 def _pose(X: np.ndarray) -> sapien.Pose:
@@ -188,7 +208,14 @@ class PanelInsertEnv(BaseEnv):
                          intrinsic=K, near=0.3, far=3.0, shader_pack="default")
             for i, (X, K) in enumerate(zip(true_mono_camera_poses(self.cell), self.hw["K_mono"]))
         ]
-        return [wrist, *monos]
+        # Same pose as each mono camera; its intrinsics are moved onto the tool
+        # window before each exposure (render_cameras).
+        windows = [
+            CameraConfig(f"mono{i + 1}_window", pose=_pose(cv_cam_to_sapien(X)), width=MONO_WINDOW_PX * MONO_SUPERSAMPLE,
+                         height=MONO_WINDOW_PX * MONO_SUPERSAMPLE, intrinsic=K, near=0.3, far=3.0, shader_pack="default")
+            for i, (X, K) in enumerate(zip(true_mono_camera_poses(self.cell), self.hw["K_mono"]))
+        ]
+        return [wrist, *monos, *windows]
 
     @property
     def _default_human_render_camera_configs(self):
@@ -205,14 +232,20 @@ class PanelInsertEnv(BaseEnv):
 
     def _load_lighting(self, options: dict):
         rng = self._rng(3)
+        # Strobes first and off, so the other lights draw the same numbers.
+        self.mono_strobes = [self.scene.add_point_light(list(X[:3, 3]), [0.0, 0.0, 0.0])
+                             for X in true_mono_camera_poses(self.cell)]
         if not self.cell.randomize_lighting:
-            self.scene.set_ambient_light([0.35, 0.35, 0.35])
+            self.ambient = [0.35, 0.35, 0.35]
             self.scene.add_directional_light([0.3, 0.4, -1.0], [0.9, 0.9, 0.9], shadow=False)
-            return
-        self.scene.set_ambient_light(list(rng.uniform(0.2, 0.45) * rng.uniform(0.9, 1.1, 3)))
-        for _ in range(2):
-            d = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), -1.0])
-            self.scene.add_directional_light(list(d), list(rng.uniform(0.4, 0.9) * rng.uniform(0.9, 1.1, 3)), shadow=False)
+        else:
+            self.ambient = list(rng.uniform(0.2, 0.45) * rng.uniform(0.9, 1.1, 3))
+            for _ in range(2):
+                d = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), -1.0])
+                self.scene.add_directional_light(list(d), list(rng.uniform(0.4, 0.9) * rng.uniform(0.9, 1.1, 3)), shadow=False)
+        self.scene.set_ambient_light(self.ambient)
+        self.room_lights = [(c, np.array(c.color)) for e in self.scene.sub_scenes[0].entities
+                            if e.name == "directional_light" for c in e.components]
 
     def _load_scene(self, options: dict):
         rng = self._rng(1)
@@ -441,21 +474,61 @@ class PanelInsertEnv(BaseEnv):
 
     def render_cameras(self, names=("wrist", "mono1", "mono2")) -> dict[str, CameraFrame]:
         """Render and apply the sensor models; nominal intrinsics attached."""
-        self.scene.update_render()
         frames = {}
         for name in names:
-            cam = self.scene.sensors[name].camera._render_cameras[0]
-            cam.take_picture()
-            rgb = (np.clip(cam.get_picture("Color")[..., :3], 0, 1) * 255).astype(np.uint8)
             if name == "wrist":
+                self.scene.update_render()
+                cam = self.scene.sensors[name].camera._render_cameras[0]
+                cam.take_picture()
                 z = -cam.get_picture("Position")[..., 2]
                 depth = self.depth_model.apply(z, self.noise_rng, self.cell.depth_noise_scale)
-                img = self.image_model.apply(rgb, self.noise_rng, self.cell.image_noise_scale)
+                img = self.image_model.apply(_rgb8(cam), self.noise_rng, self.cell.image_noise_scale)
                 frames[name] = CameraFrame(img, WRIST_K_NOMINAL.copy(), depth)
+            elif name in ("mono1", "mono2"):
+                frames[name] = self._render_mono(name)
             else:
-                img = self.image_model.apply(to_mono(rgb), self.noise_rng, self.cell.image_noise_scale)
-                frames[name] = CameraFrame(img, mono_K(MONO_F_NOMINAL))
+                raise ValueError(f"unknown camera {name!r}; cameras: wrist, mono1, mono2")
         return frames
+
+    def _mono_exposure(self, strobe, on: bool) -> None:
+        k = MONO_ROOM_LIGHT if on else 1.0
+        strobe.color = list(MONO_STROBE_RGB) if on else [0.0, 0.0, 0.0]
+        for light, colour in self.room_lights:
+            light.color = list(colour * k)
+        self.scene.set_ambient_light([a * k for a in self.ambient])
+        self.scene.update_render()
+
+    def _render_mono(self, name: str) -> CameraFrame:
+        """One strobed exposure: full frame, the tool window supersampled and
+        area-integrated, lens blur, monochrome CCD noise."""
+        i = int(name[-1]) - 1
+        strobe = self.mono_strobes[i]
+        self._mono_exposure(strobe, True)
+        cam = self.scene.sensors[name].camera._render_cameras[0]
+        cam.take_picture()
+        rgb = _rgb8(cam).astype(np.float32)
+        K = self.hw["K_mono"][i]
+        s, n = MONO_SUPERSAMPLE, MONO_WINDOW_PX
+        # Window around the nominal tool point (robot kinematics, what any
+        # policy knows too), pushed down to include the face below the tool.
+        X_WH = _mat(self.agent.robot.links_map["panda_hand"].pose)
+        p_Wt = (X_WH @ self.X_HP_nominal)[:3, 3] - np.array([0.0, 0.0, 0.006])
+        p_Ct = transform_points(inv(self.true_camera_pose(name)), p_Wt[None])[0]
+        uv = K[:2, :2] @ (p_Ct[:2] / p_Ct[2]) + K[:2, 2]
+        u0 = int(np.clip(round(uv[0]) - n // 2, 0, MONO_W - n))
+        v0 = int(np.clip(round(uv[1]) - n // 2, 0, MONO_H - n))
+        win = self.scene.sensors[f"{name}_window"].camera._render_cameras[0]
+        win.set_focal_lengths(s * K[0, 0], s * K[1, 1])
+        # Hi-res pixel k maps to u0 + (k + 0.5) / s - 0.5 of the full frame.
+        win.set_principal_point(s * (K[0, 2] - u0 + 0.5) - 0.5, s * (K[1, 2] - v0 + 0.5) - 0.5)
+        win.take_picture()
+        hi = _rgb8(win).astype(np.float32)
+        rgb[v0:v0 + n, u0:u0 + n] = cv2.resize(hi, (n, n), interpolation=cv2.INTER_AREA)
+        self._mono_exposure(strobe, False)
+        mono = cv2.GaussianBlur(to_mono(np.clip(np.round(rgb), 0, 255).astype(np.uint8)).astype(np.float32), (0, 0),
+                                MONO_PSF_SIGMA_PX)
+        img = self.image_model.apply(np.clip(np.round(mono), 0, 255).astype(np.uint8), self.noise_rng, self.cell.image_noise_scale)
+        return CameraFrame(img, mono_K(MONO_F_NOMINAL))
 
     def observe(self, cameras=()) -> Observation:
         arti = self.agent.robot._objs[0]

@@ -23,11 +23,14 @@ MONO_W, MONO_H = 756, 567
 MONO_F_NOMINAL = 3150.0
 """CCIR 756x567 with a ~13.7 deg lens at 1 m: about 0.32 mm per pixel."""
 MONO_DISTANCE = 1.0
-MONO_TILT_DEG = 30.0
 MONO_VIEW_AZIMUTHS_DEG = (90.0, 180.0)
 """Viewing directions in the horizontal plane: camera 1 looks along +y from the
 robot's right, camera 2 along -x from the far side of the panel; perpendicular
 axes, both outside the arm's workspace."""
+MONO_TILTS_DEG = (30.0, 20.0)
+"""Depression of each optical axis below the horizontal. Camera 2 looks along
+the hand's long axis; at 30 deg the near end of the hand hides the plug, at
+20 deg the plug and the opening are both in view (seed 002, section 3)."""
 HAND_TCP_Z = 0.1034
 """Panda hand flange-to-fingertip-centre distance along z_H (m)."""
 
@@ -41,8 +44,8 @@ def mono_camera_poses(panel_xyz) -> list[np.ndarray]:
     12 mm above the nominal panel face centre (the fixture drawing)."""
     target = np.asarray(panel_xyz, float) + np.array([0.0, 0.0, 0.012])
     poses = []
-    for az in MONO_VIEW_AZIMUTHS_DEG:
-        a, t = np.radians(az), np.radians(MONO_TILT_DEG)
+    for az, tilt in zip(MONO_VIEW_AZIMUTHS_DEG, MONO_TILTS_DEG):
+        a, t = np.radians(az), np.radians(tilt)
         back = np.array([-np.cos(a) * np.cos(t), -np.sin(a) * np.cos(t), np.sin(t)])
         poses.append(look_at(target + MONO_DISTANCE * back, target))
     return poses
