@@ -118,6 +118,16 @@ def _edge_intervals(spec: ConnectorSpec) -> list[tuple[float, float, float, floa
     return edges
 
 
+def shell_ring(spec: ConnectorSpec) -> Box2:
+    """The socket's shell outline on the face (socket frame, mm): the opening
+    grown by the shell ring, tall enough to hold every opening box."""
+    body = spec.opening[0]
+    ring = Box2(body.cx, body.cy, body.w + 2 * SHELL_RING_MM, body.h + 2 * SHELL_RING_MM)
+    for o in spec.opening[1:]:
+        ring = Box2(ring.cx, ring.cy, ring.w, max(ring.h, 2 * (abs(o.cy) + o.h / 2 + SHELL_RING_MM)))
+    return ring
+
+
 def socket_prims(spec: ConnectorSpec, cell_w_mm: float, cell_h_mm: float, depth_mm: float) -> list[BoxPrim]:
     """Boxes of one socket cell (socket frame s, face at z=0, material z<0).
 
@@ -127,9 +137,7 @@ def socket_prims(spec: ConnectorSpec, cell_w_mm: float, cell_h_mm: float, depth_
     body = spec.opening[0]
     c, D = spec.chamfer_mm, spec.insertion_depth_mm
     rect = (-cell_w_mm / 2, cell_w_mm / 2, -cell_h_mm / 2, cell_h_mm / 2)
-    ring = Box2(body.cx, body.cy, body.w + 2 * SHELL_RING_MM, body.h + 2 * SHELL_RING_MM)
-    for o in spec.opening[1:]:
-        ring = Box2(ring.cx, ring.cy, ring.w, max(ring.h, 2 * (abs(o.cy) + o.h / 2 + SHELL_RING_MM)))
+    ring = shell_ring(spec)
     rx = [ring.cx - ring.w / 2, ring.cx + ring.w / 2]
     ry = [ring.cy - ring.h / 2, ring.cy + ring.h / 2]
 

@@ -224,6 +224,133 @@ def run_report(a: Report) -> dict:
     return dict(command="report", **write_report(a.files, a.out))
 
 
+@dataclass
+class DatasetDetector:
+    """Render the detector's data set from the cell (seed 000 III-A): wrist RGB
+    images across the randomization and viewpoints around the detection pose,
+    one box + type per socket in view; PNGs + labels.json in DIR."""
+
+    n: int = 100
+    """Images (seed 000: 100, split 72 train / 18 val / 10 test)."""
+    seed: int = 0
+    """First episode seed; image i uses episode seed + i."""
+    out: str = "out/detector_data"
+    """Output directory."""
+    perturb: list[str] = field(default_factory=list)
+    """Cell settings as KEY=VALUE (see vfi.config.CellConfig)."""
+
+
+def run_dataset_detector(a: DatasetDetector) -> dict:
+    from tqdm import tqdm
+
+    from tasks.datasets import render_dataset
+    from vfi.config import parse_perturb
+
+    if a.n < 1:
+        raise ValueError(f"--n {a.n}: need at least one image")
+    res = render_dataset(a.out, a.n, a.seed, cell=parse_perturb(a.perturb), progress=lambda it: tqdm(it, desc="render"))
+    return dict(command="dataset detector", out=a.out, seed=a.seed, **res)
+
+
+@dataclass
+class TrainDetector:
+    """Train the socket detector from scratch on a data set from `vfi dataset
+    detector` (train split; the best validation mAP@0.5 is kept) and write the
+    checkpoint."""
+
+    data: str = "out/detector_data"
+    """Data set directory (labels.json + PNGs)."""
+    out: str = "checkpoints/detector.pt"
+    """Checkpoint path."""
+    seed: int = 0
+    """Initialisation and augmentation seed."""
+    iters: int = 1500
+    """Optimizer steps (batches of 8 crops)."""
+    threads: int = 1
+    """Torch CPU threads (the machine is shared)."""
+
+
+def run_train_detector(a: TrainDetector) -> dict:
+    import shlex
+    import sys
+
+    import torch
+    from tqdm import tqdm
+
+    from vfi.perception.detector import save_detector
+    from vfi.perception.detector_data import load_dataset
+    from vfi.perception.detector_train import TrainConfig, evaluate, train_detector
+
+    torch.set_num_threads(a.threads)
+    data = load_dataset(a.data)
+    command = "vfi " + " ".join(shlex.quote(x) for x in sys.argv[1:])
+    det, log = train_detector(data, TrainConfig(iters=a.iters), a.seed, command, progress=lambda it: tqdm(it, desc="train"))
+    path = save_detector(det, a.out)
+    val = evaluate(det, data, "val")
+    test = evaluate(det, data, "test") if data.split("test") else None
+    return dict(command="train detector", out=str(path), data=a.data, seed=a.seed, n_train=len(data.split("train")),
+                n_val=len(data.split("val")), n_test=len(data.split("test")), train_time_s=log["train_time_s"],
+                val_map50=round(val["map50"], 4), val_type_accuracy=round(val["type_accuracy"], 4),
+                test_map50=None if test is None else round(test["map50"], 4), size_bytes=os.path.getsize(path),
+                curve=log["log"])
+
+
+@dataclass
+class EvalDetector:
+    """Score a detector checkpoint on fresh renders (episode seeds not used in
+    its training): mAP@0.5 per type and mean, type accuracy, and time per
+    image on one core."""
+
+    n: int = 200
+    """Fresh images to render (or the size of --data if given)."""
+    seed: int = 100000
+    """First episode seed of the fresh renders (must not overlap training)."""
+    out: str = "out/detector_eval"
+    """Output directory (the renders, eval.json)."""
+    checkpoint: str = "checkpoints/detector.pt"
+    """Checkpoint to score."""
+    data: str | None = None
+    """Score on an existing data set instead of rendering (all its images)."""
+
+
+def run_eval_detector(a: EvalDetector) -> dict:
+    import torch
+    from tqdm import tqdm
+
+    from vfi.perception.detector import load_detector
+    from vfi.perception.detector_data import load_dataset
+    from vfi.perception.detector_train import score_detections
+
+    torch.set_num_threads(1)
+    det = load_detector(a.checkpoint)
+    if a.data is None:
+        from tasks.datasets import render_dataset
+
+        render_dataset(a.out, a.n, a.seed, splits=(0.0, 0.0), progress=lambda it: tqdm(it, desc="render"))
+    data = load_dataset(a.data or a.out)
+    overlap = {im.episode_seed for im in data.images} & set(det.meta["train_seeds"])
+    if overlap:
+        raise ValueError(f"{len(overlap)} evaluation episode seeds were used in training (e.g. {min(overlap)}): "
+                         "choose fresh seeds with --seed")
+    per, times = [], []
+    for im in tqdm(data.images, desc="detect"):
+        rgb = data.load_rgb(im)
+        t = time.perf_counter()
+        dets = det.detect(rgb, 0.05)
+        times.append(time.perf_counter() - t)
+        per.append((dets, im))
+    m = score_detections(per, data.types)
+    res = dict(command="eval detector", checkpoint=a.checkpoint, data=a.data or a.out, n_images=len(data.images),
+               first_seed=min(im.episode_seed for im in data.images), map50=round(m["map50"], 4),
+               ap50={k: round(v, 4) for k, v in m["ap50"].items()}, type_accuracy=round(m["type_accuracy"], 4),
+               n_sockets=m["n_gt"], ms_per_image_median=round(1e3 * statistics.median(times), 1),
+               ms_per_image_p90=round(1e3 * float(np.percentile(times, 90)), 1), threads=1)
+    os.makedirs(a.out, exist_ok=True)
+    with open(os.path.join(a.out, "eval.json"), "w") as f:
+        json.dump(res, f, indent=1)
+    return res
+
+
 def _trial_cls():
     from vfi.experiment import TrialConfig
 
@@ -236,6 +363,9 @@ COMMANDS = {
     ("report",): (Report, run_report),
     ("bench",): (Bench, run_bench),
     ("calibrate", "ft"): (CalibrateFt, run_calibrate_ft),
+    ("dataset", "detector"): (DatasetDetector, run_dataset_detector),
+    ("train", "detector"): (TrainDetector, run_train_detector),
+    ("eval", "detector"): (EvalDetector, run_eval_detector),
 }
 
 
