@@ -40,6 +40,7 @@ from vfi.geometry import (
     sapien_cam_to_cv,
 )
 from vfi.hardware import (
+    CALIB_BOARD,
     MONO_F_NOMINAL,
     MONO_H,
     MONO_VIEW_AZIMUTHS_DEG,
@@ -48,6 +49,7 @@ from vfi.hardware import (
     WRIST_K_NOMINAL,
     WRIST_W,
     X_HC_CAD,
+    calib_board_pose_nominal,
     mono_camera_poses,
     mono_K,
     nominal_grasp,
@@ -133,6 +135,10 @@ class PanelInsertEnv(BaseEnv):
     - panel position within +-``panel_pos_range`` (x, y) and +-``panel_z_range``,
       roll/pitch/yaw within +-``panel_rot_range_deg`` each; reset option
       ``panel_pose=dict(dxyz=(..), abg_deg=(..))`` sets it exactly;
+    - reset option ``calib_board=True``: the wrist-calibration scene, a
+      chessboard (``vfi.hardware.CALIB_BOARD``) flat on the table, laid by
+      hand (a few mm and degrees off its nominal pose); panel and clutter
+      removed. Off (the default), no draw changes;
     - in-hand plug pose error (``grasp_pos_err``, ``grasp_rot_err_deg``);
       reset option ``grasp_error=dict(dxy=(..), rotvec=(..))`` sets it;
     - clutter objects, table colour, lighting;
@@ -216,6 +222,9 @@ class PanelInsertEnv(BaseEnv):
 
     def _load_scene(self, options: dict):
         rng = self._rng(1)
+        self.calib_board = options.get("calib_board", False)
+        if not isinstance(self.calib_board, bool):
+            raise ValueError(f"reset option calib_board={self.calib_board!r}: expected True or False")
         # Table: one box (its top is the world z=0 plane); colour per episode.
         b = self.scene.create_actor_builder()
         col = list(rng.uniform(0.15, 0.8, 3)) + [1.0]
@@ -247,7 +256,7 @@ class PanelInsertEnv(BaseEnv):
         self.target_index = arr.index(self.connector.name)
         # Distractors around (not on) the panel, outside the insertion corridor.
         self.distractors = []
-        for i in range(self.cell.n_distractors):
+        for i in range(0 if self.calib_board else self.cell.n_distractors):
             bb = self.scene.create_actor_builder()
             half = rng.uniform(0.01, 0.035, 3)
             c = list(rng.uniform(0.05, 0.95, 3)) + [1.0]
@@ -274,6 +283,8 @@ class PanelInsertEnv(BaseEnv):
                                [2e-6, 2e-6, 1e-6])
         b.initial_pose = sapien.Pose([0.4, 0, 0.3])
         self.plug = b.build(name="plug")
+        if self.calib_board:
+            self._build_calib_board()
         self.plug.set_collision_group_bit(group=2, bit_idx=ROBOT_COLLISION_BIT, bit=1)
         bodies = [lk._objs[0] for lk in self.agent.robot.links]
         bodies.append(self.plug._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent))
@@ -286,6 +297,31 @@ class PanelInsertEnv(BaseEnv):
             getattr(dpx, f"set_drive_property_{axis}")(GRIP_STIFFNESS[0], GRIP_DAMPING[0], 1e4, "force")
         dpx.set_drive_property_slerp(GRIP_STIFFNESS[1], GRIP_DAMPING[1], 1e3, "force")
         dpx.set_drive_target(sapien.Pose())
+
+    def _build_calib_board(self) -> None:
+        """Chessboard squares (coplanar boxes, matte) on a white plate lying on
+        the table, a few mm and degrees off its nominal pose."""
+        rng = self._rng(6)
+        bd = CALIB_BOARD
+        c = bd.center_B()
+        R = rot_z(np.radians(rng.uniform(-3, 3)))
+        self.X_WB_board = calib_board_pose_nominal() @ make_pose(R, c - R @ c + np.r_[rng.uniform(-0.004, 0.004, 2), 0.0])
+
+        def mat(g):
+            return sapien.render.RenderMaterial(base_color=[g, g, g, 1.0], roughness=1.0, specular=0.0, metallic=0.0)
+
+        b = self.scene.create_actor_builder()
+        half_sq = [bd.square / 2, bd.square / 2, 0.0005]
+        for i in range(bd.cols + 1):
+            for j in range(bd.rows + 1):
+                black = (i + j) % 2 == 0
+                b.add_box_visual(sapien.Pose([(i - 0.5) * bd.square, (j - 0.5) * bd.square, 0.0005]), half_sq,
+                                 material=mat(0.03 if black else 0.85))
+        half = [(bd.cols + 1) * bd.square / 2 + bd.margin, (bd.rows + 1) * bd.square / 2 + bd.margin, 0.001]
+        b.add_box_visual(sapien.Pose([c[0], c[1], 0.0015]), half, material=mat(0.85))
+        b.add_box_collision(sapien.Pose([c[0], c[1], 0.00125]), half[:2] + [0.00125])
+        b.initial_pose = _pose(self.X_WB_board)
+        self.board = b.build_static(name="calib_board")
 
     @property
     def X_HP_nominal(self) -> np.ndarray:
@@ -306,7 +342,7 @@ class PanelInsertEnv(BaseEnv):
         X_nom = cell.X_W_panel_nominal()
         self._X_W_panel = make_pose(euler_xyz_to_R(*np.radians(abg)) @ X_nom[:3, :3], X_nom[:3, 3] + dxyz)
         self.panel_offset = dict(dxyz=[float(v) for v in dxyz], abg_deg=[float(v) for v in abg])
-        self.panel.set_pose(Pose.create(_pose(self._X_W_panel)))
+        self.panel.set_pose(Pose.create(_pose(self._X_W_panel if not self.calib_board else make_pose(p=np.array([0.55, 0, -0.5])))))
         ge = options.get("grasp_error")
         if ge is not None:
             dxy, rv = _check_grasp_error(ge)
@@ -469,8 +505,22 @@ class PanelInsertEnv(BaseEnv):
         cam = self.scene.sensors[name].camera._render_cameras[0]
         return sapien_cam_to_cv(_mat(cam.get_global_pose()))
 
+    def true_X_HC(self) -> np.ndarray:
+        """True mount of the wrist camera (OpenCV axes) in the hand frame H."""
+        return self.hw["X_HC"].copy()
+
+    def true_board_pose(self) -> np.ndarray:
+        """X_WB of the calibration board (reset option ``calib_board``)."""
+        return self.X_WB_board.copy()
+
     def true_intrinsics(self, name: str) -> np.ndarray:
         return self.hw["K_wrist"] if name == "wrist" else self.hw["K_mono"][int(name[-1]) - 1]
+
+    def true_intrinsics_opencv(self, name: str) -> np.ndarray:
+        """True K in OpenCV's pixel convention (pixel centres at integers, as
+        image-measured coordinates are): the renderer's pixel i spans [i, i+1]
+        (tests/test_sim.py), so cx and cy are 0.5 px smaller."""
+        return self.true_intrinsics(name) - np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
 
 
 GRIP_STIFFNESS = (2.0e4, 100.0)

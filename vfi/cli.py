@@ -198,6 +198,132 @@ def run_calibrate_ft(a: CalibrateFt) -> dict:
                 residual_force_rms_n=round(cal.residual_force_rms, 3))
 
 
+@dataclass
+class CalibrateIntrinsics:
+    """Wrist-camera intrinsics: the robot shows the camera the chessboard from
+    many poses, OpenCV calibrates (Zhang); written to DIR/wrist_intrinsics.json
+    and compared with the cell's true values."""
+
+    socket: str = "hdmi"
+    """Plug type held (it hangs outside the camera's view)."""
+    seed: int = 0
+    """Episode seed (lighting, board placement) and seed of the view poses."""
+    views: int = 25
+    """Board views to collect."""
+    out: str = "out/calib"
+    """Output directory."""
+
+
+@dataclass
+class CalibrateHandEye:
+    """Hand-eye X_HC from a fresh set of board views (FK gripper poses,
+    solvePnP board poses), every OpenCV method compared, then a joint
+    reprojection refinement; writes DIR/wrist.json (K, distortion, X_HC: what
+    the wrist pipeline loads) and compares with the cell's true values."""
+
+    socket: str = "hdmi"
+    """Plug type held (it hangs outside the camera's view)."""
+    seed: int = 1
+    """Episode seed and seed of the view poses (differs from the intrinsics run's)."""
+    views: int = 25
+    """Board views to collect."""
+    intrinsics: str | None = None
+    """Intrinsics file from ``vfi calibrate intrinsics`` (default DIR/wrist_intrinsics.json)."""
+    method: str = "park"
+    """Closed-form hand-eye solver whose result is refined and written (all are reported)."""
+    refine: bool = True
+    """Refine K, distortion and X_HC jointly by reprojection over all views."""
+    out: str = "out/calib"
+    """Output directory."""
+
+
+def _board_views(socket: str, seed: int, n: int, desc: str):
+    """Board views collected by the robot in the calibration scene, with the
+    corners found in each; returns (views, corners or None, env)."""
+    from tqdm import tqdm
+
+    from calibration.wrist import collect_board_views, find_board_corners
+    from tasks.interface import CellArm
+    from vfi.hardware import calib_board_pose_nominal
+
+    env = _make_env(socket)
+    env.reset(seed=seed, options=dict(calib_board=True))
+    u = env.unwrapped
+    arm = CellArm(u)
+    with tqdm(total=n, desc=desc) as bar:
+        views = collect_board_views(arm, arm.ctrl.model, calib_board_pose_nominal(), n, seed=seed, progress=bar.update)
+    return views, [find_board_corners(v.image) for v in views], env
+
+
+def _K_errors(K: np.ndarray, K_true: np.ndarray) -> dict:
+    return dict(fx_err_pct=round(100 * (K[0, 0] / K_true[0, 0] - 1), 4), fy_err_pct=round(100 * (K[1, 1] / K_true[1, 1] - 1), 4),
+                cx_err_px=round(float(K[0, 2] - K_true[0, 2]), 3), cy_err_px=round(float(K[1, 2] - K_true[1, 2]), 3))
+
+
+def _pose_errors(X: np.ndarray, X_true: np.ndarray) -> dict:
+    from vfi.geometry import pose_error
+
+    e_p, e_r = pose_error(X, X_true)
+    return dict(trans_err_mm=round(e_p * 1e3, 4), rot_err_deg=round(float(np.degrees(e_r)), 4))
+
+
+def run_calibrate_intrinsics(a: CalibrateIntrinsics) -> dict:
+    from calibration.wrist import calibrate_intrinsics
+    from vfi.hardware import WRIST_H, WRIST_K_NOMINAL, WRIST_W
+
+    views, corners, env = _board_views(a.socket, a.seed, a.views, "intrinsics views")
+    found = [c for c in corners if c is not None]
+    intr = calibrate_intrinsics(found, (WRIST_W, WRIST_H))
+    path = intr.save(os.path.join(a.out, "wrist_intrinsics.json"))
+    K_true = env.unwrapped.true_intrinsics_opencv("wrist")
+    env.close()
+    return dict(command="calibrate intrinsics", file=path, views=len(views), views_with_board=len(found),
+                rms_px=round(intr.rms, 4), K=np.round(intr.K, 3).tolist(), dist=np.round(intr.dist, 5).tolist(),
+                **_K_errors(intr.K, K_true), nominal=_K_errors(WRIST_K_NOMINAL, K_true))
+
+
+def run_calibrate_hand_eye(a: CalibrateHandEye) -> dict:
+    from calibration.wrist import (
+        HAND_EYE_METHODS,
+        REFINED,
+        Intrinsics,
+        WristCalibration,
+        board_pose,
+        board_spread,
+        calibrate_hand_eye,
+        refine_wrist_calibration,
+    )
+    from vfi.hardware import X_HC_CAD
+
+    if a.method not in HAND_EYE_METHODS:
+        raise ValueError(f"unknown hand-eye method {a.method!r}; known: {', '.join(HAND_EYE_METHODS)}")
+    intr = Intrinsics.load(a.intrinsics or os.path.join(a.out, "wrist_intrinsics.json"))
+    views, corners, env = _board_views(a.socket, a.seed, a.views, "hand-eye views")
+    u = env.unwrapped
+    X_HC_true, K_true = u.true_X_HC(), u.true_intrinsics_opencv("wrist")
+    env.close()
+    X_WH = [v.X_WH for v, c in zip(views, corners) if c is not None]
+    found = [c for c in corners if c is not None]
+    X_CB = [board_pose(c, intr.K, intr.dist) for c in found]
+    methods, X_HC = {}, {}
+    for m in HAND_EYE_METHODS:
+        X_HC[m] = calibrate_hand_eye(X_WH, X_CB, m)
+        sp, sr = board_spread(X_WH, X_CB, X_HC[m])
+        methods[m] = dict(**_pose_errors(X_HC[m], X_HC_true), board_spread_mm=round(sp * 1e3, 4),
+                          board_spread_deg=round(float(np.degrees(sr)), 4))
+    K, dist, X, rms = intr.K, intr.dist, X_HC[a.method], intr.rms
+    res = dict(command="calibrate hand-eye", views=len(views), views_with_board=len(found), method=a.method,
+               refined=a.refine, methods=methods)
+    if a.refine:
+        r = refine_wrist_calibration(found, X_WH, K, dist, X)
+        K, dist, X, rms = r.K, r.dist, r.X_HC, r.rms
+        res["refined_errors"] = dict(**_pose_errors(X, X_HC_true), rms_px=round(rms, 4), **_K_errors(K, K_true))
+    path = WristCalibration(K, dist, X, intr.image_size, rms, a.method + REFINED * a.refine, len(found)).save(
+        os.path.join(a.out, "wrist.json"))
+    return dict(file=path, **res, **_pose_errors(X, X_HC_true), **_K_errors(K, K_true),
+                nominal=_pose_errors(X_HC_CAD, X_HC_true))
+
+
 def run_trial_cmd(a) -> dict:
     from vfi.experiment import run_trial, summary_table
 
@@ -236,6 +362,8 @@ COMMANDS = {
     ("report",): (Report, run_report),
     ("bench",): (Bench, run_bench),
     ("calibrate", "ft"): (CalibrateFt, run_calibrate_ft),
+    ("calibrate", "intrinsics"): (CalibrateIntrinsics, run_calibrate_intrinsics),
+    ("calibrate", "hand-eye"): (CalibrateHandEye, run_calibrate_hand_eye),
 }
 
 

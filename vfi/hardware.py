@@ -7,6 +7,8 @@ per-cell errors, live in ``tasks/`` and differ from these.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from vfi.connectors import MM, ConnectorSpec
@@ -28,6 +30,51 @@ MONO_VIEW_AZIMUTHS_DEG = (90.0, 180.0)
 """Viewing directions in the horizontal plane: camera 1 looks along +y from the
 robot's right, camera 2 along -x from the far side of the panel; perpendicular
 axes, both outside the arm's workspace."""
+
+
+@dataclass(frozen=True)
+class Chessboard:
+    """A printed chessboard calibration target (its drawing).
+
+    Board frame B: origin at inner corner 0, x_B along a row of inner corners,
+    y_B across rows, z_B into the board (OpenCV's object-point convention).
+    The outer square diagonal to corner 0 is black; the one at the last corner
+    is white (cols and rows of inner corners differ in parity), which fixes the
+    board's 180 degree ambiguity."""
+
+    cols: int = 9
+    """Inner corners per row."""
+    rows: int = 6
+    """Rows of inner corners."""
+    square: float = 0.015
+    """Square side (m)."""
+    margin: float = 0.012
+    """White border around the squares (m)."""
+
+    def object_points(self) -> np.ndarray:
+        """Inner corners in B, row by row, (rows * cols, 3) float32."""
+        c, r = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
+        return np.column_stack([c.ravel(), r.ravel(), np.zeros(c.size)]).astype(np.float32) * self.square
+
+    def center_B(self) -> np.ndarray:
+        return np.array([(self.cols - 1) / 2, (self.rows - 1) / 2, 0.0]) * self.square
+
+
+CALIB_BOARD = Chessboard()
+
+
+CALIB_BOARD_CENTER_W = np.array([0.52, 0.0, 0.0025])
+"""Where the integrator lays the board for wrist calibration (m): flat on the
+table in front of the robot, nearer than the panel so that views from 0.45 m
+with 30 degree tilts stay inside the arm's reach."""
+
+
+def calib_board_pose_nominal() -> np.ndarray:
+    """Nominal X_WB: face up, centred at CALIB_BOARD_CENTER_W, x_B along world x."""
+    R = rot_x(np.pi)
+    return make_pose(R, CALIB_BOARD_CENTER_W - R @ CALIB_BOARD.center_B())
+
+
 HAND_TCP_Z = 0.1034
 """Panda hand flange-to-fingertip-centre distance along z_H (m)."""
 
