@@ -83,8 +83,8 @@ MONO_SUPERSAMPLE = 8
 """Samples per pixel side in the mono cameras' tool window: a CCD pixel
 integrates light over its area; SAPIEN's rasteriser samples pixel centres, so
 an edge would move in whole-pixel steps (0.32 mm) without this."""
-MONO_WINDOW_PX = 144
-"""Side of the mono cameras' supersampled window around the tool (px, ~46 mm)."""
+MONO_WINDOW_PX = 112
+"""Side of the mono cameras' supersampled window around the tool (px, ~35 mm)."""
 MONO_PSF_SIGMA_PX = 0.6
 """Lens blur of the mono cameras (Gaussian sigma, px)."""
 MONO_STROBE_RGB = (1.2, 1.2, 1.15)
@@ -585,6 +585,21 @@ class PanelInsertEnv(BaseEnv):
     def true_board_pose(self) -> np.ndarray:
         """X_WB of the calibration board (reset option ``calib_board``)."""
         return self.X_WB_board.copy()
+
+    def true_mono_G(self, step: float = 1e-4) -> np.ndarray:
+        """CMM reference of `calibrate stereo`: image u of the plug tip per metre
+        of horizontal displacement, from the true lenses and camera poses (2 x 2)."""
+        p = self.plug_pose()[:3, 3]
+        G = np.zeros((2, 2))
+        for i, name in enumerate(("mono1", "mono2")):
+            K, X_CW = self.true_intrinsics(name), inv(self.true_camera_pose(name))
+            for j in range(2):
+                d = np.zeros(3)
+                d[j] = step
+                q = transform_points(X_CW, np.array([p + d, p - d]))
+                u = K[0, 0] * q[:, 0] / q[:, 2] + K[0, 2]
+                G[i, j] = (u[0] - u[1]) / (2 * step)
+        return G
 
     def true_intrinsics(self, name: str) -> np.ndarray:
         return self.hw["K_wrist"] if name == "wrist" else self.hw["K_mono"][int(name[-1]) - 1]

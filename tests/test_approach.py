@@ -45,24 +45,29 @@ def test_blank_or_saturated_frames_give_a_reason_and_no_correction(img):
 
 
 @pytest.mark.sim
-def test_rj45_offset_measured_from_both_cameras():
+def test_approach_step_catches_a_grasp_error_the_wrist_cannot_see():
     import gymnasium as gym
 
     import tasks  # noqa: F401
+    from policies.approach import approach_step, nominal_cameras
+    from policies.base import EpisodeContext
     from tasks.interface import CellArm
-    from vfi.control.motion import move_linear, pre_insertion_pose
 
     cell = CellConfig()
     env = gym.make("VfiPanelInsert-v1", socket_type="rj45", cell=cell, obs_mode="none", reward_mode="sparse").unwrapped
-    env.reset(seed=3, options=dict(panel_pose=dict(dxyz=(0.01, -0.02, 0), abg_deg=(0, 0, 0))))
+    env.reset(seed=3, options=dict(panel_pose=dict(dxyz=(0.01, -0.02, 0), abg_deg=(0, 0, 0)),
+                                   grasp_error=dict(dxy=(0.0009, -0.0008), rotvec=(0, 0, 0))))
     arm = CellArm(env)
-    X_Ws = env.target_socket_pose  # the coarse pose stand-in: the step must find the plug's offset itself
-    X_goal = make_pose(p=np.array([0.0006, -0.0004, 0.0])) @ pre_insertion_pose(X_Ws, 0.01)
-    assert move_linear(arm, X_goal).ok
-    frames = env.render_cameras(("mono1", "mono2"))
-    est = approach_estimate([[frames["mono1"].image, frames["mono2"].image]], CAMS, arm.tool_pose(), X_Ws, env.connector)
-    assert est.failure is None
-    E_true = (env.plug_pose()[:3, 3] - X_Ws[:3, 3])[:2]
-    assert np.abs(est.E_W - E_true).max() < 0.25e-3
-    assert est.correct  # 0.7 mm exceeds the 0.4 mm chamfer: seed 002 corrects before contact
+    ctx = EpisodeContext(arm=arm, spec=env.connector, cell=cell, X_panel_s_cad=[], port_types=[])
+    X_Ws = env.target_socket_pose  # the coarse pose stand-in: the plug's 1.2 mm offset is the step's to find
+    res = approach_step(ctx, X_Ws, nominal_cameras(ctx), None, acquisitions=1)
+    assert res.failure is None and res.estimates[0].correct
+    E0 = res.estimates[0].E_W
+    first_true = (env.X_HP_nominal[:3, :3] @ np.array([0.0009, -0.0008, 0.0]))  # in-hand offset, hand axes
+    assert np.linalg.norm(E0) == pytest.approx(np.linalg.norm(first_true), abs=0.25e-3)
+    # Where the plug hangs at hand-over, against the true opening (socket frame).
+    X_TP = np.linalg.inv(env.X_HP_nominal) @ env.X_HP_true
+    r = (np.linalg.inv(X_Ws) @ res.X_WT_final @ X_TP)[:2, 3]
+    assert np.all(np.abs(r) < np.array(env.connector.capture_range)), r
+    assert len(res.estimates) <= 4
     env.close()

@@ -123,6 +123,30 @@ def run_demo(a: Demo) -> dict:
                 success={k: f"{v['success']}/{v['n']}" for k, v in summary.items()})
 
 
+def _bench_approach(u, repeats: int) -> list[float]:
+    """Seed 002's processing of one image pair (both cameras, kernel to E) on
+    one core, the plug hovering above the target socket."""
+    from policies.bounds import PRE_INSERTION_DZ
+    from tasks.interface import CellArm
+    from vfi.control.motion import move_linear, pre_insertion_pose
+    from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach import MonoCamera, approach_estimate
+
+    arm = CellArm(u)
+    X_Ws = u.target_socket_pose
+    move_linear(arm, pre_insertion_pose(X_Ws, PRE_INSERTION_DZ))
+    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(u.cell.panel_xyz)]
+    fr = u.render_cameras(("mono1", "mono2"))
+    pair = [[fr["mono1"].image, fr["mono2"].image]]
+    X_WT = arm.tool_pose()
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        approach_estimate(pair, cams, X_WT, X_Ws, u.connector)
+        out.append((time.perf_counter() - t) * 1e3)
+    return out
+
+
 def run_bench(a: Bench) -> dict:
     from tqdm import tqdm
 
@@ -154,8 +178,10 @@ def run_bench(a: Bench) -> dict:
             t = time.perf_counter()
             u.render_cameras((n,))
             renders[n].append(time.perf_counter() - t)
+    approach_ms = _bench_approach(u, a.repeats)
     env.close()
     res = dict(command="bench", socket=a.socket, make_s=round(t_make, 2), first_render_s=round(t_first_render, 2),
+               approach_pair_ms_median=round(statistics.median(approach_ms), 2),
                reset_s_median=round(statistics.median(resets), 4),
                step_s_median=round(statistics.median(steps), 4),
                sim_substeps_per_step=10,
@@ -483,12 +509,160 @@ def _trial_cls():
     return TrialConfig
 
 
+@dataclass
+class CalibrateStereo:
+    """Seed 002's vision calibration with the robot as the measuring system:
+    the plug hovers above the target socket, the robot moves it by known
+    displacements, each camera's linear pixel->mm factor and image-axis
+    direction are fitted; written to DIR/stereo.json and compared with the
+    cell's true cameras."""
+
+    socket: str = "rj45"
+    """Plug/socket type used as the target."""
+    seed: int = 0
+    """Episode seed."""
+    half_range_mm: float = 2.0
+    """Displacements on a square grid within +-this (mm)."""
+    grid: int = 5
+    """Grid points per axis."""
+    acquisitions: int = 3
+    """Image pairs averaged per displacement."""
+    out: str = "out/calib"
+    """Output directory."""
+
+
+def run_calibrate_stereo(a: CalibrateStereo) -> dict:
+    from calibration.stereo import calibration_displacements, collect_stereo, fit_stereo
+    from policies.bounds import PRE_INSERTION_DZ
+    from tasks.builders import socket_pose_in_panel
+    from tasks.interface import CellArm
+    from tasks.scripted import scripted_insert
+    from vfi.config import parse_perturb
+    from vfi.control.motion import move_linear
+    from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach import MonoCamera
+
+    env = _make_env(a.socket, ["panel_rot_range_deg=0", "panel_pos_range=0", "panel_z_range=0"])
+    env.reset(seed=a.seed)
+    u = env.unwrapped
+    cell = parse_perturb([])
+    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(cell.panel_xyz)]
+    # Teaching, as an integrator jogs the plug into the port once: seated, then
+    # lifted straight out to the hover height, the plug is on the socket's axis.
+    taught = scripted_insert(u)
+    if not taught.success:
+        raise ValueError(f"calibrate stereo: teaching the insertion position failed ({taught.reason})")
+    arm = CellArm(u)
+    X0 = arm.tool_pose()
+    X0[:3, 3] += X0[:3, 2] * (u.connector.insertion_depth + PRE_INSERTION_DZ)
+    move_linear(arm, X0, speed=0.01)
+    # The drawing's pose of the taught port: what the windows are placed from.
+    X_Ws = u.cell.X_W_panel_nominal() @ socket_pose_in_panel(u.layout, u.target_index)
+    d, dx, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0, calibration_displacements(a.half_range_mm * 1e-3, a.grid),
+                           a.acquisitions)
+    cal = fit_stereo(d, dx, a.socket)
+    path = cal.save(os.path.join(a.out, "stereo.json"))
+    with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
+        for dk, xk in zip(d, dx):
+            f.write(json.dumps(dict(d_mm=[float(v) * 1e3 for v in dk], dx_px=[float(v) for v in xk])) + "\n")
+        for why in failed:
+            f.write(json.dumps(dict(failure=why)) + "\n")
+    G_true = u.true_mono_G()
+    env.close()
+    f_true = 1.0 / np.linalg.norm(G_true, axis=1)
+    return dict(command="calibrate stereo", file=path, samples=cal.n_samples, failed=len(failed),
+                factor_um_per_px=[round(float(v) * 1e6, 3) for v in cal.factor_m_per_px],
+                factor_true_um_per_px=[round(float(v) * 1e6, 3) for v in f_true],
+                factor_err_pct=[round(float(v), 3) for v in (cal.factor_m_per_px / f_true - 1) * 100],
+                axis_deg=[round(float(v), 2) for v in cal.axis_deg],
+                axis_true_deg=[round(float(v), 2) for v in np.degrees(np.arctan2(G_true[:, 1], G_true[:, 0]))],
+                offset_px=[round(float(v), 3) for v in cal.offset_px],
+                residual_max_px=[round(float(v), 4) for v in cal.residual_px],
+                residual_rms_px=[round(float(v), 4) for v in cal.rms_px],
+                accuracy_um=[round(float(v) * 1e6, 1) for v in cal.accuracy_m])
+
+
+@dataclass
+class EvalApproach:
+    """Seed 002's tests (section 5-6) in the cell: the position test (plug at
+    positions over a +-2 mm work area around the insertion position, finer
+    near the centre, several acquisitions each; Fig. 6 as a PNG, accuracy,
+    repeatability) and the inclination test (positions at constant plug
+    inclination). The panel is square to the cameras as in the paper."""
+
+    socket: str = "rj45"
+    """Plug/socket type."""
+    seed: int = 0
+    """Episode seed (and of the work-area positions)."""
+    points: int = 72
+    """Positions of the position test (the paper: 72)."""
+    incl_points: int = 194
+    """Positions of the inclination test (the paper: 194); 0 skips it."""
+    incl_deg: float = 3.0
+    """Constant in-hand inclination of the plug in the inclination test."""
+    acquisitions: int = 3
+    """Image pairs per position (the paper: three)."""
+    half_range_mm: float = 2.0
+    """Half-width of the work area (mm)."""
+    calib: str | None = None
+    """stereo.json from `vfi calibrate stereo`; without it, the drawing's G."""
+    out: str = "out/approach"
+    """Output directory."""
+
+
+def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> list[dict]:
+    from tqdm import tqdm
+
+    from calibration.stereo import StereoCalibration
+    from policies.bounds import PRE_INSERTION_DZ
+    from tasks.approach_rig import measure_at_offsets, work_area_offsets
+    from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach import MonoCamera
+
+    env = _make_env(a.socket, ["panel_rot_range_deg=0"])
+    opts = dict(panel_pose=dict(dxyz=(0.0, 0.0, 0.0), abg_deg=(0.0, 0.0, 0.0)))
+    if grasp_error is not None:
+        opts["grasp_error"] = grasp_error
+    env.reset(seed=a.seed, options=opts)
+    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(env.unwrapped.cell.panel_xyz)]
+    cal = StereoCalibration.load(a.calib) if a.calib else None
+    G = None if cal is None else cal.G
+    offset = cal.offset_px if cal is not None and cal.socket_type == a.socket else None
+    offsets = work_area_offsets(n, a.half_range_mm * 1e-3, np.random.default_rng([a.seed, len(name)]))
+    with tqdm(total=n, desc=name) as bar:
+        recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, PRE_INSERTION_DZ, G, offset, bar)
+    env.close()
+    with open(os.path.join(a.out, f"{name}.jsonl"), "w") as f:
+        for r in recs:
+            f.write(json.dumps(r) + "\n")
+    return recs
+
+
+def run_eval_approach(a: EvalApproach) -> dict:
+    from vfi.approach_eval import inclination_summary, plot_fig6, position_summary
+
+    os.makedirs(a.out, exist_ok=True)
+    res = dict(command="eval approach", socket=a.socket, calibrated=a.calib is not None)
+    pos = _run_rig(a, a.points, dict(dxy=(0.0, 0.0), rotvec=(0.0, 0.0, 0.0)), "position")
+    res["position"] = position_summary(pos)
+    res["fig6"] = plot_fig6(pos, os.path.join(a.out, "fig6.png")) if res["position"].get("n_ok", 0) >= 4 else None
+    if a.incl_points:
+        t = np.radians(a.incl_deg) / np.sqrt(2)
+        inc = _run_rig(a, a.incl_points, dict(dxy=(0.0, 0.0), rotvec=(t, t, 0.0)), "inclination")
+        res["inclination"] = inclination_summary(inc)
+    with open(os.path.join(a.out, "summary.json"), "w") as f:
+        json.dump(res, f, indent=1)
+    return res
+
+
 COMMANDS = {
     ("demo",): (Demo, run_demo),
     ("trial",): (_trial_cls, run_trial_cmd),
     ("report",): (Report, run_report),
     ("bench",): (Bench, run_bench),
     ("calibrate", "ft"): (CalibrateFt, run_calibrate_ft),
+    ("calibrate", "stereo"): (CalibrateStereo, run_calibrate_stereo),
+    ("eval", "approach"): (EvalApproach, run_eval_approach),
     ("dataset", "detector"): (DatasetDetector, run_dataset_detector),
     ("train", "detector"): (TrainDetector, run_train_detector),
     ("eval", "detector"): (EvalDetector, run_eval_detector),

@@ -127,7 +127,7 @@ def score_episode(env, outcome) -> dict:
     if success:
         failure = None
     t_total = outcome.t_detect_s + outcome.t_insert_s
-    return dict(
+    return _approach_score(env, outcome) | dict(
         success=success,
         eps_pos_mm=None if eps_pos is None else eps_pos * 1e3,
         eps_ori_deg=None if eps_ori is None else math.degrees(eps_ori),
@@ -136,6 +136,20 @@ def score_episode(env, outcome) -> dict:
         seat_depth_mm=depth * 1e3,
         plug_in_target_mm=[float(v) * 1e3 for v in (inv(env.target_socket_pose) @ env.plug_pose())[:3, 3]],
     )
+
+
+def _approach_score(env, outcome) -> dict:
+    """Where the plug hung when the approach step (seed 002) handed over:
+    its tip against the target opening, in the socket's x, y, and whether
+    that is inside the chamfer + clearance capture range."""
+    X_WT = (outcome.extra or {}).get("approach_X_WT")
+    if X_WT is None:
+        return {}
+    X_TP = inv(env.X_HP_nominal) @ env.X_HP_true
+    r = (inv(env.target_socket_pose) @ np.asarray(X_WT) @ X_TP)[:2, 3]
+    cap = env.connector.capture_range
+    return dict(approach_residual_mm=[float(v) * 1e3 for v in r],
+                approach_captured=bool(abs(r[0]) < cap[0] and abs(r[1]) < cap[1]))
 
 
 def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
@@ -259,6 +273,13 @@ def summarize(records: list[dict]) -> dict:
             eps_pos_mean_mm=round(float(np.mean(eps)), 3) if eps else None,
             wall_s_mean=round(float(np.mean([r["wall_s"] for r in rs])), 2), failures=fails,
         )
+        cap = [r["approach_captured"] for r in rs if "approach_captured" in r]
+        if cap:
+            lo, hi = wilson_interval(sum(cap), len(cap))
+            res = np.abs([r["approach_residual_mm"] for r in rs if "approach_residual_mm" in r])
+            out[f"{pol}/{sock}"].update(approach_captured=int(sum(cap)), approach_n=len(cap),
+                                        approach_ci95=[round(lo, 4), round(hi, 4)],
+                                        approach_residual_p95_mm=[round(float(v), 3) for v in np.percentile(res, 95, axis=0)])
     return out
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from vfi.connectors import MM, Box2, ConnectorSpec
 from vfi.geometry import make_pose, transform_points
-from vfi.perception.edges import EdgeError, Line, check_frame, edge_points, edge_response, fit_line
+from vfi.perception.edges import EdgeError, Line, check_frame, edge_response, fit_line
 
 PLUG_VISIBLE_MM = (9.0, 4.0)
 """Length of the plug above its tip each camera sees below the fingers (mm)."""
@@ -33,12 +33,14 @@ OPENING_MARGIN_PX = 5
 windows reach the dark interior's own edges inside narrow openings."""
 ROW_GAP_PX = 3
 """Rows kept clear between the plug and the opening's windows."""
-MIN_RESPONSE = 40.0
-"""Smallest kernel response (grey levels x 3) that counts as an edge point."""
 MIN_SILHOUETTE_RESPONSE = 24.0
-"""The same for the plug's outermost (silhouette) edge: a side face turned
-away from the lamp is only ~10 grey levels off the panel behind it; the
-kernel's noise is ~6 (sqrt(6) x the pixel noise)."""
+"""Smallest kernel response (grey levels x 3) that counts as an edge point: a
+plug face turned away from the lamp is only ~10 grey levels off the panel
+behind it; the kernel's noise is ~6 (sqrt(6) x the pixel noise)."""
+SINGLE_EDGE_MARGIN_PX = 3
+"""Window half-width for an opening side measured alone (no width check)."""
+WIDTH_TOL_PX = 1.0
+"""How far a candidate pair's separation may be from the drawn width (px)."""
 
 
 @dataclass(frozen=True)
@@ -48,9 +50,13 @@ class MonoCamera:
     K: np.ndarray
     X_WC: np.ndarray
     """Camera pose in the world, OpenCV axes."""
+    X_CW: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "X_CW", np.linalg.inv(self.X_WC))
 
     def project(self, p_W: np.ndarray) -> np.ndarray:
-        p_C = transform_points(np.linalg.inv(self.X_WC), np.atleast_2d(p_W))
+        p_C = transform_points(self.X_CW, np.atleast_2d(p_W))
         uv = p_C @ self.K.T
         return uv[:, :2] / uv[:, 2:3]
 
@@ -80,7 +86,6 @@ class ViewMeasurement:
     """The plug's lines against the drawing (tip on the socket axis)."""
     opening_shift_px: float = 0.0
     """The opening's lines against the drawing (coarse socket pose)."""
-    edges_used: tuple[str, ...] = ()
 
 
 @dataclass
@@ -115,15 +120,14 @@ def _line_through(uv0: np.ndarray, uv1: np.ndarray) -> Line:
 def plug_model_edges(cam: MonoCamera, X_WT: np.ndarray, spec: ConnectorSpec, visible_mm: float) -> tuple[ModelEdge, ModelEdge]:
     """Left and right silhouette edges of the plug's lower body (tip frame T =
     plug frame P, z back along the plug) as the drawing puts them."""
-    segs = []
+    ends = []
     for b in spec.plug:
         z0 = b.z0 * MM
         z1 = visible_mm * MM if b.z1 is None else min(b.z1, visible_mm) * MM
-        if z1 <= z0:
-            continue
-        for xy in _rect_corners(b):
-            bot, top = cam.project(transform_points(X_WT, np.array([[*xy, z0], [*xy, z1]])))
-            segs.append((bot, top))
+        if z1 > z0:
+            ends += [[*xy, z] for xy in _rect_corners(b) for z in (z0, z1)]
+    uv = cam.project(transform_points(X_WT, np.array(ends))).reshape(-1, 2, 2)
+    segs = [(s[0], s[1]) for s in uv]
     # The silhouette: the vertical edges furthest left and right at the tip
     # row; of the edges that coincide in the image (near and far corners of a
     # box side), the lowest, which the hand above cannot hide.
@@ -138,70 +142,103 @@ def plug_model_edges(cam: MonoCamera, X_WT: np.ndarray, spec: ConnectorSpec, vis
 
 
 def opening_model_edges(cam: MonoCamera, X_Ws: np.ndarray, spec: ConnectorSpec) -> tuple[ModelEdge, ModelEdge]:
-    """The two sides of the opening's main body that look most vertical in
-    this camera (the sides running along its viewing direction)."""
-    c = _rect_corners(spec.opening[0])
-    uv = cam.project(transform_points(X_Ws, np.column_stack([c, np.zeros(4)])))
-    sides = [(uv[i], uv[(i + 1) % 4]) for i in range(4)]
-    verticality = [abs(s[1][1] - s[0][1]) / (np.linalg.norm(s[1] - s[0]) + 1e-12) for s in sides]
-    i = int(np.argmax(verticality))
-    pair = [sides[i], sides[(i + 2) % 4]]
-    mid = np.mean(uv[:, 1])
-    pair.sort(key=lambda s: _line_through(*s).u_at(mid))
+    """The opening's left and right outline edges in this camera: of the
+    sides of its boxes that run along the viewing direction, the outermost
+    (an RJ45's latch slot reaches past the body on one side). The body is
+    taken at the face, widened by its lead-in chamfer, whose rim is what shows."""
+    b0 = spec.opening[0]
+    boxes = [Box2(b0.cx, b0.cy, b0.w + 2 * spec.chamfer_mm, b0.h + 2 * spec.chamfer_mm, b0.angle), *spec.opening[1:]]
+    sides = []
+    for b in boxes:
+        uv = cam.project(transform_points(X_Ws, np.column_stack([_rect_corners(b), np.zeros(4)])))
+        s4 = [(uv[i], uv[(i + 1) % 4]) for i in range(4)]
+        vert = [abs(s[1][1] - s[0][1]) / (np.linalg.norm(s[1] - s[0]) + 1e-12) for s in s4]
+        i = int(np.argmax(vert))
+        sides += [s4[i], s4[(i + 2) % 4]]
+    mid = float(np.mean([p[1] for s in sides for p in s]))
+    sides.sort(key=lambda s: _line_through(*s).u_at(mid))
     # Either polarity: the inside is dark, or bright where the lamp lights its far wall.
     return tuple(ModelEdge(_line_through(a, b), float(min(a[1], b[1])), float(max(a[1], b[1])), pol)
-                 for (a, b), pol in zip(pair, (+1, -1)))
+                 for (a, b), pol in ((sides[0], +1), (sides[-1], -1)))
 
 
-def _window(edge: ModelEdge, v0: float, v1: float, shape, margin: int) -> tuple[int, int, int, int]:
-    h, w = shape[:2]
-    us = [edge.line.u_at(v0), edge.line.u_at(v1)]
-    u0 = int(np.floor(min(us))) - margin - 1
-    u1 = int(np.ceil(max(us))) + margin + 2
-    return max(u0, 0), max(int(np.ceil(v0)), 0), min(u1, w), min(int(np.floor(v1)) + 1, h)
-
-
-def _outer_points(r: np.ndarray, window: tuple[int, int, int, int], side: int) -> np.ndarray:
-    """Per row, the outermost response peak above MIN_SILHOUETTE_RESPONSE (side -1: the
-    leftmost, +1: the rightmost), parabola-refined: a silhouette edge, not the
-    stronger boundary between two lit faces of the plug just inside it."""
+def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local maxima of |response| above MIN_SILHOUETTE_RESPONSE: (rows, subpixel
+    cols, strength), refined by a parabola across the gradient."""
     inner = r[:, 1:-1]
-    peak = (inner >= r[:, :-2]) & (inner > r[:, 2:]) & (inner >= MIN_SILHOUETTE_RESPONSE)
-    pts = []
-    for row in np.flatnonzero(peak.any(axis=1)):
-        c = np.flatnonzero(peak[row])
-        col = (c[0] if side < 0 else c[-1]) + 1
-        left, mid, right = r[row, col - 1], r[row, col], r[row, col + 1]
-        den = left - 2 * mid + right
-        delta = 0.5 * (left - right) / den if abs(den) > 1e-9 else 0.0
-        pts.append((window[0] + col + float(np.clip(delta, -0.5, 0.5)), window[1] + row))
-    return np.array(pts).reshape(-1, 2)
+    rows, c = np.nonzero((inner >= r[:, :-2]) & (inner > r[:, 2:]) & (inner >= MIN_SILHOUETTE_RESPONSE))
+    c = c + 1
+    left, mid, right = r[rows, c - 1], r[rows, c], r[rows, c + 1]
+    den = left - 2 * mid + right
+    delta = np.where(np.abs(den) > 1e-9, 0.5 * (left - right) / np.where(np.abs(den) > 1e-9, den, 1.0), 0.0)
+    return rows, c + np.clip(delta, -0.5, 0.5), mid
 
 
-def _measure_edge(img: np.ndarray, edge: ModelEdge, v0: float, v1: float, free_slope: bool, min_points: int,
-                  outer: int, margin: int) -> Line:
-    if v1 - v0 < min_points:
-        raise EdgeError(f"edge window has {v1 - v0:.0f} rows, fewer than {min_points}")
-    win = _window(edge, v0, v1, img.shape, margin)
+def paired_edge_points(img: np.ndarray, left: ModelEdge, right: ModelEdge, v0: float, v1: float,
+                       margin: int) -> tuple[np.ndarray, np.ndarray]:
+    """Edge points of an object's left and right reference edges, row by row.
+
+    Per row, every kernel peak within ``margin`` of each predicted edge is a
+    candidate; the pair kept is the one whose separation matches the drawing's
+    width (within WIDTH_TOL_PX). A plug shows several lit faces and an opening
+    its lit inner wall: the strongest or outermost boundary is often not the
+    silhouette, but only the silhouette pair has the object's width.
+    """
+    if v1 - v0 < 2:
+        raise EdgeError(f"the edge rows {v0:.0f}-{v1:.0f} are hidden or outside the view")
+    h, w = img.shape[:2]
+    us = [left.line.u_at(v0), left.line.u_at(v1), right.line.u_at(v0), right.line.u_at(v1)]
+    win = (max(int(np.floor(min(us))) - margin - 2, 0), max(int(np.ceil(v0)), 0),
+           min(int(np.ceil(max(us))) + margin + 3, w), min(int(np.floor(v1)) + 1, h))
     check_frame(img, win)
-    resp = edge_response(img, win)
-    # The model line, not the whole window: a row's point is the strongest
-    # response within the margin of where the drawing puts the edge.
-    u_model = edge.line.a * (win[1] + np.arange(resp.shape[0])) + edge.line.b - win[0]
-    cols = np.arange(resp.shape[1])[None, :]
-    resp = np.where(np.abs(cols - u_model[:, None]) <= margin, resp, 0.0)
-    pts = _outer_points(np.abs(resp), win, outer) if outer else edge_points(np.abs(resp), win, 1, MIN_RESPONSE)
-    if free_slope:
-        return fit_line(pts, min_points=min_points)
-    if len(pts) < min_points:
-        raise EdgeError(f"too few edge points ({len(pts)} < {min_points})")
-    # Slope fixed by the drawing; the intercept is the trimmed mean offset.
-    d = pts[:, 0] - edge.line.a * pts[:, 1]
+    rows, cols, _ = _row_peaks(np.abs(edge_response(img, win)))
+    u = win[0] + cols
+    pl, pr = [], []
+    splits = np.flatnonzero(np.diff(rows)) + 1  # np.nonzero lists peaks row by row
+    for row, uu in zip(rows[np.r_[0, splits]] if len(rows) else [], np.split(u, splits)):
+        vv = float(win[1] + row)
+        ul, ur = left.line.u_at(vv), right.line.u_at(vv)
+        cl, cr = uu[np.abs(uu - ul) <= margin], uu[np.abs(uu - ur) <= margin]
+        if not len(cl) or not len(cr):
+            continue
+        err = np.abs((cr[None, :] - cl[:, None]) - (ur - ul))
+        i, j = np.unravel_index(np.argmin(err), err.shape)
+        if err[i, j] <= WIDTH_TOL_PX:
+            pl.append((cl[i], vv))
+            pr.append((cr[j], vv))
+    return np.array(pl).reshape(-1, 2), np.array(pr).reshape(-1, 2)
+
+
+def single_edge_points(img: np.ndarray, edge: ModelEdge, v0: float, v1: float, margin: int) -> tuple[np.ndarray, float]:
+    """Per row, the strongest kernel peak within ``margin`` of one predicted
+    edge; with the median peak strength (grey levels x 3)."""
+    h, w = img.shape[:2]
+    us = [edge.line.u_at(v0), edge.line.u_at(v1)]
+    win = (max(int(np.floor(min(us))) - margin - 2, 0), max(int(np.ceil(v0)), 0),
+           min(int(np.ceil(max(us))) + margin + 3, w), min(int(np.floor(v1)) + 1, h))
+    check_frame(img, win)
+    rows, cols, strength = _row_peaks(np.abs(edge_response(img, win)))
+    u, v = win[0] + cols, win[1] + rows.astype(float)
+    near = np.abs(u - (edge.line.a * v + edge.line.b)) <= margin
+    rows, u, v, strength = rows[near], u[near], v[near], strength[near]
+    if not len(rows):
+        return np.zeros((0, 2)), 0.0
+    # The strongest peak of each row: sort by (row, strength), keep each row's last.
+    order = np.lexsort((strength, rows))
+    last = order[np.r_[np.flatnonzero(np.diff(rows[order])), len(order) - 1]]
+    return np.column_stack([u[last], v[last]]), float(np.median(strength[last]))
+
+
+def fit_fixed_slope(points: np.ndarray, a: float, min_points: int) -> Line:
+    """Line with the drawing's slope through edge points: the intercept is
+    the trimmed mean (for edges too short to fit a slope of their own)."""
+    if len(points) < min_points:
+        raise EdgeError(f"too few edge points ({len(points)} < {min_points})")
+    d = points[:, 0] - a * points[:, 1]
     keep = np.abs(d - np.median(d)) <= 0.6
     if keep.sum() < min_points:
         raise EdgeError(f"too few edge inliers ({int(keep.sum())} < {min_points})")
-    b = float(np.mean(d[keep]))
-    return Line(edge.line.a, b, float(np.std(d[keep])), int(keep.sum()))
+    return Line(a, float(np.mean(d[keep])), float(np.std(d[keep])), int(keep.sum()))
 
 
 def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.ndarray, spec: ConnectorSpec,
@@ -223,38 +260,42 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
     v_plug_bottom = max(pl.v1, pr.v1)
     # Opening rows below the plug (it hides the far part of the opening).
     s_v0 = max(min(sl.v0, sr.v0), v_plug_bottom + ROW_GAP_PX)
-    s_v1 = max(sl.v1, sr.v1)
+    s_v1 = max(sl.v1, sr.v1) - 1
     v_tip, v_s = max(al.v1, ar.v1), 0.5 * (s_v0 + s_v1)
-    shifts: dict[str, list[float]] = {"plug": [], "opening": []}
-    why, angles, n, rms, used = [], [], 0, [], []
-    for obj, side, edge, ref, v0, v1, v_eval, free, outer, margin in (
-        ("plug", "left", pl, al, pl.v0 + 1, pl.v1 - ROW_GAP_PX, v_tip, True, -1, PLUG_MARGIN_PX),
-        ("plug", "right", pr, ar, pr.v0 + 1, pr.v1 - ROW_GAP_PX, v_tip, True, +1, PLUG_MARGIN_PX),
-        ("opening", "left", sl, sl, s_v0, s_v1 - 1, v_s, False, 0, OPENING_MARGIN_PX),
-        ("opening", "right", sr, sr, s_v0, s_v1 - 1, v_s, False, 0, OPENING_MARGIN_PX),
-    ):
-        try:
-            line = _measure_edge(img, edge, v0, v1, free, 6 if free else 3, outer, margin)
-        except EdgeError as e:
-            why.append(f"{obj} {side} edge: {e}")
-            continue
-        # Shift against the drawing, on the edge's own rows.
-        shifts[obj].append(line.u_at(v_eval) - ref.line.u_at(v_eval))
-        if obj == "plug":
-            angles.append(line.angle_deg - ref.line.angle_deg)
-        n += line.n
-        rms.append(line.rms)
-        used.append(f"{obj} {side}")
-    # Either edge of an object is a reference line (seed 002, section 4); one
-    # that lacks contrast in this view is left out, not guessed.
-    for obj in shifts:
-        if not shifts[obj]:
-            raise EdgeError("; ".join(w for w in why if w.startswith(obj)))
-    plug_shift, sock_shift = np.mean(shifts["plug"]), np.mean(shifts["opening"])
-    ang = np.mean(angles)
-    rms = float(np.sqrt(np.mean(np.square(rms))))
+    try:
+        # One row off each end: the tip face and the fingers' shadow line are not the silhouette.
+        ptl, ptr = paired_edge_points(img, pl, pr, max(pl.v0, pr.v0) + 1, v_plug_bottom - 1, PLUG_MARGIN_PX)
+        lines_p = [fit_line(ptl, min_points=5), fit_line(ptr, min_points=5)]
+    except EdgeError as e:
+        raise EdgeError(f"plug edges: {e}") from None
+    try:
+        psl, psr = paired_edge_points(img, sl, sr, s_v0, s_v1, OPENING_MARGIN_PX)
+        lines_s = [fit_fixed_slope(psl, sl.line.a, 3), fit_fixed_slope(psr, sr.line.a, 3)]
+        models_s = [sl, sr]
+    except EdgeError as e:
+        # One side of an opening may show no contrast from this camera (the
+        # shell and the lit inner wall alike): the other side alone is the
+        # reference line (seed 002, section 4), found close to the drawing.
+        found = []
+        for m in (sl, sr):
+            try:
+                pts, strength = single_edge_points(img, m, s_v0, s_v1, SINGLE_EDGE_MARGIN_PX)
+                found.append((strength, fit_fixed_slope(pts, m.line.a, 3), m))
+            except EdgeError:
+                continue
+        if not found:
+            raise EdgeError(f"opening edges: {e}") from None
+        _, line, m = max(found, key=lambda f: f[0])
+        lines_s, models_s = [line], [m]
+    # Shifts against the drawing, each on its own rows; the plug's at its tip.
+    plug_shift = np.mean([ln.u_at(v_tip) - m.line.u_at(v_tip) for ln, m in zip(lines_p, (al, ar))])
+    sock_shift = np.mean([ln.u_at(v_s) - m.line.u_at(v_s) for ln, m in zip(lines_s, models_s)])
+    ang = np.mean([ln.angle_deg - m.line.angle_deg for ln, m in zip(lines_p, (al, ar))])
+    lines = lines_p + lines_s
+    n = sum(ln.n for ln in lines)
+    rms = float(np.sqrt(np.mean([ln.rms**2 for ln in lines])))
     return ViewMeasurement(float(plug_shift - sock_shift), float(ang), n, rms, time.perf_counter() - t0,
-                           float(plug_shift), float(sock_shift), tuple(used))
+                           float(plug_shift), float(sock_shift))
 
 
 def nominal_G(cams: list[MonoCamera], X_WT: np.ndarray, step: float = 1e-4) -> np.ndarray:
@@ -291,13 +332,15 @@ def tilt_from_angles(angles_deg: np.ndarray, cams: list[MonoCamera]) -> np.ndarr
 
 
 def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
-                      spec: ConnectorSpec, G: np.ndarray | None = None, visible_mm=PLUG_VISIBLE_MM) -> ApproachEstimate:
+                      spec: ConnectorSpec, G: np.ndarray | None = None, offset_px: np.ndarray | None = None,
+                      visible_mm=PLUG_VISIBLE_MM) -> ApproachEstimate:
     """The approach step from one or more acquisitions (``images[k][i]``:
     acquisition k, camera i), averaged (seed 002 used three).
 
     ``X_WT``: the tool (plug tip) pose from the robot's kinematics; ``X_Ws``:
-    the coarse socket pose. Never raises on bad images: the reason is returned
-    and no correction is proposed.
+    the coarse socket pose; ``G`` and ``offset_px`` from `calibrate stereo`
+    (default: the drawing's G, no offset). Never raises on bad images: the
+    reason is returned and no correction is proposed.
     """
     t0 = time.perf_counter()
     G = nominal_G(cams, X_WT) if G is None else np.asarray(G, float)
@@ -316,6 +359,8 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     except EdgeError as e:
         return ApproachEstimate(None, None, False, 0.0, failure=f"no edge: {e}", time_s=time.perf_counter() - t0)
     dx = np.array([[m.dx_px for m in acq] for acq in meas]).mean(axis=0)
+    if offset_px is not None:
+        dx = dx - np.asarray(offset_px, float)
     ang = np.array([[m.plug_angle_deg for m in acq] for acq in meas]).mean(axis=0)
     E = np.linalg.solve(G, dx)
     incl = tilt_from_angles(ang, cams)

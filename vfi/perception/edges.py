@@ -73,6 +73,14 @@ def edge_points(resp: np.ndarray, window: tuple[int, int, int, int], polarity: i
     return np.column_stack([u[keep], v[keep]])
 
 
+def _lsq_line(v: np.ndarray, u: np.ndarray) -> tuple[float, float]:
+    """Least-squares u = a v + b in closed form (np.polyfit's lstsq costs ~10x)."""
+    vm, um = v.mean(), u.mean()
+    dv = v - vm
+    a = float(dv @ (u - um) / max(dv @ dv, 1e-12))
+    return a, float(um - a * vm)
+
+
 def fit_line(points: np.ndarray, min_points: int = 8, inlier_px: float = 0.6, iters: int = 4) -> Line:
     """Least-squares line u = a v + b, robust to outliers by iterative
     trimming (refit on the points within ``inlier_px`` of the previous fit,
@@ -93,7 +101,7 @@ def fit_line(points: np.ndarray, min_points: int = 8, inlier_px: float = 0.6, it
         inl = np.abs(u - (a * v + b)) <= max(inlier_px, 1e-6)
         if inl.sum() < min_points:
             raise EdgeError(f"too few edge inliers ({int(inl.sum())} < {min_points})")
-        a, b = np.polyfit(v[inl], u[inl], 1)
+        a, b = _lsq_line(v[inl], u[inl])
     res = u[inl] - (a * v[inl] + b)
     return Line(float(a), float(b), float(np.sqrt(np.mean(res**2))), int(inl.sum()))
 

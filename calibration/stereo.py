@@ -1,0 +1,141 @@
+"""Seed 002 "vision system calibration" with the robot as the measuring system.
+
+The weak-perspective problem is linear (section 6, items 1 and 6): each
+camera's offset Delta X_i (pixels) is a linear function of the plug's
+horizontal displacement. The robot moves the plug by known displacements d_k
+around its hover pose, the two cameras measure Delta X_i,k, and least squares
+gives, per camera, the row g_i of G (pixels per metre) and an offset:
+
+    Delta X_i,k = g_i . d_k + c_i
+
+|g_i|^-1 is the paper's conversion factor (m/px), g_i / |g_i| the direction of
+the camera's image axis in the panel plane. The displacements start from the
+taught position (the plug lifted straight out of the seated port, so on the
+socket's axis to within the clearance): c_i is then what the camera reads at
+zero error, the bias of the drawing-referenced offset for this socket type,
+and is subtracted at run time. Sees images and the robot's kinematics only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vfi.calib_io import CalibrationError, load_json, save_json
+
+SCHEMA = "vfi.stereo_calibration"
+
+
+@dataclass(frozen=True)
+class StereoCalibration:
+    G: np.ndarray
+    """Pixels of Delta X_i per metre of horizontal plug displacement (2 x 2,
+    rows: cameras, columns: world x, y)."""
+    residual_px: np.ndarray
+    """Largest distance of a sample from the fitted plane, per camera (px)."""
+    rms_px: np.ndarray
+    """RMS residual per camera (px)."""
+    offset_px: np.ndarray
+    """Delta X_i at the taught position (zero error), per camera (px)."""
+    n_samples: int
+    socket_type: str
+
+    @property
+    def factor_m_per_px(self) -> np.ndarray:
+        """Seed 002's conversion factor per camera (m/px)."""
+        return 1.0 / np.linalg.norm(self.G, axis=1)
+
+    @property
+    def axis_deg(self) -> np.ndarray:
+        """Direction of each camera's image u axis in the world horizontal plane (deg from world x)."""
+        return np.degrees(np.arctan2(self.G[:, 1], self.G[:, 0]))
+
+    @property
+    def accuracy_m(self) -> np.ndarray:
+        """The paper's accuracy: largest distance from the fitted line, in metres."""
+        return self.residual_px * self.factor_m_per_px
+
+    def save(self, path: str) -> str:
+        return save_json(path, SCHEMA, dict(
+            G=[float(v) for v in self.G.ravel()], residual_px=[float(v) for v in self.residual_px],
+            rms_px=[float(v) for v in self.rms_px], offset_px=[float(v) for v in self.offset_px],
+            n_samples=int(self.n_samples), socket_type=self.socket_type,
+            factor_m_per_px=[float(v) for v in self.factor_m_per_px], axis_deg=[float(v) for v in self.axis_deg]))
+
+    @classmethod
+    def load(cls, path: str) -> StereoCalibration:
+        d = load_json(path, SCHEMA, {"G": (float, 4), "residual_px": (float, 2), "rms_px": (float, 2),
+                                     "offset_px": (float, 2), "n_samples": (int, None), "socket_type": (str, None)})
+        G = np.array(d["G"], float).reshape(2, 2)
+        if abs(np.linalg.det(G)) < 1e3:
+            raise CalibrationError(f"{path!r}: G is singular (the two cameras see the same axis): {d['G']}")
+        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), np.array(d["offset_px"]), d["n_samples"],
+                   d["socket_type"])
+
+
+def fit_stereo(d_W: np.ndarray, dx_px: np.ndarray, socket_type: str) -> StereoCalibration:
+    """Least-squares G and offsets from displacements ``d_W`` (N, 2, m) and the
+    offsets measured by both cameras ``dx_px`` (N, 2)."""
+    d_W, dx_px = np.asarray(d_W, float), np.asarray(dx_px, float)
+    if d_W.ndim != 2 or d_W.shape[1] != 2 or dx_px.shape != d_W.shape:
+        raise ValueError(f"displacements {d_W.shape} and offsets {dx_px.shape} must both be (N, 2)")
+    if len(d_W) < 4 or np.linalg.matrix_rank(d_W - d_W.mean(axis=0)) < 2:
+        raise ValueError("need at least 4 displacements spanning both horizontal axes")
+    A = np.column_stack([d_W, np.ones(len(d_W))])
+    coef, *_ = np.linalg.lstsq(A, dx_px, rcond=None)
+    res = dx_px - A @ coef
+    return StereoCalibration(coef[:2].T, np.abs(res).max(axis=0), np.sqrt((res**2).mean(axis=0)), coef[2], len(d_W),
+                             socket_type)
+
+
+def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarray:
+    """A square grid of horizontal displacements (m) for the robot to make."""
+    g = np.linspace(-half_range, half_range, n)
+    return np.array([(x, y) for x in g for y in g])
+
+
+def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displacements: np.ndarray,
+                   acquisitions: int = 3, settle_steps: int = 10) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Move the plug by each known displacement from the taught hover pose
+    ``X0`` (tool pose) and measure both cameras' Delta X_i against the
+    drawing's socket pose ``X_Ws`` (mean of ``acquisitions`` images). Returns
+    the displacements the robot reached (its own kinematics), the offsets,
+    and the reasons of the displacements that could not be measured."""
+    from vfi.control.motion import move_linear
+    from vfi.perception.approach import measure_view
+    from vfi.perception.edges import EdgeError
+
+    d_out, dx_out, failures = [], [], []
+    for d in displacements:
+        X = X0.copy()
+        X[:2, 3] += d
+        move_linear(arm, X, speed=0.02)
+        for _ in range(settle_steps):
+            arm.step(X)
+        X_WT = arm.tool_pose()
+        vals, why = [], None
+        for _ in range(acquisitions):
+            obs = arm.observe(("mono1", "mono2"))
+            try:
+                vals.append([measure_view(obs.cameras[n].image, cam, X_WT, X_Ws, spec, vis).dx_px
+                             for n, cam, vis in zip(("mono1", "mono2"), cams, _visible())])
+            except EdgeError as e:
+                why = f"displacement {np.round(np.asarray(d) * 1e3, 3)} mm: {e}"
+        # A look without edges is dropped and counted, never filled in.
+        if vals:
+            d_out.append(X_WT[:2, 3] - X0[:2, 3])
+            dx_out.append(np.mean(vals, axis=0))
+        else:
+            failures.append(why)
+    if len(d_out) < max(4, 0.8 * len(displacements)):
+        raise CalibrationError(f"stereo calibration: only {len(d_out)} of {len(displacements)} displacements measured; "
+                               f"first failure: {failures[0] if failures else None}")
+    move_linear(arm, X0, speed=0.02)
+    return np.array(d_out), np.array(dx_out), failures
+
+
+def _visible():
+    from vfi.perception.approach import PLUG_VISIBLE_MM
+
+    return PLUG_VISIBLE_MM

@@ -1,0 +1,111 @@
+"""Seed 002's approach phase as a step any policy can call, and the
+``vision-approach`` policy (seed 000 coarse pose + seed 002 correction, no
+force), so the step's contribution is measured on the same episodes."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calibration.stereo import StereoCalibration
+from policies.base import EpisodeContext, PolicyOutcome
+from policies.bounds import PRE_INSERTION_DZ, insert_at
+from vfi.control.motion import move_linear, pre_insertion_pose
+from vfi.hardware import mono_camera_poses, mono_K
+from vfi.perception.approach import ApproachEstimate, MonoCamera, approach_estimate
+
+STEREO_FILE = "stereo.json"
+
+
+def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
+    """The fixed cameras as drawn (poses) with their data-sheet lenses."""
+    return [MonoCamera(mono_K(), X) for X in mono_camera_poses(ctx.cell.panel_xyz)]
+
+
+def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """G and, for the socket type it was taught on, the zero-error offset from
+    ``calib_dir/stereo.json`` if there is one (else the drawing's G, no offset)."""
+    if ctx.calib_dir and os.path.exists(os.path.join(ctx.calib_dir, STEREO_FILE)):
+        cal = StereoCalibration.load(os.path.join(ctx.calib_dir, STEREO_FILE))
+        return cal.G, (cal.offset_px if cal.socket_type == ctx.spec.name else None)
+    return None, None
+
+
+@dataclass
+class ApproachResult:
+    X_Ws_corrected: np.ndarray
+    """The insertion target after the corrections (the coarse pose moved by -E)."""
+    X_WT_final: np.ndarray | None = None
+    """Tool pose at the last look: where the step hands over to the insertion."""
+    estimates: list[ApproachEstimate] = field(default_factory=list)
+    failure: str | None = None
+    wall_s: float = 0.0
+    """Wall-clock of the image processing (not the rendering or the motion)."""
+
+
+def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera], G: np.ndarray | None,
+                  offset_px: np.ndarray | None = None, acquisitions: int = 3, max_iters: int = 3,
+                  hover_dz: float = PRE_INSERTION_DZ) -> ApproachResult:
+    """Hover above the coarse socket pose, measure E with both cameras, and
+    correct while |E| exceeds the chamfer (seed 002, section 2), at most
+    ``max_iters`` times; the last correction is checked by one more look. A
+    failed look (no edge) ends the step with its reason and no correction."""
+    arm, spec = ctx.arm, ctx.spec
+    target = X_Ws.copy()
+    res = ApproachResult(target)
+    for it in range(max_iters + 1):
+        r = move_linear(arm, pre_insertion_pose(target, hover_dz), speed=0.05)
+        if not r.ok:
+            res.failure = f"approach: {r.reason}"
+            break
+        X_WT = arm.tool_pose()
+        shots = [[obs.cameras["mono1"].image, obs.cameras["mono2"].image]
+                 for obs in (arm.observe(("mono1", "mono2")) for _ in range(acquisitions))]
+        # The opening is looked for where the coarse pose puts it; the plug where the robot holds it.
+        est = approach_estimate(shots, cams, X_WT, X_Ws, spec, G, offset_px)
+        res.estimates.append(est)
+        res.wall_s += est.time_s
+        res.X_WT_final = X_WT
+        if est.failure is not None:
+            res.failure = f"approach: {est.failure}"
+            break
+        # Seed 002's rule: inside the chamfer the insertion takes over.
+        if not est.correct or it == max_iters:
+            break
+        target = target.copy()
+        target[:2, 3] -= est.E_W
+    res.X_Ws_corrected = target
+    return res
+
+
+class VisionApproachPolicy:
+    """Seed 000's coarse pose (wrist RGB-D), then seed 002's approach
+    correction from the two fixed cameras, then the same compliant insertion;
+    no force correction."""
+
+    name = "vision-approach"
+    uses_truth = False
+
+    def __init__(self, acquisitions: int = 3, max_iters: int = 3):
+        from policies.vision import VisionOnlyPolicy
+
+        self.coarse = VisionOnlyPolicy()
+        self.acquisitions, self.max_iters = acquisitions, max_iters
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
+        if X_Ws is None:
+            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
+        G, offset = load_stereo(ctx)
+        res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, self.acquisitions, self.max_iters)
+        # A failed look corrects nothing (never a guess): insert at the coarse pose, say why.
+        target = X_Ws if res.failure else res.X_Ws_corrected
+        out = insert_at(ctx, target)
+        out.t_detect_s = t_detect + res.wall_s
+        E = [est.E_W for est in res.estimates if est.E_W is not None]
+        out.extra = dict(extra, approach_failure=res.failure, approach_looks=len(res.estimates),
+                         approach_E_mm=[[float(v) * 1e3 for v in e] for e in E],
+                         approach_X_WT=None if res.X_WT_final is None or res.failure else res.X_WT_final.tolist())
+        return out

@@ -1,0 +1,56 @@
+"""Seed 002 vision calibration: the linear fit, its file, bad files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from calibration.stereo import StereoCalibration, calibration_displacements, fit_stereo
+from vfi.calib_io import CalibrationError
+
+
+def synthetic(noise_px=0.02, seed=0):
+    rng = np.random.default_rng(seed)
+    G = np.array([[3200.0, -30.0], [-55.0, 3180.0]])
+    d = calibration_displacements(0.002, 5)
+    dx = d @ G.T + np.array([0.4, -0.2]) + rng.normal(0, noise_px, d.shape)
+    return G, d, dx
+
+
+def test_fit_recovers_factor_direction_and_offset():
+    G, d, dx = synthetic()
+    cal = fit_stereo(d, dx, "rj45")
+    assert cal.G == pytest.approx(G, abs=10.0)  # 0.3 % of the diagonal
+    assert cal.factor_m_per_px == pytest.approx(1 / np.linalg.norm(G, axis=1), rel=3e-3)
+    assert cal.offset_px == pytest.approx([0.4, -0.2], abs=0.02)
+    assert np.all(cal.residual_px < 0.1) and np.all(cal.rms_px < 0.04)
+    assert cal.axis_deg[1] == pytest.approx(np.degrees(np.arctan2(3180, -55)), abs=0.1)
+
+
+def test_fit_refuses_degenerate_displacements():
+    with pytest.raises(ValueError, match="both horizontal axes"):
+        fit_stereo(np.column_stack([np.linspace(-1e-3, 1e-3, 9), np.zeros(9)]), np.zeros((9, 2)), "rj45")
+    with pytest.raises(ValueError, match=r"\(N, 2\)"):
+        fit_stereo(np.zeros((5, 3)), np.zeros((5, 2)), "rj45")
+
+
+def test_file_round_trip_and_bad_files(tmp_path):
+    G, d, dx = synthetic()
+    cal = fit_stereo(d, dx, "hdmi")
+    path = cal.save(str(tmp_path / "stereo.json"))
+    back = StereoCalibration.load(path)
+    assert np.array_equal(back.G, cal.G) and np.array_equal(back.offset_px, cal.offset_px) and back.socket_type == "hdmi"
+    with pytest.raises(CalibrationError, match="does not exist"):
+        StereoCalibration.load(str(tmp_path / "missing.json"))
+    (tmp_path / "torn.json").write_text(open(path).read()[:50])
+    with pytest.raises(CalibrationError, match="corrupt"):
+        StereoCalibration.load(str(tmp_path / "torn.json"))
+    data = json.loads(open(path).read())
+    data["G"] = [1.0, 2.0, 2.0, 4.0]
+    (tmp_path / "singular.json").write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match="singular"):
+        StereoCalibration.load(str(tmp_path / "singular.json"))
+    data["G"] = [1.0, 2.0, "x", 4.0]
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match="'G'"):
+        StereoCalibration.load(str(tmp_path / "bad.json"))
