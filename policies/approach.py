@@ -11,12 +11,16 @@ import numpy as np
 
 from calibration.stereo import StereoCalibration
 from policies.base import EpisodeContext, PolicyOutcome
-from policies.bounds import PRE_INSERTION_DZ, insert_at
+from policies.bounds import insert_at
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
 from vfi.perception.approach import ApproachEstimate, MonoCamera, approach_estimate
 
 STEREO_FILE = "stereo.json"
+APPROACH_DZ = 0.015
+"""Hover height of the plug tip above the face while the cameras look (m):
+high enough that the plug hides none of the opening from camera 1 over the
++-2 mm work area, low enough that weak perspective holds."""
 
 
 def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
@@ -47,7 +51,7 @@ class ApproachResult:
 
 def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera], G: np.ndarray | None,
                   offset_px: np.ndarray | None = None, acquisitions: int = 3, max_iters: int = 3,
-                  hover_dz: float = PRE_INSERTION_DZ) -> ApproachResult:
+                  hover_dz: float = APPROACH_DZ) -> ApproachResult:
     """Hover above the coarse socket pose, measure E with both cameras, and
     correct while |E| exceeds the chamfer (seed 002, section 2), at most
     ``max_iters`` times; the last correction is checked by one more look. A

@@ -126,7 +126,7 @@ def run_demo(a: Demo) -> dict:
 def _bench_approach(u, repeats: int) -> list[float]:
     """Seed 002's processing of one image pair (both cameras, kernel to E) on
     one core, the plug hovering above the target socket."""
-    from policies.bounds import PRE_INSERTION_DZ
+    from policies.approach import APPROACH_DZ
     from tasks.interface import CellArm
     from vfi.control.motion import move_linear, pre_insertion_pose
     from vfi.hardware import mono_camera_poses, mono_K
@@ -134,7 +134,7 @@ def _bench_approach(u, repeats: int) -> list[float]:
 
     arm = CellArm(u)
     X_Ws = u.target_socket_pose
-    move_linear(arm, pre_insertion_pose(X_Ws, PRE_INSERTION_DZ))
+    move_linear(arm, pre_insertion_pose(X_Ws, APPROACH_DZ))
     cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(u.cell.panel_xyz)]
     fr = u.render_cameras(("mono1", "mono2"))
     pair = [[fr["mono1"].image, fr["mono2"].image]]
@@ -533,7 +533,7 @@ class CalibrateStereo:
 
 def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     from calibration.stereo import calibration_displacements, collect_stereo, fit_stereo
-    from policies.bounds import PRE_INSERTION_DZ
+    from policies.approach import APPROACH_DZ
     from tasks.builders import socket_pose_in_panel
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
@@ -554,7 +554,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
         raise ValueError(f"calibrate stereo: teaching the insertion position failed ({taught.reason})")
     arm = CellArm(u)
     X0 = arm.tool_pose()
-    X0[:3, 3] += X0[:3, 2] * (u.connector.insertion_depth + PRE_INSERTION_DZ)
+    X0[:3, 3] += X0[:3, 2] * (u.connector.insertion_depth + APPROACH_DZ)
     move_linear(arm, X0, speed=0.01)
     # The drawing's pose of the taught port: what the windows are placed from.
     X_Ws = u.cell.X_W_panel_nominal() @ socket_pose_in_panel(u.layout, u.target_index)
@@ -614,7 +614,7 @@ def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> li
     from tqdm import tqdm
 
     from calibration.stereo import StereoCalibration
-    from policies.bounds import PRE_INSERTION_DZ
+    from policies.approach import APPROACH_DZ
     from tasks.approach_rig import measure_at_offsets, work_area_offsets
     from vfi.hardware import mono_camera_poses, mono_K
     from vfi.perception.approach import MonoCamera
@@ -630,7 +630,7 @@ def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> li
     offset = cal.offset_px if cal is not None and cal.socket_type == a.socket else None
     offsets = work_area_offsets(n, a.half_range_mm * 1e-3, np.random.default_rng([a.seed, len(name)]))
     with tqdm(total=n, desc=name) as bar:
-        recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, PRE_INSERTION_DZ, G, offset, bar)
+        recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, APPROACH_DZ, G, offset, bar)
     env.close()
     with open(os.path.join(a.out, f"{name}.jsonl"), "w") as f:
         for r in recs:

@@ -62,13 +62,33 @@ class MonoCamera:
 
 
 @dataclass(frozen=True)
-class ModelEdge:
-    """A reference edge predicted from the drawing: image line + its rows."""
+class Outline:
+    """An object's near-vertical outline edges as the drawing puts them in one
+    image: segments ``seg[k] = (lower end, upper end)`` in pixels. Its left and
+    right bounds at a row are the extreme segments covering that row, so a
+    plug's latch or a socket's slot counts only on the rows it spans."""
 
-    line: Line
-    v0: float
-    v1: float
-    polarity: int
+    seg: np.ndarray
+
+    def bounds(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(u_left, u_right) at rows ``v``; NaN where no edge covers the row."""
+        lo_end, hi_end = self.seg[:, 0], self.seg[:, 1]
+        dv = lo_end[:, 1] - hi_end[:, 1]
+        t = (v[None, :] - hi_end[:, 1:2]) / np.where(np.abs(dv) > 1e-9, dv, 1e-9)[:, None]
+        u = hi_end[:, 0:1] + t * (lo_end[:, 0] - hi_end[:, 0])[:, None]
+        cover = (t >= -1e-6) & (t <= 1 + 1e-6)
+        ul = np.where(cover, u, np.inf).min(axis=0)
+        ur = np.where(cover, u, -np.inf).max(axis=0)
+        ok = cover.any(axis=0)
+        return np.where(ok, ul, np.nan), np.where(ok, ur, np.nan)
+
+    @property
+    def v_top(self) -> float:
+        return float(self.seg[:, 1, 1].min())
+
+    @property
+    def v_bottom(self) -> float:
+        return float(self.seg[:, 0, 1].max())
 
 
 @dataclass
@@ -112,54 +132,32 @@ def _rect_corners(b: Box2) -> np.ndarray:
     return (pts @ np.array([[c, s], [-s, c]]) + [b.cx, b.cy]) * MM
 
 
-def _line_through(uv0: np.ndarray, uv1: np.ndarray) -> Line:
-    a = (uv1[0] - uv0[0]) / (uv1[1] - uv0[1]) if abs(uv1[1] - uv0[1]) > 1e-9 else 0.0
-    return Line(float(a), float(uv0[0] - a * uv0[1]), 0.0, 0)
-
-
-def plug_model_edges(cam: MonoCamera, X_WT: np.ndarray, spec: ConnectorSpec, visible_mm: float) -> tuple[ModelEdge, ModelEdge]:
-    """Left and right silhouette edges of the plug's lower body (tip frame T =
-    plug frame P, z back along the plug) as the drawing puts them."""
+def plug_outline(cam: MonoCamera, X_WT: np.ndarray, spec: ConnectorSpec, visible_mm: float) -> Outline:
+    """The vertical edges of the plug's boxes from the tip up to ``visible_mm``
+    (tip frame T = plug frame P, z back along the plug)."""
     ends = []
     for b in spec.plug:
         z0 = b.z0 * MM
         z1 = visible_mm * MM if b.z1 is None else min(b.z1, visible_mm) * MM
         if z1 > z0:
             ends += [[*xy, z] for xy in _rect_corners(b) for z in (z0, z1)]
-    uv = cam.project(transform_points(X_WT, np.array(ends))).reshape(-1, 2, 2)
-    segs = [(s[0], s[1]) for s in uv]
-    # The silhouette: the vertical edges furthest left and right at the tip
-    # row; of the edges that coincide in the image (near and far corners of a
-    # box side), the lowest, which the hand above cannot hide.
-    v_ref = np.mean([s[0][1] for s in segs])
-    u_at = np.array([_line_through(*s).u_at(v_ref) for s in segs])
-    out = []
-    for extreme, pol in ((u_at.min(), -1), (u_at.max(), +1)):
-        cand = [s for s, u in zip(segs, u_at) if abs(u - extreme) < 0.5]
-        bot, top = max(cand, key=lambda s: s[0][1])
-        out.append(ModelEdge(_line_through(bot, top), float(top[1]), float(bot[1]), pol))
-    return out[0], out[1]
+    return Outline(cam.project(transform_points(X_WT, np.array(ends))).reshape(-1, 2, 2))
 
 
-def opening_model_edges(cam: MonoCamera, X_Ws: np.ndarray, spec: ConnectorSpec) -> tuple[ModelEdge, ModelEdge]:
-    """The opening's left and right outline edges in this camera: of the
-    sides of its boxes that run along the viewing direction, the outermost
-    (an RJ45's latch slot reaches past the body on one side). The body is
-    taken at the face, widened by its lead-in chamfer, whose rim is what shows."""
+def opening_outline(cam: MonoCamera, X_Ws: np.ndarray, spec: ConnectorSpec) -> Outline:
+    """The sides of the opening's boxes that run along this camera's view, on
+    the face: the body widened by its lead-in chamfer, whose rim is what shows."""
     b0 = spec.opening[0]
     boxes = [Box2(b0.cx, b0.cy, b0.w + 2 * spec.chamfer_mm, b0.h + 2 * spec.chamfer_mm, b0.angle), *spec.opening[1:]]
-    sides = []
+    segs = []
     for b in boxes:
         uv = cam.project(transform_points(X_Ws, np.column_stack([_rect_corners(b), np.zeros(4)])))
-        s4 = [(uv[i], uv[(i + 1) % 4]) for i in range(4)]
-        vert = [abs(s[1][1] - s[0][1]) / (np.linalg.norm(s[1] - s[0]) + 1e-12) for s in s4]
+        sides = [(uv[i], uv[(i + 1) % 4]) for i in range(4)]
+        vert = [abs(q[1] - p[1]) / (np.linalg.norm(q - p) + 1e-12) for p, q in sides]
         i = int(np.argmax(vert))
-        sides += [s4[i], s4[(i + 2) % 4]]
-    mid = float(np.mean([p[1] for s in sides for p in s]))
-    sides.sort(key=lambda s: _line_through(*s).u_at(mid))
-    # Either polarity: the inside is dark, or bright where the lamp lights its far wall.
-    return tuple(ModelEdge(_line_through(a, b), float(min(a[1], b[1])), float(max(a[1], b[1])), pol)
-                 for (a, b), pol in ((sides[0], +1), (sides[-1], -1)))
+        for p, q in (sides[i], sides[(i + 2) % 4]):
+            segs.append((p, q) if p[1] >= q[1] else (q, p))
+    return Outline(np.array(segs))
 
 
 def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -174,71 +172,98 @@ def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows, c + np.clip(delta, -0.5, 0.5), mid
 
 
-def paired_edge_points(img: np.ndarray, left: ModelEdge, right: ModelEdge, v0: float, v1: float,
-                       margin: int) -> tuple[np.ndarray, np.ndarray]:
-    """Edge points of an object's left and right reference edges, row by row.
+def _roi(img: np.ndarray, ul: np.ndarray, ur: np.ndarray, v: np.ndarray, margin: int) -> tuple[int, int, int, int]:
+    h, w = img.shape[:2]
+    return (max(int(np.floor(np.nanmin(ul))) - margin - 2, 0), max(int(v[0]), 0),
+            min(int(np.ceil(np.nanmax(ur))) + margin + 3, w), min(int(v[-1]) + 1, h))
 
-    Per row, every kernel peak within ``margin`` of each predicted edge is a
-    candidate; the pair kept is the one whose separation matches the drawing's
+
+def _rows(v0: float, v1: float) -> np.ndarray:
+    v = np.arange(int(np.ceil(v0)), int(np.floor(v1)) + 1, dtype=float)
+    if len(v) < 2:
+        raise EdgeError(f"the edge rows {v0:.0f}-{v1:.0f} are hidden or outside the view")
+    return v
+
+
+def paired_edge_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
+                       margin: int) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals of an object's left and right edges against the drawing, row
+    by row: (N, 2) arrays of (u_measured - u_drawn, v) for each side.
+
+    Per row, every kernel peak within ``margin`` of each drawn bound is a
+    candidate; the pair kept is the one whose separation matches the drawn
     width (within WIDTH_TOL_PX). A plug shows several lit faces and an opening
     its lit inner wall: the strongest or outermost boundary is often not the
     silhouette, but only the silhouette pair has the object's width.
     """
-    if v1 - v0 < 2:
-        raise EdgeError(f"the edge rows {v0:.0f}-{v1:.0f} are hidden or outside the view")
-    h, w = img.shape[:2]
-    us = [left.line.u_at(v0), left.line.u_at(v1), right.line.u_at(v0), right.line.u_at(v1)]
-    win = (max(int(np.floor(min(us))) - margin - 2, 0), max(int(np.ceil(v0)), 0),
-           min(int(np.ceil(max(us))) + margin + 3, w), min(int(np.floor(v1)) + 1, h))
+    v = _rows(v0, v1)
+    ul_all, ur_all = outline.bounds(v)
+    keep = np.isfinite(ul_all)
+    if keep.sum() < 2:
+        raise EdgeError("the drawn outline covers no rows of the window")
+    v, ul_all, ur_all = v[keep], ul_all[keep], ur_all[keep]
+    win = _roi(img, ul_all, ur_all, v, margin)
     check_frame(img, win)
     rows, cols, _ = _row_peaks(np.abs(edge_response(img, win)))
     u = win[0] + cols
+    drawn = {float(vv): (a, b) for vv, a, b in zip(v, ul_all, ur_all)}
     pl, pr = [], []
     splits = np.flatnonzero(np.diff(rows)) + 1  # np.nonzero lists peaks row by row
     for row, uu in zip(rows[np.r_[0, splits]] if len(rows) else [], np.split(u, splits)):
         vv = float(win[1] + row)
-        ul, ur = left.line.u_at(vv), right.line.u_at(vv)
+        if vv not in drawn:
+            continue
+        ul, ur = drawn[vv]
         cl, cr = uu[np.abs(uu - ul) <= margin], uu[np.abs(uu - ur) <= margin]
         if not len(cl) or not len(cr):
             continue
         err = np.abs((cr[None, :] - cl[:, None]) - (ur - ul))
         i, j = np.unravel_index(np.argmin(err), err.shape)
         if err[i, j] <= WIDTH_TOL_PX:
-            pl.append((cl[i], vv))
-            pr.append((cr[j], vv))
+            pl.append((cl[i] - ul, vv))
+            pr.append((cr[j] - ur, vv))
     return np.array(pl).reshape(-1, 2), np.array(pr).reshape(-1, 2)
 
 
-def single_edge_points(img: np.ndarray, edge: ModelEdge, v0: float, v1: float, margin: int) -> tuple[np.ndarray, float]:
-    """Per row, the strongest kernel peak within ``margin`` of one predicted
-    edge; with the median peak strength (grey levels x 3)."""
-    h, w = img.shape[:2]
-    us = [edge.line.u_at(v0), edge.line.u_at(v1)]
-    win = (max(int(np.floor(min(us))) - margin - 2, 0), max(int(np.ceil(v0)), 0),
-           min(int(np.ceil(max(us))) + margin + 3, w), min(int(np.floor(v1)) + 1, h))
+def single_edge_points(img: np.ndarray, outline: Outline, side: int, v0: float, v1: float,
+                       margin: int) -> tuple[np.ndarray, float]:
+    """Per row, the strongest kernel peak within ``margin`` of one drawn bound
+    (side -1: left, +1: right), as residuals (u - u_drawn, v); with the
+    median peak strength (grey levels x 3)."""
+    v = _rows(v0, v1)
+    ul, ur = outline.bounds(v)
+    ub = ul if side < 0 else ur
+    keep = np.isfinite(ub)
+    if keep.sum() < 2:
+        raise EdgeError("the drawn outline covers no rows of the window")
+    v, ub = v[keep], ub[keep]
+    win = _roi(img, ub, ub, v, margin)
     check_frame(img, win)
     rows, cols, strength = _row_peaks(np.abs(edge_response(img, win)))
-    u, v = win[0] + cols, win[1] + rows.astype(float)
-    near = np.abs(u - (edge.line.a * v + edge.line.b)) <= margin
-    rows, u, v, strength = rows[near], u[near], v[near], strength[near]
+    vv = win[1] + rows.astype(float)
+    drawn = np.full(win[3] - win[1], np.nan)
+    drawn[(v - win[1]).astype(int)] = ub
+    d = win[0] + cols - drawn[rows]
+    near = np.abs(d) <= margin
+    rows, d, vv, strength = rows[near], d[near], vv[near], strength[near]
     if not len(rows):
         return np.zeros((0, 2)), 0.0
     # The strongest peak of each row: sort by (row, strength), keep each row's last.
     order = np.lexsort((strength, rows))
     last = order[np.r_[np.flatnonzero(np.diff(rows[order])), len(order) - 1]]
-    return np.column_stack([u[last], v[last]]), float(np.median(strength[last]))
+    return np.column_stack([d[last], vv[last]]), float(np.median(strength[last]))
 
 
-def fit_fixed_slope(points: np.ndarray, a: float, min_points: int) -> Line:
-    """Line with the drawing's slope through edge points: the intercept is
-    the trimmed mean (for edges too short to fit a slope of their own)."""
+def residual_offset(points: np.ndarray, min_points: int) -> Line:
+    """An opening's shift: the trimmed mean of its edge residuals (the drawing
+    fixes the slope; its edges are too short to fit one of their own)."""
     if len(points) < min_points:
         raise EdgeError(f"too few edge points ({len(points)} < {min_points})")
-    d = points[:, 0] - a * points[:, 1]
+    d = points[:, 0]
     keep = np.abs(d - np.median(d)) <= 0.6
     if keep.sum() < min_points:
         raise EdgeError(f"too few edge inliers ({int(keep.sum())} < {min_points})")
-    return Line(a, float(np.mean(d[keep])), float(np.std(d[keep])), int(keep.sum()))
+    return Line(0.0, float(np.mean(d[keep])), float(np.std(d[keep])), int(keep.sum()))
 
 
 def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.ndarray, spec: ConnectorSpec,
@@ -249,51 +274,45 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
     img = np.asarray(img)
     if img.ndim != 2:
         raise EdgeError(f"expected a monochrome image, got shape {img.shape}")
-    pl, pr = plug_model_edges(cam, X_WT, spec, visible_mm)
+    plug = plug_outline(cam, X_WT, spec, visible_mm)
+    opening = opening_outline(cam, X_Ws, spec)
     # Where the drawing puts the plug if its tip were on the socket's axis at
-    # the same height: the reference the measured plug lines are compared to.
+    # the same height: the measured plug is compared with that.
     p_T, p_s, z_s = X_WT[:3, 3], X_Ws[:3, 3], X_Ws[:3, 2]
-    X_WT_aligned = X_WT.copy()
-    X_WT_aligned[:3, 3] = p_s + z_s * (p_T[2] - p_s[2]) / z_s[2]
-    al, ar = plug_model_edges(cam, X_WT_aligned, spec, visible_mm)
-    sl, sr = opening_model_edges(cam, X_Ws, spec)
-    v_plug_bottom = max(pl.v1, pr.v1)
-    # Opening rows below the plug (it hides the far part of the opening).
-    s_v0 = max(min(sl.v0, sr.v0), v_plug_bottom + ROW_GAP_PX)
-    s_v1 = max(sl.v1, sr.v1) - 1
-    v_tip, v_s = max(al.v1, ar.v1), 0.5 * (s_v0 + s_v1)
+    p_aligned = p_s + z_s * (p_T[2] - p_s[2]) / z_s[2]
+    uv_tip, uv_aligned = cam.project(np.array([p_T, p_aligned]))
+    v_tip = uv_tip[1]
     try:
-        # One row off each end: the tip face and the fingers' shadow line are not the silhouette.
-        ptl, ptr = paired_edge_points(img, pl, pr, max(pl.v0, pr.v0) + 1, v_plug_bottom - 1, PLUG_MARGIN_PX)
-        lines_p = [fit_line(ptl, min_points=5), fit_line(ptr, min_points=5)]
+        # One row off each end: the tip face and the fingers' line are not the silhouette.
+        pl, pr = paired_edge_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX)
+        # One line through both sides' residuals: shift and tilt (seed 002's interpolation).
+        res_p = fit_line(np.vstack([pl, pr]), min_points=8)
     except EdgeError as e:
         raise EdgeError(f"plug edges: {e}") from None
+    # Opening rows below the plug (it hides the far part of the opening).
+    s_v0, s_v1 = max(opening.v_top, plug.v_bottom + ROW_GAP_PX), opening.v_bottom - 1
     try:
-        psl, psr = paired_edge_points(img, sl, sr, s_v0, s_v1, OPENING_MARGIN_PX)
-        lines_s = [fit_fixed_slope(psl, sl.line.a, 3), fit_fixed_slope(psr, sr.line.a, 3)]
-        models_s = [sl, sr]
+        sl, sr = paired_edge_points(img, opening, s_v0, s_v1, OPENING_MARGIN_PX)
+        res_s = residual_offset(np.vstack([sl, sr]), 4)
     except EdgeError as e:
         # One side of an opening may show no contrast from this camera (the
         # shell and the lit inner wall alike): the other side alone is the
         # reference line (seed 002, section 4), found close to the drawing.
         found = []
-        for m in (sl, sr):
+        for side in (-1, +1):
             try:
-                pts, strength = single_edge_points(img, m, s_v0, s_v1, SINGLE_EDGE_MARGIN_PX)
-                found.append((strength, fit_fixed_slope(pts, m.line.a, 3), m))
+                pts, strength = single_edge_points(img, opening, side, s_v0, s_v1, SINGLE_EDGE_MARGIN_PX)
+                found.append((strength, residual_offset(pts, 3)))
             except EdgeError:
                 continue
         if not found:
             raise EdgeError(f"opening edges: {e}") from None
-        _, line, m = max(found, key=lambda f: f[0])
-        lines_s, models_s = [line], [m]
-    # Shifts against the drawing, each on its own rows; the plug's at its tip.
-    plug_shift = np.mean([ln.u_at(v_tip) - m.line.u_at(v_tip) for ln, m in zip(lines_p, (al, ar))])
-    sock_shift = np.mean([ln.u_at(v_s) - m.line.u_at(v_s) for ln, m in zip(lines_s, models_s)])
-    ang = np.mean([ln.angle_deg - m.line.angle_deg for ln, m in zip(lines_p, (al, ar))])
-    lines = lines_p + lines_s
-    n = sum(ln.n for ln in lines)
-    rms = float(np.sqrt(np.mean([ln.rms**2 for ln in lines])))
+        res_s = max(found, key=lambda f: f[0])[1]
+    plug_shift = res_p.u_at(v_tip) + (uv_tip[0] - uv_aligned[0])
+    sock_shift = res_s.b
+    ang = res_p.angle_deg
+    n = res_p.n + res_s.n
+    rms = float(np.sqrt((res_p.rms**2 + res_s.rms**2) / 2))
     return ViewMeasurement(float(plug_shift - sock_shift), float(ang), n, rms, time.perf_counter() - t0,
                            float(plug_shift), float(sock_shift))
 
