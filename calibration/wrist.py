@@ -264,15 +264,17 @@ def refine_wrist_calibration(corners: list[np.ndarray], X_WH: list[np.ndarray], 
 def board_view_poses(X_WB: np.ndarray, R_WC_ref: np.ndarray, n: int, seed: int = 0, board: Chessboard = CALIB_BOARD,
                      K: np.ndarray = WRIST_K_NOMINAL, image_size: tuple[int, int] = (WRIST_W, WRIST_H),
                      distance: tuple[float, float] = (0.25, 0.45), max_tilt_deg: float = 30.0,
-                     max_roll_deg: float = 40.0, max_aim_offset: float = 0.04, margin_px: float = 20.0) -> list[np.ndarray]:
+                     max_roll_deg: float = 40.0, max_aim_offset: float = 0.07, margin_px: float = 5.0) -> list[np.ndarray]:
     """Camera poses X_WC viewing the (nominal) board: tilted up to
     ``max_tilt_deg`` from its normal in every direction, rolled about the
     optical axis from ``R_WC_ref``, at ``distance``, aimed off-centre so the
-    board visits the whole image; each keeps the board (and one square of
-    border) inside the image by ``margin_px`` with the nominal K."""
+    board visits the whole image; each keeps the whole plate inside the
+    image by ``margin_px`` with the nominal K."""
     rng = np.random.default_rng(seed)
     c, s = board.center_B(), board.square
-    outline = np.array([[-s, -s, 0], [board.cols * s, -s, 0], [-s, board.rows * s, 0], [board.cols * s, board.rows * s, 0]])
+    e = s + board.margin  # the plate's edge beyond the inner corners
+    outline = np.array([[-e, -e, 0], [(board.cols - 1) * s + e, -e, 0], [-e, (board.rows - 1) * s + e, 0],
+                        [(board.cols - 1) * s + e, (board.rows - 1) * s + e, 0]])
     n_B = np.array([0.0, 0.0, -1.0])  # towards the viewer
     poses: list[np.ndarray] = []
     for _ in range(200 * n):
