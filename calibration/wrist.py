@@ -28,7 +28,6 @@ INTRINSICS_SCHEMA = "vfi.wrist_intrinsics"
 HAND_FRAME = "panda_hand"
 """The frame H of X_HC (``vfi.hardware.X_HC_CAD``): the Panda hand link."""
 DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
-DEFAULT_INTRINSICS_PATH = os.path.join(DATA_DIR, "wrist_intrinsics.json")
 DEFAULT_CALIBRATION_PATH = os.path.join(DATA_DIR, "wrist.json")
 """Shipped calibration of the default cell (``vfi calibrate intrinsics`` then
 ``vfi calibrate hand-eye`` with ``--out calibration/data``)."""

@@ -177,8 +177,9 @@ def test_calibration_in_the_cell_meets_acceptance():
     u = env.unwrapped
     arm = CellArm(u)
     from calibration.wrist import board_pose, collect_board_views
+    from vfi.control.robot_model import PandaModel
 
-    views = collect_board_views(arm, arm.ctrl.model, calib_board_pose_nominal(), 12, seed=5)
+    views = collect_board_views(arm, PandaModel(), calib_board_pose_nominal(), 12, seed=5)
     corners = [find_board_corners(v.image) for v in views]
     keep = [i for i, c in enumerate(corners) if c is not None]
     assert len(keep) >= 10

@@ -244,6 +244,7 @@ def _board_views(socket: str, seed: int, n: int, desc: str):
 
     from calibration.wrist import collect_board_views, find_board_corners
     from tasks.interface import CellArm
+    from vfi.control.robot_model import PandaModel
     from vfi.hardware import calib_board_pose_nominal
 
     env = _make_env(socket)
@@ -251,7 +252,7 @@ def _board_views(socket: str, seed: int, n: int, desc: str):
     u = env.unwrapped
     arm = CellArm(u)
     with tqdm(total=n, desc=desc) as bar:
-        views = collect_board_views(arm, arm.ctrl.model, calib_board_pose_nominal(), n, seed=seed, progress=bar.update)
+        views = collect_board_views(arm, PandaModel(), calib_board_pose_nominal(), n, seed=seed, progress=bar.update)
     return views, [find_board_corners(v.image) for v in views], env
 
 
