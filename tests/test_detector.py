@@ -166,3 +166,18 @@ def test_shipped_detector_on_fresh_renders():
     finally:
         env.close()
     assert det.detect(np.full((480, 640, 3), 128, np.uint8)) == []
+
+
+def test_eval_refuses_training_seeds(tmp_path):
+    import cv2
+
+    from vfi.cli import EvalDetector, run_eval_detector
+
+    ck = save_detector(_detector(), tmp_path / "d.pt")  # trained on episode seeds 0 and 1
+    cv2.imwrite(str(tmp_path / "00000.png"), np.zeros((480, 640, 3), np.uint8))
+    _write(tmp_path, [_img(episode_seed=1, split="test")])
+    with pytest.raises(ValueError, match="used in training"):
+        run_eval_detector(EvalDetector(data=str(tmp_path), checkpoint=str(ck), out=str(tmp_path / "ev")))
+    _write(tmp_path, [_img(episode_seed=5, split="test")])
+    res = run_eval_detector(EvalDetector(data=str(tmp_path), checkpoint=str(ck), out=str(tmp_path / "ev")))
+    assert res["n_images"] == 1 and res["n_sockets"]["hdmi"] == 1 and res["ms_per_image_median"] > 0

@@ -252,6 +252,11 @@ def run_dataset_detector(a: DatasetDetector) -> dict:
     return dict(command="dataset detector", out=a.out, seed=a.seed, **res)
 
 
+def _fig(v: float) -> float | None:
+    """A figure for the JSON line: 4 decimals, None where undefined (NaN)."""
+    return None if v != v else round(v, 4)
+
+
 @dataclass
 class TrainDetector:
     """Train the socket detector from scratch on a data set from `vfi dataset
@@ -290,8 +295,8 @@ def run_train_detector(a: TrainDetector) -> dict:
     test = evaluate(det, data, "test") if data.split("test") else None
     return dict(command="train detector", out=str(path), data=a.data, seed=a.seed, n_train=len(data.split("train")),
                 n_val=len(data.split("val")), n_test=len(data.split("test")), train_time_s=log["train_time_s"],
-                val_map50=round(val["map50"], 4), val_type_accuracy=round(val["type_accuracy"], 4),
-                test_map50=None if test is None else round(test["map50"], 4), size_bytes=os.path.getsize(path),
+                val_map50=_fig(val["map50"]), val_type_accuracy=_fig(val["type_accuracy"]),
+                test_map50=None if test is None else _fig(test["map50"]), size_bytes=os.path.getsize(path),
                 curve=log["log"])
 
 
@@ -341,8 +346,8 @@ def run_eval_detector(a: EvalDetector) -> dict:
         per.append((dets, im))
     m = score_detections(per, data.types)
     res = dict(command="eval detector", checkpoint=a.checkpoint, data=a.data or a.out, n_images=len(data.images),
-               first_seed=min(im.episode_seed for im in data.images), map50=round(m["map50"], 4),
-               ap50={k: round(v, 4) for k, v in m["ap50"].items()}, type_accuracy=round(m["type_accuracy"], 4),
+               first_seed=min(im.episode_seed for im in data.images), map50=_fig(m["map50"]),
+               ap50={k: _fig(v) for k, v in m["ap50"].items()}, type_accuracy=_fig(m["type_accuracy"]),
                n_sockets=m["n_gt"], ms_per_image_median=round(1e3 * statistics.median(times), 1),
                ms_per_image_p90=round(1e3 * float(np.percentile(times, 90)), 1), threads=1)
     os.makedirs(a.out, exist_ok=True)
