@@ -269,8 +269,10 @@ class TrainDetector:
     """Checkpoint path."""
     seed: int = 0
     """Initialisation and augmentation seed."""
-    iters: int = 1500
+    iters: int = 1800
     """Optimizer steps (batches of 8 crops)."""
+    widths: tuple[int, int, int] = (32, 64, 96)
+    """Network channels at strides 4, 8, 16."""
     threads: int = 1
     """Torch CPU threads (the machine is shared)."""
 
@@ -289,7 +291,8 @@ def run_train_detector(a: TrainDetector) -> dict:
     torch.set_num_threads(a.threads)
     data = load_dataset(a.data)
     command = "vfi " + " ".join(shlex.quote(x) for x in sys.argv[1:])
-    det, log = train_detector(data, TrainConfig(iters=a.iters), a.seed, command, progress=lambda it: tqdm(it, desc="train"))
+    det, log = train_detector(data, TrainConfig(iters=a.iters, widths=a.widths), a.seed, command,
+                              progress=lambda it: tqdm(it, desc="train"))
     path = save_detector(det, a.out)
     val = evaluate(det, data, "val")
     test = evaluate(det, data, "test") if data.split("test") else None

@@ -23,7 +23,7 @@ from torch.nn import functional as F
 
 CHECKPOINT_SCHEMA = "vfi-socket-detector"
 DEFAULT_DETECTOR = Path(__file__).resolve().parents[2] / "checkpoints" / "detector.pt"
-DEFAULT_WIDTHS = (24, 48, 64)
+DEFAULT_WIDTHS = (32, 64, 96)
 """Channels at strides 4, 8, 16."""
 STRIDE = 8
 NMS_IOU = 0.5

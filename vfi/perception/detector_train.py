@@ -29,7 +29,7 @@ from vfi.perception.detector_data import Dataset, LabelledImage
 
 @dataclass(frozen=True)
 class TrainConfig:
-    iters: int = 1500
+    iters: int = 1800
     """Optimizer steps."""
     batch: int = 8
     """Crops per step."""
@@ -42,7 +42,7 @@ class TrainConfig:
     """Random zoom of the crop."""
     val_every: int = 150
     """Validate (and keep the best checkpoint) every this many steps."""
-    widths: tuple[int, int, int] = (24, 48, 64)
+    widths: tuple[int, int, int] = (32, 64, 96)
     """Network channels at strides 4, 8, 16."""
 
 
