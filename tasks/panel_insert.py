@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import numpy as np
 import sapien
 import sapien.physx as physx
@@ -38,8 +39,10 @@ from vfi.geometry import (
     rot_z,
     rotvec_to_R,
     sapien_cam_to_cv,
+    transform_points,
 )
 from vfi.hardware import (
+    CALIB_BOARD,
     MONO_F_NOMINAL,
     MONO_H,
     MONO_VIEW_AZIMUTHS_DEG,
@@ -48,6 +51,7 @@ from vfi.hardware import (
     WRIST_K_NOMINAL,
     WRIST_W,
     X_HC_CAD,
+    calib_board_pose_nominal,
     mono_camera_poses,
     mono_K,
     nominal_grasp,
@@ -75,8 +79,26 @@ CONTACT_OFFSET = 1e-4
 """Per-shape contact offset (m): 10 mm brought lead-in jams back, 0.02 mm
 detected contacts too late (NOTES-sim.md)."""
 
+MONO_SUPERSAMPLE = 8
+"""Samples per pixel side in the mono cameras' tool window: a CCD pixel
+integrates light over its area; SAPIEN's rasteriser samples pixel centres, so
+an edge would move in whole-pixel steps (0.32 mm) without this."""
+MONO_WINDOW_PX = 144
+"""Side of the mono cameras' supersampled window around the tool (px, ~46 mm)."""
+MONO_PSF_SIGMA_PX = 0.6
+"""Lens blur of the mono cameras (Gaussian sigma, px)."""
+MONO_STROBE_RGB = (1.2, 1.2, 1.15)
+"""Intensity of each mono camera's lamp (a point source beside the lens, fired
+only during that camera's exposure, as strobed machine-vision lights are)."""
+MONO_ROOM_LIGHT = 0.2
+"""Share of the room light a mono exposure collects: its shutter is open for
+the strobe pulse only, so the lamp dominates (seed 002, section 7)."""
 FT_LINK = "panda_hand"
 FLANGE_LINK = "panda_link8"
+
+
+def _rgb8(cam) -> np.ndarray:
+    return (np.clip(cam.get_picture("Color")[..., :3], 0, 1) * 255).astype(np.uint8)
 
 
 def _pose(X: np.ndarray) -> sapien.Pose:
@@ -133,6 +155,10 @@ class PanelInsertEnv(BaseEnv):
     - panel position within +-``panel_pos_range`` (x, y) and +-``panel_z_range``,
       roll/pitch/yaw within +-``panel_rot_range_deg`` each; reset option
       ``panel_pose=dict(dxyz=(..), abg_deg=(..))`` sets it exactly;
+    - reset option ``calib_board=True``: the wrist-calibration scene, a
+      chessboard (``vfi.hardware.CALIB_BOARD``) flat on the table, laid by
+      hand (a few mm and degrees off its nominal pose); panel and clutter
+      removed. Off (the default), no draw changes;
     - in-hand plug pose error (``grasp_pos_err``, ``grasp_rot_err_deg``);
       reset option ``grasp_error=dict(dxy=(..), rotvec=(..))`` sets it;
     - clutter objects, table colour, lighting;
@@ -188,7 +214,14 @@ class PanelInsertEnv(BaseEnv):
                          intrinsic=K, near=0.3, far=3.0, shader_pack="default")
             for i, (X, K) in enumerate(zip(true_mono_camera_poses(self.cell), self.hw["K_mono"]))
         ]
-        return [wrist, *monos]
+        # Same pose as each mono camera; its intrinsics are moved onto the tool
+        # window before each exposure (render_cameras).
+        windows = [
+            CameraConfig(f"mono{i + 1}_window", pose=_pose(cv_cam_to_sapien(X)), width=MONO_WINDOW_PX * MONO_SUPERSAMPLE,
+                         height=MONO_WINDOW_PX * MONO_SUPERSAMPLE, intrinsic=K, near=0.3, far=3.0, shader_pack="default")
+            for i, (X, K) in enumerate(zip(true_mono_camera_poses(self.cell), self.hw["K_mono"]))
+        ]
+        return [wrist, *monos, *windows]
 
     @property
     def _default_human_render_camera_configs(self):
@@ -205,17 +238,26 @@ class PanelInsertEnv(BaseEnv):
 
     def _load_lighting(self, options: dict):
         rng = self._rng(3)
+        # Strobes first and off, so the other lights draw the same numbers.
+        self.mono_strobes = [self.scene.add_point_light(list(X[:3, 3]), [0.0, 0.0, 0.0])
+                             for X in true_mono_camera_poses(self.cell)]
         if not self.cell.randomize_lighting:
-            self.scene.set_ambient_light([0.35, 0.35, 0.35])
+            self.ambient = [0.35, 0.35, 0.35]
             self.scene.add_directional_light([0.3, 0.4, -1.0], [0.9, 0.9, 0.9], shadow=False)
-            return
-        self.scene.set_ambient_light(list(rng.uniform(0.2, 0.45) * rng.uniform(0.9, 1.1, 3)))
-        for _ in range(2):
-            d = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), -1.0])
-            self.scene.add_directional_light(list(d), list(rng.uniform(0.4, 0.9) * rng.uniform(0.9, 1.1, 3)), shadow=False)
+        else:
+            self.ambient = list(rng.uniform(0.2, 0.45) * rng.uniform(0.9, 1.1, 3))
+            for _ in range(2):
+                d = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), -1.0])
+                self.scene.add_directional_light(list(d), list(rng.uniform(0.4, 0.9) * rng.uniform(0.9, 1.1, 3)), shadow=False)
+        self.scene.set_ambient_light(self.ambient)
+        self.room_lights = [(c, np.array(c.color)) for e in self.scene.sub_scenes[0].entities
+                            if e.name == "directional_light" for c in e.components]
 
     def _load_scene(self, options: dict):
         rng = self._rng(1)
+        self.calib_board = options.get("calib_board", False)
+        if not isinstance(self.calib_board, bool):
+            raise ValueError(f"reset option calib_board={self.calib_board!r}: expected True or False")
         # Table: one box (its top is the world z=0 plane); colour per episode.
         b = self.scene.create_actor_builder()
         col = list(rng.uniform(0.15, 0.8, 3)) + [1.0]
@@ -247,7 +289,7 @@ class PanelInsertEnv(BaseEnv):
         self.target_index = arr.index(self.connector.name)
         # Distractors around (not on) the panel, outside the insertion corridor.
         self.distractors = []
-        for i in range(self.cell.n_distractors):
+        for i in range(0 if self.calib_board else self.cell.n_distractors):
             bb = self.scene.create_actor_builder()
             half = rng.uniform(0.01, 0.035, 3)
             c = list(rng.uniform(0.05, 0.95, 3)) + [1.0]
@@ -274,6 +316,8 @@ class PanelInsertEnv(BaseEnv):
                                [2e-6, 2e-6, 1e-6])
         b.initial_pose = sapien.Pose([0.4, 0, 0.3])
         self.plug = b.build(name="plug")
+        if self.calib_board:
+            self._build_calib_board()
         self.plug.set_collision_group_bit(group=2, bit_idx=ROBOT_COLLISION_BIT, bit=1)
         bodies = [lk._objs[0] for lk in self.agent.robot.links]
         bodies.append(self.plug._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent))
@@ -286,6 +330,31 @@ class PanelInsertEnv(BaseEnv):
             getattr(dpx, f"set_drive_property_{axis}")(GRIP_STIFFNESS[0], GRIP_DAMPING[0], 1e4, "force")
         dpx.set_drive_property_slerp(GRIP_STIFFNESS[1], GRIP_DAMPING[1], 1e3, "force")
         dpx.set_drive_target(sapien.Pose())
+
+    def _build_calib_board(self) -> None:
+        """Chessboard squares (coplanar boxes, matte) on a white plate lying on
+        the table, a few mm and degrees off its nominal pose."""
+        rng = self._rng(6)
+        bd = CALIB_BOARD
+        c = bd.center_B()
+        R = rot_z(np.radians(rng.uniform(-3, 3)))
+        self.X_WB_board = calib_board_pose_nominal() @ make_pose(R, c - R @ c + np.r_[rng.uniform(-0.004, 0.004, 2), 0.0])
+
+        def mat(g):
+            return sapien.render.RenderMaterial(base_color=[g, g, g, 1.0], roughness=1.0, specular=0.0, metallic=0.0)
+
+        b = self.scene.create_actor_builder()
+        half_sq = [bd.square / 2, bd.square / 2, 0.0005]
+        for i in range(bd.cols + 1):
+            for j in range(bd.rows + 1):
+                black = (i + j) % 2 == 0
+                b.add_box_visual(sapien.Pose([(i - 0.5) * bd.square, (j - 0.5) * bd.square, 0.0005]), half_sq,
+                                 material=mat(0.03 if black else 0.85))
+        half = [(bd.cols + 1) * bd.square / 2 + bd.margin, (bd.rows + 1) * bd.square / 2 + bd.margin, 0.001]
+        b.add_box_visual(sapien.Pose([c[0], c[1], 0.0015]), half, material=mat(0.85))
+        b.add_box_collision(sapien.Pose([c[0], c[1], 0.00125]), half[:2] + [0.00125])
+        b.initial_pose = _pose(self.X_WB_board)
+        self.board = b.build_static(name="calib_board")
 
     @property
     def X_HP_nominal(self) -> np.ndarray:
@@ -306,7 +375,7 @@ class PanelInsertEnv(BaseEnv):
         X_nom = cell.X_W_panel_nominal()
         self._X_W_panel = make_pose(euler_xyz_to_R(*np.radians(abg)) @ X_nom[:3, :3], X_nom[:3, 3] + dxyz)
         self.panel_offset = dict(dxyz=[float(v) for v in dxyz], abg_deg=[float(v) for v in abg])
-        self.panel.set_pose(Pose.create(_pose(self._X_W_panel)))
+        self.panel.set_pose(Pose.create(_pose(self._X_W_panel if not self.calib_board else make_pose(p=np.array([0.55, 0, -0.5])))))
         ge = options.get("grasp_error")
         if ge is not None:
             dxy, rv = _check_grasp_error(ge)
@@ -441,21 +510,61 @@ class PanelInsertEnv(BaseEnv):
 
     def render_cameras(self, names=("wrist", "mono1", "mono2")) -> dict[str, CameraFrame]:
         """Render and apply the sensor models; nominal intrinsics attached."""
-        self.scene.update_render()
         frames = {}
         for name in names:
-            cam = self.scene.sensors[name].camera._render_cameras[0]
-            cam.take_picture()
-            rgb = (np.clip(cam.get_picture("Color")[..., :3], 0, 1) * 255).astype(np.uint8)
             if name == "wrist":
+                self.scene.update_render()
+                cam = self.scene.sensors[name].camera._render_cameras[0]
+                cam.take_picture()
                 z = -cam.get_picture("Position")[..., 2]
                 depth = self.depth_model.apply(z, self.noise_rng, self.cell.depth_noise_scale)
-                img = self.image_model.apply(rgb, self.noise_rng, self.cell.image_noise_scale)
+                img = self.image_model.apply(_rgb8(cam), self.noise_rng, self.cell.image_noise_scale)
                 frames[name] = CameraFrame(img, WRIST_K_NOMINAL.copy(), depth)
+            elif name in ("mono1", "mono2"):
+                frames[name] = self._render_mono(name)
             else:
-                img = self.image_model.apply(to_mono(rgb), self.noise_rng, self.cell.image_noise_scale)
-                frames[name] = CameraFrame(img, mono_K(MONO_F_NOMINAL))
+                raise ValueError(f"unknown camera {name!r}; cameras: wrist, mono1, mono2")
         return frames
+
+    def _mono_exposure(self, strobe, on: bool) -> None:
+        k = MONO_ROOM_LIGHT if on else 1.0
+        strobe.color = list(MONO_STROBE_RGB) if on else [0.0, 0.0, 0.0]
+        for light, colour in self.room_lights:
+            light.color = list(colour * k)
+        self.scene.set_ambient_light([a * k for a in self.ambient])
+        self.scene.update_render()
+
+    def _render_mono(self, name: str) -> CameraFrame:
+        """One strobed exposure: full frame, the tool window supersampled and
+        area-integrated, lens blur, monochrome CCD noise."""
+        i = int(name[-1]) - 1
+        strobe = self.mono_strobes[i]
+        self._mono_exposure(strobe, True)
+        cam = self.scene.sensors[name].camera._render_cameras[0]
+        cam.take_picture()
+        rgb = _rgb8(cam).astype(np.float32)
+        K = self.hw["K_mono"][i]
+        s, n = MONO_SUPERSAMPLE, MONO_WINDOW_PX
+        # Window around the nominal tool point (robot kinematics, what any
+        # policy knows too), pushed down to include the face below the tool.
+        X_WH = _mat(self.agent.robot.links_map["panda_hand"].pose)
+        p_Wt = (X_WH @ self.X_HP_nominal)[:3, 3] - np.array([0.0, 0.0, 0.006])
+        p_Ct = transform_points(inv(self.true_camera_pose(name)), p_Wt[None])[0]
+        uv = K[:2, :2] @ (p_Ct[:2] / p_Ct[2]) + K[:2, 2]
+        u0 = int(np.clip(round(uv[0]) - n // 2, 0, MONO_W - n))
+        v0 = int(np.clip(round(uv[1]) - n // 2, 0, MONO_H - n))
+        win = self.scene.sensors[f"{name}_window"].camera._render_cameras[0]
+        win.set_focal_lengths(s * K[0, 0], s * K[1, 1])
+        # Hi-res pixel k maps to u0 + (k + 0.5) / s - 0.5 of the full frame.
+        win.set_principal_point(s * (K[0, 2] - u0 + 0.5) - 0.5, s * (K[1, 2] - v0 + 0.5) - 0.5)
+        win.take_picture()
+        hi = _rgb8(win).astype(np.float32)
+        rgb[v0:v0 + n, u0:u0 + n] = cv2.resize(hi, (n, n), interpolation=cv2.INTER_AREA)
+        self._mono_exposure(strobe, False)
+        mono = cv2.GaussianBlur(to_mono(np.clip(np.round(rgb), 0, 255).astype(np.uint8)).astype(np.float32), (0, 0),
+                                MONO_PSF_SIGMA_PX)
+        img = self.image_model.apply(np.clip(np.round(mono), 0, 255).astype(np.uint8), self.noise_rng, self.cell.image_noise_scale)
+        return CameraFrame(img, mono_K(MONO_F_NOMINAL))
 
     def observe(self, cameras=()) -> Observation:
         arti = self.agent.robot._objs[0]
@@ -469,8 +578,22 @@ class PanelInsertEnv(BaseEnv):
         cam = self.scene.sensors[name].camera._render_cameras[0]
         return sapien_cam_to_cv(_mat(cam.get_global_pose()))
 
+    def true_X_HC(self) -> np.ndarray:
+        """True mount of the wrist camera (OpenCV axes) in the hand frame H."""
+        return self.hw["X_HC"].copy()
+
+    def true_board_pose(self) -> np.ndarray:
+        """X_WB of the calibration board (reset option ``calib_board``)."""
+        return self.X_WB_board.copy()
+
     def true_intrinsics(self, name: str) -> np.ndarray:
         return self.hw["K_wrist"] if name == "wrist" else self.hw["K_mono"][int(name[-1]) - 1]
+
+    def true_intrinsics_opencv(self, name: str) -> np.ndarray:
+        """True K in OpenCV's pixel convention (pixel centres at integers, as
+        image-measured coordinates are): the renderer's pixel i spans [i, i+1]
+        (tests/test_sim.py), so cx and cy are 0.5 px smaller."""
+        return self.true_intrinsics(name) - np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
 
 
 GRIP_STIFFNESS = (2.0e4, 100.0)

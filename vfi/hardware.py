@@ -7,6 +7,8 @@ per-cell errors, live in ``tasks/`` and differ from these.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from vfi.connectors import MM, ConnectorSpec
@@ -23,11 +25,59 @@ MONO_W, MONO_H = 756, 567
 MONO_F_NOMINAL = 3150.0
 """CCIR 756x567 with a ~13.7 deg lens at 1 m: about 0.32 mm per pixel."""
 MONO_DISTANCE = 1.0
-MONO_TILT_DEG = 30.0
 MONO_VIEW_AZIMUTHS_DEG = (90.0, 180.0)
 """Viewing directions in the horizontal plane: camera 1 looks along +y from the
 robot's right, camera 2 along -x from the far side of the panel; perpendicular
 axes, both outside the arm's workspace."""
+MONO_TILTS_DEG = (30.0, 20.0)
+"""Depression of each optical axis below the horizontal. Camera 2 looks along
+the hand's long axis; at 30 deg the near end of the hand hides the plug, at
+20 deg the plug and the opening are both in view (seed 002, section 3)."""
+
+
+@dataclass(frozen=True)
+class Chessboard:
+    """A printed chessboard calibration target (its drawing).
+
+    Board frame B: origin at inner corner 0, x_B along a row of inner corners,
+    y_B across rows, z_B into the board (OpenCV's object-point convention).
+    The outer square diagonal to corner 0 is black; the one at the last corner
+    is white (cols and rows of inner corners differ in parity), which fixes the
+    board's 180 degree ambiguity."""
+
+    cols: int = 9
+    """Inner corners per row."""
+    rows: int = 6
+    """Rows of inner corners."""
+    square: float = 0.015
+    """Square side (m)."""
+    margin: float = 0.012
+    """White border around the squares (m)."""
+
+    def object_points(self) -> np.ndarray:
+        """Inner corners in B, row by row, (rows * cols, 3) float32."""
+        c, r = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
+        return np.column_stack([c.ravel(), r.ravel(), np.zeros(c.size)]).astype(np.float32) * self.square
+
+    def center_B(self) -> np.ndarray:
+        return np.array([(self.cols - 1) / 2, (self.rows - 1) / 2, 0.0]) * self.square
+
+
+CALIB_BOARD = Chessboard()
+
+
+CALIB_BOARD_CENTER_W = np.array([0.52, 0.0, 0.0025])
+"""Where the integrator lays the board for wrist calibration (m): flat on the
+table in front of the robot, nearer than the panel so that views from 0.45 m
+with 30 degree tilts stay inside the arm's reach."""
+
+
+def calib_board_pose_nominal() -> np.ndarray:
+    """Nominal X_WB: face up, centred at CALIB_BOARD_CENTER_W, x_B along world x."""
+    R = rot_x(np.pi)
+    return make_pose(R, CALIB_BOARD_CENTER_W - R @ CALIB_BOARD.center_B())
+
+
 HAND_TCP_Z = 0.1034
 """Panda hand flange-to-fingertip-centre distance along z_H (m)."""
 
@@ -41,8 +91,8 @@ def mono_camera_poses(panel_xyz) -> list[np.ndarray]:
     12 mm above the nominal panel face centre (the fixture drawing)."""
     target = np.asarray(panel_xyz, float) + np.array([0.0, 0.0, 0.012])
     poses = []
-    for az in MONO_VIEW_AZIMUTHS_DEG:
-        a, t = np.radians(az), np.radians(MONO_TILT_DEG)
+    for az, tilt in zip(MONO_VIEW_AZIMUTHS_DEG, MONO_TILTS_DEG):
+        a, t = np.radians(az), np.radians(tilt)
         back = np.array([-np.cos(a) * np.cos(t), -np.sin(a) * np.cos(t), np.sin(t)])
         poses.append(look_at(target + MONO_DISTANCE * back, target))
     return poses
