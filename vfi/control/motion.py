@@ -206,3 +206,13 @@ def retreat(arm: Arm, X_Ws: np.ndarray, dz: float, speed: float = 0.02, watch: F
     X_sT = np.linalg.inv(X_Ws) @ arm.tool_pose()
     X_goal = X_Ws @ make_pose(p=np.array([X_sT[0, 3], X_sT[1, 3], dz]))
     return move_linear(arm, X_goal, speed=speed, watch=watch)
+
+
+def camera_above_pose(p_W_target: np.ndarray, height: float, R_WH: np.ndarray, X_HC: np.ndarray,
+                      X_HT: np.ndarray) -> np.ndarray:
+    """Tool pose X_WT that puts the camera C (mounted at X_HC on the hand H)
+    ``height`` above ``p_W_target`` with its optical axis down and the hand
+    orientation R_WH kept (seed 000, IV-A: the known detection pose)."""
+    R_WC = R_WH @ X_HC[:3, :3]
+    p_WC = np.asarray(p_W_target, float) + np.array([0.0, 0.0, height])
+    return make_pose(R_WC, p_WC) @ np.linalg.inv(X_HC) @ X_HT

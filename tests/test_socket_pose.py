@@ -1,0 +1,212 @@
+"""Seed 000's socket pose pipeline: stages on synthetic frames with known
+truth, the ESPCN checkpoint contract, and one rendered cell frame."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from vfi.geometry import euler_xyz_to_R, inv, make_pose, pose_error, rot_x, rot_z
+from vfi.hardware import WRIST_H, WRIST_K_NOMINAL, WRIST_W
+from vfi.perception import socket_pose as sp
+from vfi.perception.superres import ESPCN, SuperResError, load_espcn, psnr, save_espcn, upscale
+
+K = WRIST_K_NOMINAL
+
+
+def plane_depth(X_Cs, K=K, shape=(WRIST_H, WRIST_W)):
+    """Depth image of the plane z_s = 0 seen by the camera (ray/plane)."""
+    vv, uu = np.mgrid[: shape[0], : shape[1]]
+    rays = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(shape)], -1)
+    n, p = X_Cs[:3, 2], X_Cs[:3, 3]
+    return (n @ p) / (rays @ n)
+
+
+def project_s(X_Cs, pts_s, K=K):
+    p = (X_Cs[:3, :3] @ np.asarray(pts_s, float).T).T + X_Cs[:3, 3]
+    uv = p @ K.T
+    return uv[:, :2] / uv[:, 2:]
+
+
+def synthetic_frame(X_Cs, w=0.012, h=0.007, rng=None, noise=True):
+    """A grey face with a dark w x h opening at the socket origin; depth of
+    the face with D435-like noise, 1 mm steps and the opening (plus a rim)
+    invalid, as the cell's depth model blanks it."""
+    rng = rng or np.random.default_rng(0)
+    z = plane_depth(X_Cs)
+    rgb = np.full((WRIST_H, WRIST_W, 3), 150, np.uint8)
+    corners = [[sx * w / 2, sy * h / 2, 0] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    uv = project_s(X_Cs, corners)
+    cv2.fillPoly(rgb, [np.round(uv * 16).astype(np.int32)], (30, 30, 30), lineType=cv2.LINE_AA, shift=4)
+    if noise:
+        rgb = np.clip(rgb + rng.normal(0, 2, rgb.shape), 0, 255).astype(np.uint8)
+        z = np.round((z + rng.normal(0, 4e-4, z.shape)) / 1e-3) * 1e-3
+    hole = np.zeros(z.shape, np.uint8)
+    cv2.fillPoly(hole, [np.round(uv).astype(np.int32)], 1)
+    hole = cv2.dilate(hole, np.ones((11, 11), np.uint8)) > 0
+    depth = np.where(hole, 0.0, z).astype(np.float32)
+    box = (*uv.min(0), *uv.max(0))
+    return rgb, depth, box
+
+
+def socket_in_camera(abg_deg=(0, 0, 0), p=(0.01, -0.005, 0.3)):
+    """X_Cs of a socket facing the camera (z_s towards it), then tilted."""
+    return make_pose(rot_x(np.pi) @ euler_xyz_to_R(*np.radians(abg_deg)), np.array(p))
+
+
+@pytest.mark.parametrize("abg", [(0, 0, 0), (10, -5, 0), (-10, 10, 0)])
+def test_plane_fit_recovers_roll_pitch(abg):
+    X_Cs = socket_in_camera(abg)
+    _, depth, box = synthetic_frame(X_Cs)
+    n, n_pts, n_inl = sp.face_normal(depth, K, box, np.random.default_rng(1))
+    assert np.degrees(np.arccos(np.clip(n @ X_Cs[:3, 2], -1, 1))) < 0.3
+    assert n_inl > 0.9 * n_pts
+
+
+def test_ransac_rejects_off_plane_points():
+    X_Cs = socket_in_camera((5, 5, 0))
+    _, depth, box = synthetic_frame(X_Cs)
+    u0, v0, u1, v1 = (int(v) for v in box)
+    below = depth[v1 + 8:, :]
+    below[below > 0] += 0.08  # the table below the panel edge, 8 cm further
+    errs = {}
+    for ransac in (True, False):
+        n, *_ = sp.face_normal(depth, K, box, np.random.default_rng(1), ransac=ransac)
+        errs[ransac] = np.degrees(np.arccos(np.clip(n @ X_Cs[:3, 2], -1, 1)))
+    assert errs[True] < 0.5 < 3.0 < errs[False]
+
+
+@pytest.mark.parametrize("angle", [-10.0, 3.0, 37.0, 80.0])
+def test_rect_yaw_on_a_drawn_rectangle(angle):
+    img = np.full((200, 200), 150, np.uint8)
+    pts = cv2.boxPoints(((100, 100), (120, 40), -angle))  # OpenCV: image v down
+    cv2.fillPoly(img, [np.round(pts * 16).astype(np.int32)], 30, lineType=cv2.LINE_AA, shift=4)
+    gamma, centre, _ = sp.rect_yaw(img, 1e-4)
+    want = (angle + 90) % 180 - 90
+    assert np.degrees(gamma) == pytest.approx(want, abs=0.3)
+    assert np.allclose(centre, (100, 100), atol=1.2)
+    # The <180 deg prior: a reference near 180 deg picks the other direction.
+    assert np.degrees(sp.rect_yaw(img, 1e-4, gamma_ref=np.pi)[0]) == pytest.approx(want + 180, abs=0.3)
+
+
+def test_front_warp_maps_face_points_to_their_pixels():
+    """Eq. 3-4 round trip: front-view pixel -> face point -> image pixel."""
+    X_Cs = socket_in_camera((8, -6, 20))
+    R_CF = sp.front_frame(X_Cs[:3, 2])
+    res, size = 1e-4, 200
+    H = sp.front_warp(K, R_CF, X_Cs[:3, 3], res, size)
+    ij = np.array([[0, 0], [199, 0], [57, 133], [100, 180]], float)
+    c = (size - 1) / 2
+    p_F = np.c_[(ij[:, 0] - c) * res, -(ij[:, 1] - c) * res, np.zeros(4)]
+    p_C = p_F @ R_CF.T + X_Cs[:3, 3]
+    uv = p_C @ K.T
+    uv = uv[:, :2] / uv[:, 2:]
+    h = np.c_[ij, np.ones(4)] @ H.T
+    assert np.allclose(h[:, :2] / h[:, 2:], uv, atol=1e-6)
+    Ku = sp.crop_intrinsics(K, 100, 50, 4)
+    assert np.allclose(Ku @ np.r_[(101.0 - K[0, 2]) / K[0, 0], 0, 1], [4 * 1 + 1.5, Ku[1, 2], 1])
+
+
+@pytest.mark.parametrize("abg", [(0, 0, 0), (10, 5, -10), (-10, -10, 10), (5, -10, 5)])
+def test_pipeline_on_a_synthetic_frame(abg):
+    X_Cs = socket_in_camera(abg)
+    rgb, depth, box = synthetic_frame(X_Cs, rng=np.random.default_rng(abs(hash(abg)) % 1000))
+    est = sp.estimate_socket_pose(rgb, depth, K, box, options=sp.PoseOptions(superres="bicubic"))
+    assert est.failure is None
+    e_pos, e_ori = pose_error(est.X_Cs, X_Cs)
+    assert e_pos < 5e-4 and np.degrees(e_ori) < 1.0
+    assert set(est.stage_s) == {"position", "plane", "superres", "yaw"}
+
+
+def test_bad_input_gives_a_failure_reason_not_a_pose():
+    X_Cs = socket_in_camera((5, 0, 0))
+    rgb, depth, box = synthetic_frame(X_Cs)
+    for hf in (True, False):
+        est = sp.estimate_socket_pose(rgb, np.zeros_like(depth), K, box, options=sp.PoseOptions(hole_filling=hf))
+        assert est.X_Cs is None and est.failure == "position:no_valid_depth"
+    est = sp.estimate_socket_pose(rgb, depth, K, (300, 200, 300.5, 260))
+    assert est.X_Cs is None and est.failure == "position:empty_box"
+    est = sp.estimate_socket_pose(rgb, depth, K, (np.nan, 0, 10, 10))
+    assert est.failure == "position:bad_box"
+    blank = np.full_like(rgb, 150)
+    est = sp.estimate_socket_pose(blank, depth, K, box, options=sp.PoseOptions(superres="none"))
+    assert est.X_Cs is None and est.failure == "yaw:no_contour"
+    # A few valid pixels by the box: a depth, but too few points for a plane.
+    sparse = np.zeros_like(depth)
+    sparse[int(box[1]) - 3, int(box[0]):int(box[0]) + 10] = 0.3
+    est = sp.estimate_socket_pose(rgb, sparse, K, box, options=sp.PoseOptions(superres="none"))
+    assert est.failure == "plane:too_few_depth_points"
+    with pytest.raises(sp.PoseEstimationError, match="no_valid_depth"):
+        sp.fill_depth_holes(np.zeros((10, 10), np.float32), np.ones((10, 10), bool))
+
+
+def test_espcn_round_trip_and_checkpoint_errors(tmp_path):
+    torch.manual_seed(0)
+    m = ESPCN(3)
+    img = np.random.default_rng(0).integers(0, 255, (12, 16, 3), dtype=np.uint8)
+    path = save_espcn(m, str(tmp_path / "e.pt"), dict(note="test"))
+    m2 = load_espcn(path)
+    assert np.array_equal(upscale(m, img), upscale(m2, img))
+    assert upscale(m2, img).shape == (48, 64, 3)
+    assert upscale(None, img, "none") is img
+    with pytest.raises(SuperResError, match="does not exist"):
+        load_espcn(str(tmp_path / "missing.pt"))
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(SuperResError, match="corrupt"):
+        load_espcn(str(tmp_path / "bad.pt"))
+    torch.save({"schema": "something-else"}, tmp_path / "other.pt")
+    with pytest.raises(SuperResError, match="not an ESPCN"):
+        load_espcn(str(tmp_path / "other.pt"))
+    sd = {k: v[..., :1] if k.endswith("weight") else v for k, v in m.state_dict().items()}
+    torch.save({"schema": "vfi-espcn-v1", "channels": 3, "scale": 4, "state_dict": sd}, tmp_path / "shape.pt")
+    with pytest.raises(SuperResError, match="layer shapes"):
+        load_espcn(str(tmp_path / "shape.pt"))
+    with pytest.raises(SuperResError, match="needs a loaded"):
+        upscale(None, img, "espcn")
+    assert psnr(img, img) == float("inf")
+
+
+@pytest.mark.sim
+def test_pose_of_a_rendered_socket_with_a_truth_box():
+    """One cell frame at the detection pose, the truth-projected box: the
+    estimate (true intrinsics and mount, eq. 5 with forward kinematics)
+    against the true socket pose."""
+    import gymnasium as gym
+
+    import tasks  # noqa: F401
+    from tasks.interface import CellArm
+    from tasks.truth_views import true_socket_boxes
+    from vfi.config import CellConfig
+    from vfi.control.motion import camera_above_pose, move_linear
+    from vfi.control.robot_model import PandaModel
+    from vfi.hardware import X_HC_CAD
+
+    env = gym.make("VfiPanelInsert-v1", socket_type="hdmi", cell=CellConfig(), obs_mode="none", reward_mode="sparse")
+    u = env.unwrapped
+    env.reset(seed=5, options=dict(panel_pose=dict(dxyz=(0.01, -0.02, 0.0), abg_deg=(5.0, -10.0, 5.0))))
+    arm = CellArm(u)
+    X_WH = arm.tool_pose() @ inv(arm.X_HT)
+    assert move_linear(arm, camera_above_pose(u.cell.panel_xyz, 0.3, X_WH[:3, :3], X_HC_CAD, arm.X_HT)).ok
+    obs = arm.observe(("wrist",))
+    fr = obs.cameras["wrist"]
+    X_WC, K_true = u.true_camera_pose("wrist"), u.true_intrinsics("wrist")
+    X_WH = PandaModel().frame_pose(obs.q, "panda_hand")
+    X_HC = inv(X_WH) @ X_WC
+    for (t, box), X_Ws in zip(true_socket_boxes(u), u.socket_poses()):
+        if t != "hdmi":
+            continue
+        est = sp.estimate_socket_pose(fr.image, fr.depth, K_true, box, options=sp.PoseOptions(superres="bicubic"))
+        assert est.failure is None
+        e_pos, e_ori = pose_error(sp.world_pose(X_WH, X_HC, est.X_Cs), X_Ws)
+        assert e_pos < 2e-3 and np.degrees(e_ori) < 2.0, (e_pos, np.degrees(e_ori))
+    env.close()
+
+
+def test_yaw_prior_follows_the_reference_direction():
+    X_Cs = socket_in_camera((0, 0, 0)) @ make_pose(rot_z(np.pi))
+    rgb, depth, box = synthetic_frame(X_Cs)
+    opts = sp.PoseOptions(superres="bicubic")
+    flipped = sp.estimate_socket_pose(rgb, depth, K, box, options=opts, x_ref_C=np.array([-1.0, 0, 0]))
+    plain = sp.estimate_socket_pose(rgb, depth, K, box, options=opts)
+    assert np.degrees(pose_error(flipped.X_Cs, X_Cs)[1]) < 1.0
+    assert np.degrees(pose_error(plain.X_Cs, X_Cs)[1]) > 179.0
