@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import BlindPolicy, OraclePolicy
+from policies.vision import VisionOnlyPolicy
 
-POLICIES: dict[str, type] = {"oracle": OraclePolicy, "blind": BlindPolicy}
+POLICIES: dict[str, type] = {"oracle": OraclePolicy, "blind": BlindPolicy, "vision-only": VisionOnlyPolicy}
 
 
 def make_policy(name: str) -> Policy:

@@ -234,7 +234,7 @@ class TrainSuperres:
     """Training pairs (one per episode)."""
     test_pairs: int = 12
     """Held-out pairs (episodes seeded apart from the training ones)."""
-    epochs: int = 400
+    epochs: int = 60
     """Training epochs."""
     seed: int = 0
     """Seed of the episodes, patches and initial weights."""
@@ -270,6 +270,18 @@ def run_train_superres(a: TrainSuperres) -> dict:
                 test_pairs=a.test_pairs)
 
 
+def _eval_pose_cls():
+    from vfi.eval_pose import EvalPose
+
+    return EvalPose
+
+
+def run_eval_pose_cmd(a) -> dict:
+    from vfi.eval_pose import run_eval_pose
+
+    return run_eval_pose(a)
+
+
 def _trial_cls():
     from vfi.experiment import TrialConfig
 
@@ -283,6 +295,7 @@ COMMANDS = {
     ("bench",): (Bench, run_bench),
     ("calibrate", "ft"): (CalibrateFt, run_calibrate_ft),
     ("train", "superres"): (TrainSuperres, run_train_superres),
+    ("eval", "pose"): (_eval_pose_cls, run_eval_pose_cmd),
 }
 
 

@@ -1,0 +1,115 @@
+"""Seed 000's vision-only policy: detect at the known detection pose, estimate
+the target socket's 6-D pose from one wrist RGB-D frame, go to the
+pre-insertion pose and insert with impedance control, no search (III, IV-A).
+
+If no socket of the target type is detected, the camera follows seed 000's
+rectangular search trajectory above the panel, re-detecting at each corner.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from policies.base import EpisodeContext, PolicyOutcome
+from policies.bounds import insert_at
+from vfi.control.motion import camera_above_pose, move_linear, rectangular_search_path
+from vfi.control.robot_model import PandaModel
+from vfi.geometry import inv
+from vfi.hardware import WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
+from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, world_pose
+
+DETECT_HEIGHT = 0.30
+"""Camera height above the nominal panel face at the detection pose (m)."""
+SEARCH_W, SEARCH_H, SEARCH_ROWS = 0.08, 0.06, 3
+"""Rectangular search trajectory (seed 000, III-A) around the detection pose."""
+
+
+def wrist_camera(calib_dir: str | None):
+    """(K, X_HC, source): the calibration file ``calib_dir``/wrist.json when
+    there is one (schema-checked; a corrupt file is an error), else the
+    data-sheet intrinsics and the CAD mount."""
+    path = os.path.join(calib_dir, "wrist.json") if calib_dir else None
+    if path is None or not os.path.exists(path):
+        return WRIST_K_NOMINAL.copy(), X_HC_CAD.copy(), "nominal"
+    from calibration.wrist import load_wrist_calibration
+
+    cal = load_wrist_calibration(path)
+    return cal.K, cal.X_HC, cal.method
+
+
+def detection_pose(ctx: EpisodeContext, X_HC: np.ndarray) -> np.ndarray:
+    """Tool pose with the camera DETECT_HEIGHT above the nominal panel face,
+    the hand's current orientation kept."""
+    X_HT = nominal_grasp(ctx.spec)
+    X_WH = ctx.arm.tool_pose() @ inv(X_HT)
+    return camera_above_pose(ctx.cell.panel_xyz, DETECT_HEIGHT, X_WH[:3, :3], X_HC, X_HT)
+
+
+def leftmost(detections, socket_type: str):
+    """Seed 000's target: the leftmost detected port of the type (the port
+    order runs along the camera's x at the detection pose)."""
+    cands = [d for d in detections if d.socket_type == socket_type]
+    return min(cands, key=lambda d: d.box[0] + d.box[2]) if cands else None
+
+
+class VisionOnlyPolicy:
+    """Seed 000: detector -> 6-D pose -> pre-insertion pose -> compliant insertion."""
+
+    name = "vision-only"
+    uses_truth = False
+
+    def __init__(self, options: PoseOptions | None = None, detector=None, sr_model=None):
+        self.options = options or PoseOptions()
+        self._detector, self._sr = detector, sr_model
+        self._model = PandaModel()
+
+    def _load(self):
+        if self._detector is None:
+            from vfi.perception.detector import load_detector
+
+            self._detector = load_detector()
+        if self._sr is None and self.options.superres == "espcn":
+            from vfi.perception.superres import load_espcn
+
+            self._sr = load_espcn()
+
+    def estimate(self, ctx: EpisodeContext, frame, q: np.ndarray, K: np.ndarray, X_HC: np.ndarray, rng):
+        """Detect and estimate on one frame: (X_Ws or None, failure, seconds
+        of detector + pose, per-stage seconds)."""
+        t0 = time.perf_counter()
+        det = leftmost(self._detector.detect(frame.image), ctx.spec.name)
+        t_det = time.perf_counter() - t0
+        if det is None:
+            return None, "no_detection", t_det, dict(detector=t_det)
+        X_WH = self._model.frame_pose(q, "panda_hand")
+        # The expected socket x (the drawing's panel x) in C: the <180 deg prior.
+        x_ref_C = (inv(X_WH @ X_HC)[:3, :3] @ ctx.cell.X_W_panel_nominal()[:3, 0])
+        est = estimate_socket_pose(frame.image, frame.depth, K, det.box, options=self.options, sr_model=self._sr,
+                                   x_ref_C=x_ref_C, rng=rng)
+        X_Ws = None if est.X_Cs is None else world_pose(X_WH, X_HC, est.X_Cs)  # eq. 5
+        return X_Ws, est.failure, time.perf_counter() - t0, dict(detector=t_det, **est.stage_s)
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        self._load()
+        K, X_HC, cam_source = wrist_camera(ctx.calib_dir)
+        rng = np.random.default_rng(0)
+        X_det = detection_pose(ctx, X_HC)
+        t_detect, failure = 0.0, "no_detection"
+        for k, X in enumerate([X_det, *rectangular_search_path(X_det, SEARCH_W, SEARCH_H, SEARCH_ROWS)]):
+            r = move_linear(ctx.arm, X)
+            if not r.ok:
+                return PolicyOutcome(None, t_detect_s=t_detect, failure=f"detection_move_{r.reason}")
+            obs = ctx.arm.observe(("wrist",))
+            X_Ws, failure, dt, stages = self.estimate(ctx, obs.cameras["wrist"], obs.q, K, X_HC, rng)
+            t_detect, stops = t_detect + dt, k
+            if failure != "no_detection":
+                break
+        if X_Ws is None:
+            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=dict(camera=cam_source))
+        out = insert_at(ctx, X_Ws)
+        out.t_detect_s = t_detect
+        out.extra = dict(camera=cam_source, search_stops=stops, stage_s=stages)
+        return out

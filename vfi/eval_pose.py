@@ -1,0 +1,299 @@
+"""Seed 000's pose experiments (IV-D-1): the Table I orientation grid, the
+position test, and the ablations on the same frames. Estimate only, no
+insertion: the arm is put at the detection pose directly.
+
+Records are JSON lines (one per frame, every variant's errors in it),
+appended as they go; a re-run with the same configuration resumes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from vfi.geometry import inv, pose_error
+from vfi.perception.socket_pose import PoseOptions
+
+
+@dataclass
+class EvalPose:
+    """Table I grid (alpha, beta, gamma), position test and ablations of the
+    seed-000 pose pipeline on the cell's wrist camera."""
+
+    sockets: list[str] = field(default_factory=lambda: ["rj45", "hdmi"])
+    """Socket types to evaluate."""
+    angles: list[float] = field(default_factory=lambda: [-10.0, -5.0, 0.0, 5.0, 10.0])
+    """Values of each of alpha, beta, gamma (deg): the grid is their cube."""
+    trials: int = 10
+    """Frames per grid cell (panel position offsets drawn per frame)."""
+    positions: int = 100
+    """Frames of the position test (random panel positions, zero rotation)."""
+    ablation: bool = False
+    """Also run the ablation variants on every frame."""
+    boxes: str = "detector"
+    """Box source: ``detector`` (the shipped detector) or ``truth`` (the true
+    box projected from the socket's outline: isolates the pose stages)."""
+    calib_dir: str | None = "calibration/data"
+    """Directory with wrist.json; without it the nominal camera is used."""
+    seed: int = 0
+    """Seed of the position offsets and episodes."""
+    out: str = "out/eval_pose"
+    """Output directory (records.jsonl, table_I.md, heat map, figures)."""
+
+
+VARIANTS = {
+    "espcn": dict(),
+    "bicubic": dict(superres="bicubic"),
+    "no_sr": dict(superres="none"),
+    "no_ransac": dict(ransac=False),
+    "no_hole_filling": dict(hole_filling=False),
+    "centre_contour": dict(centre="contour"),
+}
+"""Ablation variants (PoseOptions changes); ``nominal_camera`` and
+``true_camera`` change the camera parameters instead."""
+
+
+def _frames(a: EvalPose, rng: np.random.Generator):
+    """(kind, socket, abg, dxyz, key) of every frame, in a fixed order."""
+    for sock in a.sockets:
+        for abg in itertools.product(a.angles, repeat=3):
+            for k in range(a.trials):
+                d = (rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(-0.005, 0.005))
+                yield "grid", sock, abg, d, f"grid/{sock}/{abg[0]:g},{abg[1]:g},{abg[2]:g}/{k}"
+        for k in range(a.positions):
+            d = (rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(-0.005, 0.005))
+            yield "position", sock, (0.0, 0.0, 0.0), d, f"position/{sock}/{k}"
+
+
+def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import tasks  # noqa: F401
+    from policies.base import EpisodeContext
+    from policies.vision import detection_pose, wrist_camera
+    from tasks.builders import socket_pose_in_panel
+    from tasks.interface import CellArm
+    from tasks.truth_views import true_socket_boxes
+    from vfi.config import CellConfig
+    from vfi.connectors import get_spec
+    from vfi.control.motion import move_linear
+    from vfi.perception.socket_pose import estimate_socket_pose, world_pose
+    from vfi.perception.superres import load_espcn
+
+    if a.boxes not in ("detector", "truth"):
+        raise ValueError(f"--boxes {a.boxes!r}: expected detector or truth")
+    for s in a.sockets:
+        get_spec(s)
+    os.makedirs(a.out, exist_ok=True)
+    path = os.path.join(a.out, "records.jsonl")
+    config = json.loads(json.dumps({k: v for k, v in asdict(a).items() if k != "out"}))
+    done = set()
+    if os.path.exists(path):
+        for line in open(path):
+            if line.strip():
+                r = json.loads(line)
+                if r["config"] != config:
+                    raise ValueError(f"{path} holds results of a different configuration; use another --out")
+                done.add(r["key"])
+    K_cal, X_HC_cal, cam_source = wrist_camera(a.calib_dir)
+    sr = load_espcn()
+    frames = list(_frames(a, np.random.default_rng(a.seed)))
+    envs, qdet = {}, {}
+    f = open(path, "a")
+    try:
+        for n, (kind, sock, abg, dxyz, key) in enumerate(tqdm(frames, desc="eval pose", disable=not progress)):
+            if key in done:
+                continue
+            if sock not in envs:
+                envs[sock] = gym.make("VfiPanelInsert-v1", socket_type=sock, cell=CellConfig(), obs_mode="none",
+                                      reward_mode="sparse")
+            u = envs[sock].unwrapped
+            opts = dict(panel_pose=dict(dxyz=dxyz, abg_deg=abg))
+            if sock not in qdet:
+                envs[sock].reset(seed=a.seed, options=opts)
+                arm = CellArm(u)
+                ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell,
+                                     X_panel_s_cad=[socket_pose_in_panel(u.layout, i) for i in range(len(u.layout.types))],
+                                     port_types=list(u.layout.types))
+                move_linear(arm, detection_pose(ctx, X_HC_cal))
+                qdet[sock] = arm.observe().q.copy()
+            envs[sock].reset(seed=a.seed + n, options=dict(opts, qpos=qdet[sock]))
+            arm = CellArm(u)
+            ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, X_panel_s_cad=[], port_types=list(u.layout.types))
+            obs = arm.observe(("wrist",))
+            fr = obs.cameras["wrist"]
+            X_Ws_true = u.target_socket_pose
+            rec = dict(key=key, kind=kind, socket=sock, abg_deg=list(abg), dxyz=list(dxyz), config=config,
+                       camera=cam_source, ports=list(u.layout.types), variants={})
+            cams = {"calibrated": (K_cal, X_HC_cal)}
+            variants = {"espcn": ("calibrated", PoseOptions())}
+            if a.ablation:
+                variants.update({k: ("calibrated", PoseOptions(**v)) for k, v in VARIANTS.items() if k != "espcn"})
+                variants["nominal_camera"] = ("nominal", PoseOptions())
+                variants["true_camera"] = ("true", PoseOptions())
+                cams["nominal"] = wrist_camera(None)[:2]
+                cams["true"] = (u.true_intrinsics("wrist"), inv(_fk(obs.q)) @ u.true_camera_pose("wrist"))
+            for name, (cam, po) in variants.items():
+                K, X_HC = cams[cam]
+                t0 = time.perf_counter()
+                if a.boxes == "truth":
+                    box = true_socket_boxes(u)[u.target_index][1]
+                    t_det = 0.0
+                else:
+                    pol = _policy(po, sr)
+                    X_Ws, failure, dt, stages = pol.estimate(ctx, fr, obs.q, K, X_HC, np.random.default_rng(n))
+                    rec["variants"][name] = _score(u, X_Ws, failure, dt, stages)
+                    continue
+                est = estimate_socket_pose(fr.image, fr.depth, K, box, options=po, sr_model=sr,
+                                           x_ref_C=_x_ref(u.cell, obs.q, X_HC), rng=np.random.default_rng(n))
+                X_Ws = None if est.X_Cs is None else world_pose(_fk(obs.q), X_HC, est.X_Cs)
+                rec["variants"][name] = _score(u, X_Ws, est.failure, time.perf_counter() - t0 + t_det, est.stage_s,
+                                               X_Ws_true)
+            f.write(json.dumps(rec) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+    finally:
+        f.close()
+        for e in envs.values():
+            e.close()
+    recs = [json.loads(line) for line in open(path) if line.strip()]
+    return write_pose_report(recs, a.out, a.angles)
+
+
+_POLICIES: dict = {}
+_MODEL: list = []
+
+
+def _policy(po: PoseOptions, sr):
+    from policies.vision import VisionOnlyPolicy
+
+    if po not in _POLICIES:
+        _POLICIES[po] = VisionOnlyPolicy(po, sr_model=sr if po.superres == "espcn" else None)
+        _POLICIES[po]._load()
+    return _POLICIES[po]
+
+
+def _fk(q):
+    from vfi.control.robot_model import PandaModel
+
+    if not _MODEL:
+        _MODEL.append(PandaModel())
+    return _MODEL[0].frame_pose(q, "panda_hand")
+
+
+def _x_ref(cell, q, X_HC):
+    return inv(_fk(q) @ X_HC)[:3, :3] @ cell.X_W_panel_nominal()[:3, 0]
+
+
+def _score(env, X_Ws, failure, t_s, stages, X_true=None) -> dict:
+    """eq. 8 against the target (truth boxes) or the nearest true port of the type."""
+    out = dict(failure=failure, t_s=t_s, stage_s=stages, eps_pos_mm=None, eps_ori_deg=None)
+    if X_Ws is None:
+        return out
+    cands = [X_true] if X_true is not None else [
+        X for t, X in zip(env.layout.types, env.socket_poses()) if t == env.connector.name]
+    e_pos, e_ori = min((pose_error(X_Ws, X) for X in cands), key=lambda e: e[0])
+    out.update(eps_pos_mm=e_pos * 1e3, eps_ori_deg=math.degrees(e_ori))
+    return out
+
+
+def _stats(v: list) -> dict:
+    v = [x for x in v if x is not None]
+    if not v:
+        return dict(n=0)
+    return dict(n=len(v), mean=round(float(np.mean(v)), 3), std=round(float(np.std(v)), 3),
+                p95=round(float(np.percentile(v, 95)), 3), max=round(float(np.max(v)), 3))
+
+
+def write_pose_report(recs: list[dict], out: str, angles: list[float]) -> dict:
+    """Table-I-shaped markdown table, heat map, Fig. 5 error distribution,
+    position test and ablation tables; returns the headline figures."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    socks = sorted({r["socket"] for r in recs})
+    A = sorted(angles, reverse=True)
+    lines, heat, summary = ["# Seed 000 pose experiments", ""], {}, {}
+    for s in socks:
+        grid = [r for r in recs if r["socket"] == s and r["kind"] == "grid"]
+        pos = [r for r in recs if r["socket"] == s and r["kind"] == "position"]
+        M = np.full((len(A), len(A) * len(A)), np.nan)
+        for i, b in enumerate(A):
+            for j, (al, g) in enumerate(itertools.product(A, A)):
+                e = [r["variants"]["espcn"]["eps_ori_deg"] for r in grid if r["abg_deg"] == [al, b, g]]
+                e = [x for x in e if x is not None]
+                M[i, j] = np.mean(e) if e else np.nan
+        heat[s] = M
+        fail = sum(r["variants"]["espcn"]["failure"] is not None for r in grid + pos)
+        summary[s] = dict(grid_eps_ori_deg=_stats([r["variants"]["espcn"]["eps_ori_deg"] for r in grid]),
+                          grid_eps_pos_mm=_stats([r["variants"]["espcn"]["eps_pos_mm"] for r in grid]),
+                          position_eps_pos_mm=_stats([r["variants"]["espcn"]["eps_pos_mm"] for r in pos]),
+                          position_eps_ori_deg=_stats([r["variants"]["espcn"]["eps_ori_deg"] for r in pos]),
+                          t_detect_s=_stats([r["variants"]["espcn"]["t_s"] for r in grid + pos]),
+                          failures=fail, frames=len(grid) + len(pos))
+        lines += [f"## {s}: mean eps_ori (deg) per cell (Table I layout)", "",
+                  "| beta \\ alpha, gamma | " + " | ".join(f"a{al:g} g{g:g}" for al, g in itertools.product(A, A)) + " |",
+                  "|---" * (1 + len(A) ** 2) + "|"]
+        for i, b in enumerate(A):
+            lines.append(f"| {b:g} | " + " | ".join("-" if np.isnan(x) else f"{x:.2f}" for x in M[i]) + " |")
+        lines.append("")
+    variants = sorted({k for r in recs for k in r["variants"]})
+    lines += ["## Summary and ablations (all frames: grid + position test)", "",
+              "| socket | variant | frames | failures | eps_pos mean / p95 (mm) | eps_ori mean / p95 (deg) | time mean (ms) |",
+              "|---|---|---|---|---|---|---|"]
+    abl = {}
+    for s in socks:
+        for v in variants:
+            rs = [r["variants"][v] for r in recs if r["socket"] == s and v in r["variants"]]
+            ep, eo = _stats([x["eps_pos_mm"] for x in rs]), _stats([x["eps_ori_deg"] for x in rs])
+            nf = sum(x["failure"] is not None for x in rs)
+            abl[f"{s}/{v}"] = dict(frames=len(rs), failures=nf, eps_pos_mean_mm=ep.get("mean"), eps_ori_mean_deg=eo.get("mean"))
+            tm = 1e3 * np.mean([x["t_s"] for x in rs])
+            lines.append(f"| {s} | {v} | {len(rs)} | {nf} | {ep.get('mean', '-')} / {ep.get('p95', '-')} | "
+                         f"{eo.get('mean', '-')} / {eo.get('p95', '-')} | {tm:.1f} |")
+    md = os.path.join(out, "table_I.md")
+    with open(md, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    fig, axs = plt.subplots(len(socks), 1, figsize=(14, 2.6 * len(socks)), squeeze=False)
+    for ax, s in zip(axs[:, 0], socks):
+        im = ax.imshow(heat[s], cmap="viridis", vmin=0, vmax=max(2.0, float(np.nanmax(heat[s]))))
+        ax.set_yticks(range(len(A)), [f"{b:g}" for b in A])
+        ax.set_xticks(range(len(A) ** 2), [f"{g:g}" for _, g in itertools.product(A, A)], fontsize=6)
+        for j in range(1, len(A)):
+            ax.axvline(j * len(A) - 0.5, color="w", lw=1)
+        ax.set_title(f"{s}: mean eps_ori (deg); blocks alpha = {', '.join(f'{x:g}' for x in A)}; x: gamma; y: beta")
+        fig.colorbar(im, ax=ax)
+    heat_png = os.path.join(out, "table_I_heatmap.png")
+    fig.tight_layout()
+    fig.savefig(heat_png, dpi=110)
+    plt.close(fig)
+    fig, axs = plt.subplots(1, 3, figsize=(12, 3.4), sharey=True)
+    for ax, (i, nm) in zip(axs, enumerate(("alpha", "beta", "gamma"))):
+        for s in socks:
+            grid = [r for r in recs if r["socket"] == s and r["kind"] == "grid"]
+            m, sd = [], []
+            for x in sorted(angles):
+                e = [r["variants"]["espcn"]["eps_ori_deg"] for r in grid if r["abg_deg"][i] == x]
+                e = [v for v in e if v is not None]
+                m.append(np.mean(e) if e else np.nan)
+                sd.append(np.std(e) if e else np.nan)
+            ax.errorbar(sorted(angles), m, yerr=sd, capsize=3, marker="o", label=s)
+        ax.set_xlabel(f"{nm} (deg)")
+        ax.grid(alpha=0.3)
+    axs[0].set_ylabel("eps_ori (deg), mean +- std")
+    axs[0].legend()
+    fig.suptitle("Fig. 5: orientation error per angle")
+    fig5 = os.path.join(out, "fig5_error_per_angle.png")
+    fig.tight_layout()
+    fig.savefig(fig5, dpi=110)
+    plt.close(fig)
+    return dict(command="eval pose", out=out, markdown=md, heatmap=heat_png, fig5=fig5, summary=summary, ablation=abl)
