@@ -1,32 +1,21 @@
 """Truth-side helpers for perception data and references (tasks only):
 socket boxes projected with the true camera pose and intrinsics (the
-reference a detector is compared against) and the 4x-focal wrist render that
-is the super-resolution network's target."""
+reference that isolates the pose stages from the detector) and the 4x-focal
+wrist render that is the super-resolution network's target."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from vfi.connectors import CONNECTORS, MM
-from vfi.geometry import inv, project
+from tasks.datasets import socket_outlines
+from vfi.geometry import inv
 
 
 def true_socket_boxes(env) -> list[tuple[str, tuple[float, float, float, float]]]:
     """(type, (u0, v0, u1, v1)) of every port, left to right: the bounding box
-    in the wrist image of the smallest rectangle centred on the socket that
-    holds every opening box (like the detector's shell-outline labels, centred
-    on the socket origin)."""
-    X_CW = inv(env.true_camera_pose("wrist"))
-    K = env.true_intrinsics("wrist")
-    out = []
-    for t, X_Ws in zip(env.layout.types, env.socket_poses()):
-        op = CONNECTORS[t].opening
-        hx, hy = max(abs(b.cx) + b.w / 2 for b in op), max(abs(b.cy) + b.h / 2 for b in op)
-        c = [[sx * hx, sy * hy, 0.0] for sx in (-1, 1) for sy in (-1, 1)]
-        p_W = (X_Ws @ np.c_[np.array(c) * MM, np.ones(len(c))].T).T[:, :3]
-        uv = project(K, X_CW, p_W)
-        out.append((t, (*uv.min(0), *uv.max(0))))
-    return out
+    of the projected shell outline, the detector's own label (centred on the
+    socket origin)."""
+    return [(t, (*uv.min(0), *uv.max(0))) for t, uv in zip(env.layout.types, socket_outlines(env))]
 
 
 def render_wrist_x4(env, u0: int, v0: int) -> np.ndarray:

@@ -154,8 +154,10 @@ def run_bench(a: Bench) -> dict:
             t = time.perf_counter()
             u.render_cameras((n,))
             renders[n].append(time.perf_counter() - t)
+    stages = _bench_pose_pipeline(u, a)
     env.close()
     res = dict(command="bench", socket=a.socket, make_s=round(t_make, 2), first_render_s=round(t_first_render, 2),
+               **{f"pose_{k}_s_median": round(statistics.median(v), 4) for k, v in stages.items()},
                reset_s_median=round(statistics.median(resets), 4),
                step_s_median=round(statistics.median(steps), 4),
                sim_substeps_per_step=10,
@@ -163,6 +165,38 @@ def run_bench(a: Bench) -> dict:
     with open(os.path.join(a.out, "bench.json"), "w") as f:
         json.dump(res, f, indent=1)
     return res
+
+
+def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
+    """Per-stage wall-clock of seed 000's pipeline on one core (torch and
+    OpenCV at one thread) on wrist frames at the detection pose: detector,
+    position (eq. 1-2), plane fit, super-resolution, warp + contour (yaw),
+    and T_detect (detector + pose, rendering excluded)."""
+    import cv2
+    import torch
+
+    from policies import EpisodeContext
+    from policies.vision import VisionOnlyPolicy, detection_pose, wrist_camera
+    from tasks.interface import CellArm
+    from vfi.control.motion import move_linear
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    pol = VisionOnlyPolicy()
+    pol._load()
+    K, X_HC, _ = wrist_camera(None)
+    out: dict[str, list[float]] = {}
+    for i in range(max(1, a.repeats // 4)):
+        u.reset(seed=a.seed + i)
+        arm = CellArm(u)
+        ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, X_panel_s_cad=[], port_types=list(u.layout.types))
+        move_linear(arm, detection_pose(ctx, X_HC))
+        obs = arm.observe(("wrist",))
+        for _ in range(4):
+            _, failure, t_total, st = pol.estimate(ctx, obs.cameras["wrist"], obs.q, K, X_HC, np.random.default_rng(i))
+            for k, v in dict(st, t_detect=t_total).items():
+                out.setdefault(k, []).append(v)
+    return out
 
 
 @dataclass
