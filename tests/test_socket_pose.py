@@ -210,3 +210,20 @@ def test_yaw_prior_follows_the_reference_direction():
     plain = sp.estimate_socket_pose(rgb, depth, K, box, options=opts)
     assert np.degrees(pose_error(flipped.X_Cs, X_Cs)[1]) < 1.0
     assert np.degrees(pose_error(plain.X_Cs, X_Cs)[1]) > 179.0
+
+
+@pytest.mark.sim
+def test_vision_only_episode_estimates_and_inserts(tmp_path):
+    """One vision-only episode through the runner with the shipped detector,
+    ESPCN and calibration: the estimate lands within the connector's
+    capture range and the runner scores it."""
+    from vfi.connectors import get_spec
+    from vfi.experiment import TrialConfig, read_results, run_trial
+
+    out = tmp_path / "v.jsonl"
+    run_trial(TrialConfig(policy="vision-only", socket="rj45", episodes=1, seed=3, out=str(out),
+                          calib_dir="calibration/data", perturb=["panel_rot_range_deg=0"]), progress=False)
+    (rec,) = read_results(str(out))
+    assert rec["eps_pos_mm"] is not None and rec["eps_ori_deg"] is not None
+    assert rec["eps_pos_mm"] < 1e3 * max(get_spec("rj45").capture_range) and rec["eps_ori_deg"] < 1.0, rec
+    assert 0 < rec["t_detect_s"] < 1.0

@@ -55,8 +55,10 @@ VARIANTS = {
     "no_hole_filling": dict(hole_filling=False),
     "centre_contour": dict(centre="contour"),
 }
-"""Ablation variants (PoseOptions changes); ``nominal_camera`` and
-``true_camera`` change the camera parameters instead."""
+"""Ablation variants (PoseOptions changes). Besides these, ``nominal_camera``
+(data-sheet K, CAD mount) and ``true_camera`` (the cell's true K and mount: a
+perfect calibration, the reference) change the camera parameters, and
+``truth_box`` replaces the detector's box by the projected true outline."""
 
 
 def _frames(a: EvalPose, rng: np.random.Generator):
@@ -133,29 +135,27 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
             rec = dict(key=key, kind=kind, socket=sock, abg_deg=list(abg), dxyz=list(dxyz), config=config,
                        camera=cam_source, ports=list(u.layout.types), variants={})
             cams = {"calibrated": (K_cal, X_HC_cal)}
-            variants = {"espcn": ("calibrated", PoseOptions())}
+            variants = {"espcn": ("calibrated", PoseOptions(), a.boxes)}
             if a.ablation:
-                variants.update({k: ("calibrated", PoseOptions(**v)) for k, v in VARIANTS.items() if k != "espcn"})
-                variants["nominal_camera"] = ("nominal", PoseOptions())
-                variants["true_camera"] = ("true", PoseOptions())
+                variants.update({k: ("calibrated", PoseOptions(**v), a.boxes) for k, v in VARIANTS.items() if k != "espcn"})
+                variants["nominal_camera"] = ("nominal", PoseOptions(), a.boxes)
+                variants["true_camera"] = ("true", PoseOptions(), a.boxes)
+                if a.boxes == "detector":
+                    variants["truth_box"] = ("calibrated", PoseOptions(), "truth")
                 cams["nominal"] = wrist_camera(None)[:2]
                 cams["true"] = (u.true_intrinsics("wrist"), inv(_fk(obs.q)) @ u.true_camera_pose("wrist"))
-            for name, (cam, po) in variants.items():
+            for name, (cam, po, boxes) in variants.items():
                 K, X_HC = cams[cam]
-                t0 = time.perf_counter()
-                if a.boxes == "truth":
-                    box = true_socket_boxes(u)[u.target_index][1]
-                    t_det = 0.0
-                else:
-                    pol = _policy(po, sr)
-                    X_Ws, failure, dt, stages = pol.estimate(ctx, fr, obs.q, K, X_HC, np.random.default_rng(n))
+                if boxes == "detector":
+                    X_Ws, failure, dt, stages = _policy(po, sr).estimate(ctx, fr, obs.q, K, X_HC, np.random.default_rng(n))
                     rec["variants"][name] = _score(u, X_Ws, failure, dt, stages)
                     continue
+                box = true_socket_boxes(u)[u.target_index][1]
+                t0 = time.perf_counter()
                 est = estimate_socket_pose(fr.image, fr.depth, K, box, options=po, sr_model=sr,
                                            x_ref_C=_x_ref(u.cell, obs.q, X_HC), rng=np.random.default_rng(n))
                 X_Ws = None if est.X_Cs is None else world_pose(_fk(obs.q), X_HC, est.X_Cs)
-                rec["variants"][name] = _score(u, X_Ws, est.failure, time.perf_counter() - t0 + t_det, est.stage_s,
-                                               X_Ws_true)
+                rec["variants"][name] = _score(u, X_Ws, est.failure, time.perf_counter() - t0, est.stage_s, X_Ws_true)
             f.write(json.dumps(rec) + "\n")
             f.flush()
             os.fsync(f.fileno())
