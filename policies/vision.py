@@ -19,7 +19,7 @@ from vfi.control.motion import camera_above_pose, move_linear, rectangular_searc
 from vfi.control.robot_model import PandaModel
 from vfi.geometry import inv
 from vfi.hardware import WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
-from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, world_pose
+from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, opening_centre_in_socket, world_pose
 
 DETECT_HEIGHT = 0.30
 """Camera height above the nominal panel face at the detection pose (m)."""
@@ -88,7 +88,7 @@ class VisionOnlyPolicy:
         # The expected socket x (the drawing's panel x) in C: the <180 deg prior.
         x_ref_C = (inv(X_WH @ X_HC)[:3, :3] @ ctx.cell.X_W_panel_nominal()[:3, 0])
         est = estimate_socket_pose(frame.image, frame.depth, K, det.box, options=self.options, sr_model=self._sr,
-                                   x_ref_C=x_ref_C, rng=rng)
+                                   x_ref_C=x_ref_C, opening_centre_s=opening_centre_in_socket(ctx.spec), rng=rng)
         X_Ws = None if est.X_Cs is None else world_pose(X_WH, X_HC, est.X_Cs)  # eq. 5
         return X_Ws, est.failure, time.perf_counter() - t0, dict(detector=t_det, **est.stage_s)
 

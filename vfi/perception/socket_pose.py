@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from vfi.connectors import ConnectorSpec
 from vfi.geometry import R_to_euler_xyz, backproject, make_pose, rot_x, rot_z
 from vfi.perception.superres import upscale
 
@@ -49,10 +50,12 @@ class PoseOptions:
     hole_filling: bool = True
     """Hole-filling filter on the depth before the box mean (off: the valid
     pixels in the box only)."""
-    centre: str = "box"
+    centre: str = "contour"
     """Socket centre: ``box`` (eq. 1, the box centre) or ``contour`` (eq. 1's
     centre refined to the centre of the minimum-area rectangle found by the
-    yaw step, on the fitted face plane)."""
+    yaw step, on the fitted face plane, less the drawing's offset of that
+    centre from the socket origin). The detector's boxes are off by 1-2 px;
+    the rectangle is not."""
     depth_samples: int = 200
     """Randomly selected pixels averaged for the socket depth (eq. 2)."""
     plane_margin: float = 1.0
@@ -82,6 +85,15 @@ class PoseEstimate:
     @property
     def t_s(self) -> float:
         return float(sum(self.stage_s.values()))
+
+
+def opening_centre_in_socket(spec: ConnectorSpec) -> np.ndarray:
+    """Centre (x, y) of the bounding rectangle of the whole opening (the RJ45
+    latch slot included) in the socket frame (m): where the centre of the
+    opening's minimum-area rectangle lies (from the drawing)."""
+    xs = [v for b in spec.opening for v in (b.cx - b.w / 2, b.cx + b.w / 2)]
+    ys = [v for b in spec.opening for v in (b.cy - b.h / 2, b.cy + b.h / 2)]
+    return np.array([(min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2]) * 1e-3
 
 
 def _check_box(box, shape) -> tuple[int, int, int, int]:
@@ -268,10 +280,13 @@ def refine_long_side(pts: np.ndarray, rect: tuple, band: float, iters: int = 4) 
 
 def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box, *,
                          options: PoseOptions | None = None, sr_model=None, x_ref_C=(1.0, 0.0, 0.0),
+                         opening_centre_s=(0.0, 0.0),
                          rng: np.random.Generator | None = None) -> PoseEstimate:
     """Algorithm 1 of seed 000 on one frame: X_Cs of the socket in ``box``
     (u0, v0, u1, v1), a box centred on the socket (the detector's boxes are
-    the shell outline, symmetric about the socket origin); ``x_ref_C`` the expected
+    the shell outline, symmetric about the socket origin); ``opening_centre_s``
+    the centre of the opening's rectangle in the socket frame
+    (:func:`opening_centre_in_socket`); ``x_ref_C`` the expected
     direction of the socket x axis in C (the <180 deg prior). Never raises on
     bad data: a failure reason is returned instead."""
     rng = np.random.default_rng(0) if rng is None else rng
@@ -310,6 +325,7 @@ def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box,
         if options.centre == "contour":
             c = (size - 1) / 2
             p_Cb = p_Cb + R_CF[:, 0] * (c_px[0] - c) * res - R_CF[:, 1] * (c_px[1] - c) * res
+            p_Cb = p_Cb - R_Cs[:, :2] @ np.asarray(opening_centre_s, float)
         elif options.centre != "box":
             raise ValueError(f"PoseOptions.centre={options.centre!r}: expected box or contour")
         p_Cs = p_Cb
