@@ -171,7 +171,8 @@ def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
     """Per-stage wall-clock of seed 000's pipeline on one core (torch and
     OpenCV at one thread) on wrist frames at the detection pose: detector,
     position (eq. 1-2), plane fit, super-resolution, warp + contour (yaw),
-    and T_detect (detector + pose, rendering excluded)."""
+    and T_detect (detector + pose, rendering excluded), wall clock and CPU
+    time (the CPU time is what one core spends when others compete for it)."""
     import cv2
     import torch
 
@@ -193,8 +194,9 @@ def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
         move_linear(arm, detection_pose(ctx, X_HC))
         obs = arm.observe(("wrist",))
         for _ in range(4):
+            c0 = time.process_time()
             _, failure, t_total, st = pol.estimate(ctx, obs.cameras["wrist"], obs.q, K, X_HC, np.random.default_rng(i))
-            for k, v in dict(st, t_detect=t_total).items():
+            for k, v in dict(st, t_detect=t_total, t_detect_cpu=time.process_time() - c0).items():
                 out.setdefault(k, []).append(v)
     return out
 

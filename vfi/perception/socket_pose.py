@@ -62,7 +62,7 @@ class PoseOptions:
     """Point-cloud crop: the box grown on every side by this many box sizes."""
     ransac_threshold: float = 0.0015
     """RANSAC inlier distance along the optical axis (m)."""
-    max_plane_points: int = 1500
+    max_plane_points: int = 800
     """Points kept (randomly) for the plane fit."""
 
 
@@ -149,6 +149,7 @@ def face_normal(depth: np.ndarray, K: np.ndarray, box, rng: np.random.Generator,
     """Roll/pitch step (Algorithm 1, lines 1-4): the face normal n_C (unit,
     towards the camera) from the valid depth around the socket, with the
     number of points and of RANSAC inliers."""
+    import sklearn
     from sklearn.decomposition import PCA
     from sklearn.linear_model import LinearRegression, RANSACRegressor
 
@@ -165,18 +166,20 @@ def face_normal(depth: np.ndarray, K: np.ndarray, box, rng: np.random.Generator,
         uu, vv = uu[keep], vv[keep]
     X = backproject(K, np.c_[uu + a0, vv + b0].astype(float), d[vv, uu])
     inl = np.ones(len(X), bool)
-    if ransac:
-        # The plane function z = a x + b y + c; RANSAC keeps the face (seed 000, III-B-1).
-        r = RANSACRegressor(LinearRegression(), residual_threshold=threshold, max_trials=60,
-                            random_state=int(rng.integers(2**31)))
-        try:
-            r.fit(X[:, :2], X[:, 2])
-        except ValueError:
-            raise PoseEstimationError("plane", "ransac_no_consensus") from None
-        inl = r.inlier_mask_
-        if inl.sum() < 30:
-            raise PoseEstimationError("plane", "ransac_no_consensus")
-    n = PCA(3).fit(X[inl]).components_[2]
+    # The points are finite by construction: skip sklearn's input checks (half its run time here).
+    with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+        if ransac:
+            # The plane function z = a x + b y + c; RANSAC keeps the face (seed 000, III-B-1).
+            r = RANSACRegressor(LinearRegression(), residual_threshold=threshold, max_trials=60,
+                                random_state=int(rng.integers(2**31)))
+            try:
+                r.fit(X[:, :2], X[:, 2])
+            except ValueError:
+                raise PoseEstimationError("plane", "ransac_no_consensus") from None
+            inl = r.inlier_mask_
+            if inl.sum() < 30:
+                raise PoseEstimationError("plane", "ransac_no_consensus")
+        n = PCA(3).fit(X[inl]).components_[2]
     n = n if n[2] < 0 else -n
     return n / np.linalg.norm(n), int(len(X)), int(inl.sum())
 
