@@ -237,7 +237,8 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 def summarize(records: list[dict]) -> dict:
     """Per (policy, socket): success with 95% Wilson interval, t_insert mean
-    and 95th percentile, peak force, failure reasons."""
+    and 95th percentile, peak force, mean eps_pos / eps_ori, T_detect and
+    T_total (eq. 9), failure reasons."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in records:
         groups.setdefault((r["config"]["policy"], r["config"]["socket"]), []).append(r)
@@ -248,6 +249,9 @@ def summarize(records: list[dict]) -> dict:
         ti = np.array([r["t_insert_s"] for r in rs])
         pf = np.array([r["peak_force_n"] for r in rs])
         eps = [r["eps_pos_mm"] for r in rs if r["eps_pos_mm"] is not None]
+        eo = [r["eps_ori_deg"] for r in rs if r.get("eps_ori_deg") is not None]
+        td = [r["t_detect_s"] for r in rs if "t_detect_s" in r]
+        tt = [r["t_total_s"] for r in rs if "t_total_s" in r]
         fails: dict[str, int] = {}
         for r in rs:
             if r["failure"]:
@@ -257,6 +261,9 @@ def summarize(records: list[dict]) -> dict:
             t_insert_mean_s=round(float(ti.mean()), 3), t_insert_p95_s=round(float(np.percentile(ti, 95)), 3),
             peak_force_mean_n=round(float(pf.mean()), 2), peak_force_p95_n=round(float(np.percentile(pf, 95)), 2),
             eps_pos_mean_mm=round(float(np.mean(eps)), 3) if eps else None,
+            eps_ori_mean_deg=round(float(np.mean(eo)), 3) if eo else None,
+            t_detect_mean_s=round(float(np.mean(td)), 4) if td else None,
+            t_total_mean_s=round(float(np.mean(tt)), 3) if tt else None,
             wall_s_mean=round(float(np.mean([r["wall_s"] for r in rs])), 2), failures=fails,
         )
     return out
