@@ -227,3 +227,24 @@ def test_vision_only_episode_estimates_and_inserts(tmp_path):
     assert rec["eps_pos_mm"] is not None and rec["eps_ori_deg"] is not None
     assert rec["eps_pos_mm"] < 1e3 * max(get_spec("rj45").capture_range) and rec["eps_ori_deg"] < 1.0, rec
     assert 0 < rec["t_detect_s"] < 1.0
+
+
+def test_pose_report_tables_and_figures(tmp_path):
+    from vfi.eval_pose import write_pose_report
+
+    rng = np.random.default_rng(0)
+    recs = []
+    for a, b, g in [(a, b, g) for a in (-5.0, 5.0) for b in (-5.0, 5.0) for g in (-5.0, 5.0)]:
+        v = dict(espcn=dict(failure=None, t_s=0.05, stage_s={}, eps_pos_mm=0.3, eps_ori_deg=abs(a) / 5 + rng.random()),
+                 no_ransac=dict(failure="plane:ransac_no_consensus", t_s=0.01, stage_s={}, eps_pos_mm=None, eps_ori_deg=None))
+        recs.append(dict(kind="grid", socket="rj45", abg_deg=[a, b, g], variants=v))
+    recs.append(dict(kind="position", socket="rj45", abg_deg=[0.0, 0.0, 0.0], variants=dict(espcn=dict(
+        failure=None, t_s=0.05, stage_s={}, eps_pos_mm=0.7, eps_ori_deg=0.2))))
+    out = write_pose_report(recs, str(tmp_path), [-5.0, 5.0])
+    s = out["summary"]["rj45"]
+    assert s["grid_eps_ori_deg"]["n"] == 8 and s["position_eps_pos_mm"]["mean"] == 0.7
+    assert out["ablation"]["rj45/no_ransac"]["failures"] == 8
+    md = open(out["markdown"]).read()
+    assert "| beta \\ alpha, gamma |" in md and md.count("\n| 5 |") + md.count("\n| -5 |") == 2
+    for k in ("heatmap", "fig5"):
+        assert (tmp_path / out[k].split("/")[-1]).stat().st_size > 5000
