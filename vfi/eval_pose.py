@@ -209,8 +209,16 @@ def _stats(v: list) -> dict:
     v = [x for x in v if x is not None]
     if not v:
         return dict(n=0)
-    return dict(n=len(v), mean=round(float(np.mean(v)), 3), std=round(float(np.std(v)), 3),
-                p95=round(float(np.percentile(v, 95)), 3), max=round(float(np.max(v)), 3))
+    return dict(n=len(v), mean=round(float(np.mean(v)), 3), median=round(float(np.median(v)), 3),
+                std=round(float(np.std(v)), 3), p95=round(float(np.percentile(v, 95)), 3), max=round(float(np.max(v)), 3))
+
+
+GROSS_MM, GROSS_DEG = 5.0, 10.0
+"""An estimate this far off is a gross error (a wrong port or a lost box), not accuracy."""
+
+
+def _gross(x: dict) -> bool:
+    return x["eps_pos_mm"] is not None and (x["eps_pos_mm"] > GROSS_MM or x["eps_ori_deg"] > GROSS_DEG)
 
 
 def write_pose_report(recs: list[dict], out: str, angles: list[float]) -> dict:
@@ -224,54 +232,70 @@ def write_pose_report(recs: list[dict], out: str, angles: list[float]) -> dict:
     socks = sorted({r["socket"] for r in recs})
     A = sorted(angles, reverse=True)
     lines, heat, summary = ["# Seed 000 pose experiments", ""], {}, {}
+    shown = [v for v in ("espcn", "truth_box") if any(v in r["variants"] for r in recs)]
+    label = dict(espcn="detector boxes", truth_box="true boxes (the pose stages alone)")
     for s in socks:
         grid = [r for r in recs if r["socket"] == s and r["kind"] == "grid"]
         pos = [r for r in recs if r["socket"] == s and r["kind"] == "position"]
-        M = np.full((len(A), len(A) * len(A)), np.nan)
-        for i, b in enumerate(A):
-            for j, (al, g) in enumerate(itertools.product(A, A)):
-                e = [r["variants"]["espcn"]["eps_ori_deg"] for r in grid if r["abg_deg"] == [al, b, g]]
-                e = [x for x in e if x is not None]
-                M[i, j] = np.mean(e) if e else np.nan
-        heat[s] = M
         fail = sum(r["variants"]["espcn"]["failure"] is not None for r in grid + pos)
         summary[s] = dict(grid_eps_ori_deg=_stats([r["variants"]["espcn"]["eps_ori_deg"] for r in grid]),
                           grid_eps_pos_mm=_stats([r["variants"]["espcn"]["eps_pos_mm"] for r in grid]),
                           position_eps_pos_mm=_stats([r["variants"]["espcn"]["eps_pos_mm"] for r in pos]),
                           position_eps_ori_deg=_stats([r["variants"]["espcn"]["eps_ori_deg"] for r in pos]),
                           t_detect_s=_stats([r["variants"]["espcn"]["t_s"] for r in grid + pos]),
-                          failures=fail, frames=len(grid) + len(pos))
-        lines += [f"## {s}: mean eps_ori (deg) per cell (Table I layout)", "",
-                  "| beta \\ alpha, gamma | " + " | ".join(f"a{al:g} g{g:g}" for al, g in itertools.product(A, A)) + " |",
-                  "|---" * (1 + len(A) ** 2) + "|"]
-        for i, b in enumerate(A):
-            lines.append(f"| {b:g} | " + " | ".join("-" if np.isnan(x) else f"{x:.2f}" for x in M[i]) + " |")
-        lines.append("")
+                          failures=fail, gross=sum(_gross(r["variants"]["espcn"]) for r in grid + pos),
+                          frames=len(grid) + len(pos))
+        for v in shown:
+            M = np.full((len(A), len(A) * len(A)), np.nan)
+            G = np.zeros(M.shape, bool)
+            for i, b in enumerate(A):
+                for j, (al, g) in enumerate(itertools.product(A, A)):
+                    xs = [r["variants"][v] for r in grid if r["abg_deg"] == [al, b, g] and v in r["variants"]]
+                    e = [x["eps_ori_deg"] for x in xs if x["eps_ori_deg"] is not None]
+                    M[i, j] = np.mean(e) if e else np.nan
+                    G[i, j] = any(_gross(x) for x in xs)
+            heat[(s, v)] = M
+            lines += [f"## {s}, {label[v]}: mean eps_ori (deg) per cell (Table I layout; * a gross error in the cell)", "",
+                      "| beta \\ alpha, gamma | " + " | ".join(f"a{al:g} g{g:g}" for al, g in itertools.product(A, A)) + " |",
+                      "|---" * (1 + len(A) ** 2) + "|"]
+            for i, b in enumerate(A):
+                lines.append(f"| {b:g} | " + " | ".join("-" if np.isnan(x) else f"{x:.2f}" + ("*" if gg else "")
+                                                        for x, gg in zip(M[i], G[i])) + " |")
+            lines.append("")
     variants = sorted({k for r in recs for k in r["variants"]})
     lines += ["## Summary and ablations (all frames: grid + position test)", "",
-              "| socket | variant | frames | failures | eps_pos mean / p95 (mm) | eps_ori mean / p95 (deg) | time mean (ms) |",
-              "|---|---|---|---|---|---|---|"]
+              f"Gross: eps_pos > {GROSS_MM:g} mm or eps_ori > {GROSS_DEG:g} deg; 'mean w/o gross' leaves them out.", "",
+              "| socket | variant | frames | failures | gross | eps_pos mean / median / p95 (mm) | eps_pos mean w/o gross (mm) "
+              "| eps_ori mean / median / p95 (deg) | eps_ori mean w/o gross (deg) | time mean (ms) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     abl = {}
     for s in socks:
         for v in variants:
             rs = [r["variants"][v] for r in recs if r["socket"] == s and v in r["variants"]]
             ep, eo = _stats([x["eps_pos_mm"] for x in rs]), _stats([x["eps_ori_deg"] for x in rs])
-            nf = sum(x["failure"] is not None for x in rs)
-            abl[f"{s}/{v}"] = dict(frames=len(rs), failures=nf, eps_pos_mean_mm=ep.get("mean"), eps_ori_mean_deg=eo.get("mean"))
+            ok = [x for x in rs if not _gross(x)]
+            ep_ok, eo_ok = _stats([x["eps_pos_mm"] for x in ok]), _stats([x["eps_ori_deg"] for x in ok])
+            nf, ng = sum(x["failure"] is not None for x in rs), sum(_gross(x) for x in rs)
+            abl[f"{s}/{v}"] = dict(frames=len(rs), failures=nf, gross=ng, eps_pos_mean_mm=ep.get("mean"),
+                                   eps_pos_median_mm=ep.get("median"), eps_ori_mean_deg=eo.get("mean"),
+                                   eps_ori_median_deg=eo.get("median"), eps_pos_mean_no_gross_mm=ep_ok.get("mean"),
+                                   eps_ori_mean_no_gross_deg=eo_ok.get("mean"))
             tm = 1e3 * np.mean([x["t_s"] for x in rs])
-            lines.append(f"| {s} | {v} | {len(rs)} | {nf} | {ep.get('mean', '-')} / {ep.get('p95', '-')} | "
-                         f"{eo.get('mean', '-')} / {eo.get('p95', '-')} | {tm:.1f} |")
+            lines.append(f"| {s} | {v} | {len(rs)} | {nf} | {ng} | {ep.get('mean', '-')} / {ep.get('median', '-')} / "
+                         f"{ep.get('p95', '-')} | {ep_ok.get('mean', '-')} | {eo.get('mean', '-')} / {eo.get('median', '-')} / "
+                         f"{eo.get('p95', '-')} | {eo_ok.get('mean', '-')} | {tm:.1f} |")
     md = os.path.join(out, "table_I.md")
     with open(md, "w") as fh:
         fh.write("\n".join(lines) + "\n")
-    fig, axs = plt.subplots(len(socks), 1, figsize=(14, 2.6 * len(socks)), squeeze=False)
-    for ax, s in zip(axs[:, 0], socks):
-        im = ax.imshow(heat[s], cmap="viridis", vmin=0, vmax=max(2.0, float(np.nanmax(heat[s]))))
+    fig, axs = plt.subplots(len(heat), 1, figsize=(14, 2.6 * len(heat)), squeeze=False)
+    for ax, (s, v) in zip(axs[:, 0], heat):
+        im = ax.imshow(heat[(s, v)], cmap="viridis", vmin=0, vmax=2.0)
         ax.set_yticks(range(len(A)), [f"{b:g}" for b in A])
         ax.set_xticks(range(len(A) ** 2), [f"{g:g}" for _, g in itertools.product(A, A)], fontsize=6)
         for j in range(1, len(A)):
             ax.axvline(j * len(A) - 0.5, color="w", lw=1)
-        ax.set_title(f"{s}: mean eps_ori (deg); blocks alpha = {', '.join(f'{x:g}' for x in A)}; x: gamma; y: beta")
+        ax.set_title(f"{s}, {label[v]}: mean eps_ori (deg, colour clipped at 2); blocks alpha = "
+                     f"{', '.join(f'{x:g}' for x in A)}; x: gamma; y: beta")
         fig.colorbar(im, ax=ax)
     heat_png = os.path.join(out, "table_I_heatmap.png")
     fig.tight_layout()
@@ -281,18 +305,19 @@ def write_pose_report(recs: list[dict], out: str, angles: list[float]) -> dict:
     for ax, (i, nm) in zip(axs, enumerate(("alpha", "beta", "gamma"))):
         for s in socks:
             grid = [r for r in recs if r["socket"] == s and r["kind"] == "grid"]
-            m, sd = [], []
-            for x in sorted(angles):
-                e = [r["variants"]["espcn"]["eps_ori_deg"] for r in grid if r["abg_deg"][i] == x]
-                e = [v for v in e if v is not None]
-                m.append(np.mean(e) if e else np.nan)
-                sd.append(np.std(e) if e else np.nan)
-            ax.errorbar(sorted(angles), m, yerr=sd, capsize=3, marker="o", label=s)
+            for v, ls in zip(shown, ("-", "--")):
+                m, sd = [], []
+                for x in sorted(angles):
+                    e = [r["variants"][v]["eps_ori_deg"] for r in grid if r["abg_deg"][i] == x and v in r["variants"]
+                         and r["variants"][v]["eps_ori_deg"] is not None and not _gross(r["variants"][v])]
+                    m.append(np.mean(e) if e else np.nan)
+                    sd.append(np.std(e) if e else np.nan)
+                ax.errorbar(sorted(angles), m, yerr=sd, capsize=3, marker="o", ls=ls, label=f"{s}, {label[v]}")
         ax.set_xlabel(f"{nm} (deg)")
         ax.grid(alpha=0.3)
     axs[0].set_ylabel("eps_ori (deg), mean +- std")
-    axs[0].legend()
-    fig.suptitle("Fig. 5: orientation error per angle")
+    axs[0].legend(fontsize=7)
+    fig.suptitle(f"Fig. 5: orientation error per angle (gross errors > {GROSS_MM:g} mm / {GROSS_DEG:g} deg left out)")
     fig5 = os.path.join(out, "fig5_error_per_angle.png")
     fig.tight_layout()
     fig.savefig(fig5, dpi=110)
