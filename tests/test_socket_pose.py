@@ -215,8 +215,8 @@ def test_yaw_prior_follows_the_reference_direction():
 @pytest.mark.sim
 def test_vision_only_episode_estimates_and_inserts(tmp_path):
     """One vision-only episode through the runner with the shipped detector,
-    ESPCN and calibration: the estimate lands within the connector's
-    capture range and the runner scores it."""
+    ESPCN and calibration: the estimate is within 1 mm / 1 deg of the true
+    socket (eq. 8) and the plug lands laterally within the capture range."""
     from vfi.connectors import get_spec
     from vfi.experiment import TrialConfig, read_results, run_trial
 
@@ -225,7 +225,8 @@ def test_vision_only_episode_estimates_and_inserts(tmp_path):
                           calib_dir="calibration/data", perturb=["panel_rot_range_deg=0"]), progress=False)
     (rec,) = read_results(str(out))
     assert rec["eps_pos_mm"] is not None and rec["eps_ori_deg"] is not None
-    assert rec["eps_pos_mm"] < 1e3 * max(get_spec("rj45").capture_range) and rec["eps_ori_deg"] < 1.0, rec
+    assert rec["eps_pos_mm"] < 1.0 and rec["eps_ori_deg"] < 1.0, rec
+    assert np.hypot(*rec["plug_in_target_mm"][:2]) < 1e3 * min(get_spec("rj45").capture_range), rec
     assert 0 < rec["t_detect_s"] < 1.0
 
 
