@@ -154,8 +154,10 @@ def run_bench(a: Bench) -> dict:
             t = time.perf_counter()
             u.render_cameras((n,))
             renders[n].append(time.perf_counter() - t)
+    stages = _bench_pose_pipeline(u, a)
     env.close()
     res = dict(command="bench", socket=a.socket, make_s=round(t_make, 2), first_render_s=round(t_first_render, 2),
+               **{f"pose_{k}_s_median": round(statistics.median(v), 4) for k, v in stages.items()},
                reset_s_median=round(statistics.median(resets), 4),
                step_s_median=round(statistics.median(steps), 4),
                sim_substeps_per_step=10,
@@ -163,6 +165,40 @@ def run_bench(a: Bench) -> dict:
     with open(os.path.join(a.out, "bench.json"), "w") as f:
         json.dump(res, f, indent=1)
     return res
+
+
+def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
+    """Per-stage wall-clock of seed 000's pipeline on one core (torch and
+    OpenCV at one thread) on wrist frames at the detection pose: detector,
+    position (eq. 1-2), plane fit, super-resolution, warp + contour (yaw),
+    and T_detect (detector + pose, rendering excluded), wall clock and CPU
+    time (the CPU time is what one core spends when others compete for it)."""
+    import cv2
+    import torch
+
+    from policies import EpisodeContext
+    from policies.vision import VisionOnlyPolicy, detection_pose, wrist_camera
+    from tasks.interface import CellArm
+    from vfi.control.motion import move_linear
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    pol = VisionOnlyPolicy()
+    pol._load()
+    K, X_HC, _ = wrist_camera(None)
+    out: dict[str, list[float]] = {}
+    for i in range(max(1, a.repeats // 4)):
+        u.reset(seed=a.seed + i)
+        arm = CellArm(u)
+        ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, X_panel_s_cad=[], port_types=list(u.layout.types))
+        move_linear(arm, detection_pose(ctx, X_HC))
+        obs = arm.observe(("wrist",))
+        for _ in range(4):
+            c0 = time.process_time()
+            _, failure, t_total, st = pol.estimate(ctx, obs.cameras["wrist"], obs.q, K, X_HC, np.random.default_rng(i))
+            for k, v in dict(st, t_detect=t_total, t_detect_cpu=time.process_time() - c0).items():
+                out.setdefault(k, []).append(v)
+    return out
 
 
 @dataclass
@@ -351,6 +387,61 @@ def run_report(a: Report) -> dict:
 
 
 @dataclass
+class TrainSuperres:
+    """Train the ESPCN x4 of the yaw step on pairs of wrist renders (normal
+    render with sensor noise -> real 4x-focal render of the same window) and
+    report PSNR against bicubic on held-out episodes."""
+
+    pairs: int = 48
+    """Training pairs (one per episode)."""
+    test_pairs: int = 12
+    """Held-out pairs (episodes seeded apart from the training ones)."""
+    epochs: int = 60
+    """Training epochs."""
+    seed: int = 0
+    """Seed of the episodes, patches and initial weights."""
+    out: str = "checkpoints/espcn_x4.pt"
+    """Checkpoint to write."""
+
+
+def run_train_superres(a: TrainSuperres) -> dict:
+    import torch
+    from tqdm import tqdm
+
+    from tasks.truth_views import superres_pairs
+    from vfi.perception.superres import psnr, save_espcn, train_espcn, upscale
+
+    torch.set_num_threads(1)
+    env = _make_env("hdmi")
+    rng = np.random.default_rng(a.seed)
+    lo, hi = superres_pairs(env.unwrapped, tqdm(range(a.seed, a.seed + a.pairs), desc="render train"), rng)
+    lo_t, hi_t = superres_pairs(env.unwrapped, tqdm(range(a.seed + 50_000, a.seed + 50_000 + a.test_pairs),
+                                                    desc="render test"), rng)
+    env.close()
+    t = time.time()
+    model, losses = train_espcn(lo, hi, epochs=a.epochs, seed=a.seed, progress=lambda r: tqdm(r, desc="train"))
+    t_train = time.time() - t
+    p_sr = [psnr(upscale(model, x), y) for x, y in zip(lo_t, hi_t)]
+    p_bi = [psnr(upscale(None, x, "bicubic"), y) for x, y in zip(lo_t, hi_t)]
+    meta = dict(pairs=a.pairs, epochs=a.epochs, seed=a.seed, psnr_test_espcn_db=float(np.mean(p_sr)),
+                psnr_test_bicubic_db=float(np.mean(p_bi)), command=f"vfi train superres --pairs {a.pairs} "
+                f"--test-pairs {a.test_pairs} --epochs {a.epochs} --seed {a.seed} --out {a.out}")
+    save_espcn(model, a.out, meta)
+    return dict(command="train superres", out=a.out, train_s=round(t_train, 1), final_loss=round(losses[-1], 6),
+                psnr_test_espcn_db=round(float(np.mean(p_sr)), 2), psnr_test_bicubic_db=round(float(np.mean(p_bi)), 2),
+                test_pairs=a.test_pairs)
+
+
+def _eval_pose_cls():
+    from vfi.eval_pose import EvalPose
+
+    return EvalPose
+
+
+def run_eval_pose_cmd(a) -> dict:
+    from vfi.eval_pose import run_eval_pose
+
+    return run_eval_pose(a)
 class DatasetDetector:
     """Render the detector's data set from the cell (seed 000 III-A): wrist RGB
     images across the randomization and viewpoints around the detection pose,
@@ -497,6 +588,8 @@ COMMANDS = {
     ("report",): (Report, run_report),
     ("bench",): (Bench, run_bench),
     ("calibrate", "ft"): (CalibrateFt, run_calibrate_ft),
+    ("train", "superres"): (TrainSuperres, run_train_superres),
+    ("eval", "pose"): (_eval_pose_cls, run_eval_pose_cmd),
     ("dataset", "detector"): (DatasetDetector, run_dataset_detector),
     ("train", "detector"): (TrainDetector, run_train_detector),
     ("eval", "detector"): (EvalDetector, run_eval_detector),
