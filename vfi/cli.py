@@ -178,9 +178,11 @@ def run_bench(a: Bench) -> dict:
             t = time.perf_counter()
             u.render_cameras((n,))
             renders[n].append(time.perf_counter() - t)
+    stages = _bench_pose_pipeline(u, a)
     approach_ms = _bench_approach(u, a.repeats)
     env.close()
     res = dict(command="bench", socket=a.socket, make_s=round(t_make, 2), first_render_s=round(t_first_render, 2),
+               **{f"pose_{k}_s_median": round(statistics.median(v), 4) for k, v in stages.items()},
                approach_pair_ms_median=round(statistics.median(approach_ms), 2),
                reset_s_median=round(statistics.median(resets), 4),
                step_s_median=round(statistics.median(steps), 4),
@@ -189,6 +191,40 @@ def run_bench(a: Bench) -> dict:
     with open(os.path.join(a.out, "bench.json"), "w") as f:
         json.dump(res, f, indent=1)
     return res
+
+
+def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
+    """Per-stage wall-clock of seed 000's pipeline on one core (torch and
+    OpenCV at one thread) on wrist frames at the detection pose: detector,
+    position (eq. 1-2), plane fit, super-resolution, warp + contour (yaw),
+    and T_detect (detector + pose, rendering excluded), wall clock and CPU
+    time (the CPU time is what one core spends when others compete for it)."""
+    import cv2
+    import torch
+
+    from policies import EpisodeContext
+    from policies.vision import VisionOnlyPolicy, detection_pose, wrist_camera
+    from tasks.interface import CellArm
+    from vfi.control.motion import move_linear
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    pol = VisionOnlyPolicy()
+    pol._load()
+    K, X_HC, _ = wrist_camera(None)
+    out: dict[str, list[float]] = {}
+    for i in range(max(1, a.repeats // 4)):
+        u.reset(seed=a.seed + i)
+        arm = CellArm(u)
+        ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, X_panel_s_cad=[], port_types=list(u.layout.types))
+        move_linear(arm, detection_pose(ctx, X_HC))
+        obs = arm.observe(("wrist",))
+        for _ in range(4):
+            c0 = time.process_time()
+            _, failure, t_total, st = pol.estimate(ctx, obs.cameras["wrist"], obs.q, K, X_HC, np.random.default_rng(i))
+            for k, v in dict(st, t_detect=t_total, t_detect_cpu=time.process_time() - c0).items():
+                out.setdefault(k, []).append(v)
+    return out
 
 
 @dataclass
@@ -270,6 +306,7 @@ def _board_views(socket: str, seed: int, n: int, desc: str):
 
     from calibration.wrist import collect_board_views, find_board_corners
     from tasks.interface import CellArm
+    from vfi.control.robot_model import PandaModel
     from vfi.hardware import calib_board_pose_nominal
 
     env = _make_env(socket)
@@ -277,7 +314,7 @@ def _board_views(socket: str, seed: int, n: int, desc: str):
     u = env.unwrapped
     arm = CellArm(u)
     with tqdm(total=n, desc=desc) as bar:
-        views = collect_board_views(arm, arm.ctrl.model, calib_board_pose_nominal(), n, seed=seed, progress=bar.update)
+        views = collect_board_views(arm, PandaModel(), calib_board_pose_nominal(), n, seed=seed, progress=bar.update)
     return views, [find_board_corners(v.image) for v in views], env
 
 
@@ -377,6 +414,61 @@ def run_report(a: Report) -> dict:
 
 
 @dataclass
+class TrainSuperres:
+    """Train the ESPCN x4 of the yaw step on pairs of wrist renders (normal
+    render with sensor noise -> real 4x-focal render of the same window) and
+    report PSNR against bicubic on held-out episodes."""
+
+    pairs: int = 48
+    """Training pairs (one per episode)."""
+    test_pairs: int = 12
+    """Held-out pairs (episodes seeded apart from the training ones)."""
+    epochs: int = 60
+    """Training epochs."""
+    seed: int = 0
+    """Seed of the episodes, patches and initial weights."""
+    out: str = "checkpoints/espcn_x4.pt"
+    """Checkpoint to write."""
+
+
+def run_train_superres(a: TrainSuperres) -> dict:
+    import torch
+    from tqdm import tqdm
+
+    from tasks.truth_views import superres_pairs
+    from vfi.perception.superres import psnr, save_espcn, train_espcn, upscale
+
+    torch.set_num_threads(1)
+    env = _make_env("hdmi")
+    rng = np.random.default_rng(a.seed)
+    lo, hi = superres_pairs(env.unwrapped, tqdm(range(a.seed, a.seed + a.pairs), desc="render train"), rng)
+    lo_t, hi_t = superres_pairs(env.unwrapped, tqdm(range(a.seed + 50_000, a.seed + 50_000 + a.test_pairs),
+                                                    desc="render test"), rng)
+    env.close()
+    t = time.time()
+    model, losses = train_espcn(lo, hi, epochs=a.epochs, seed=a.seed, progress=lambda r: tqdm(r, desc="train"))
+    t_train = time.time() - t
+    p_sr = [psnr(upscale(model, x), y) for x, y in zip(lo_t, hi_t)]
+    p_bi = [psnr(upscale(None, x, "bicubic"), y) for x, y in zip(lo_t, hi_t)]
+    meta = dict(pairs=a.pairs, epochs=a.epochs, seed=a.seed, psnr_test_espcn_db=float(np.mean(p_sr)),
+                psnr_test_bicubic_db=float(np.mean(p_bi)), command=f"vfi train superres --pairs {a.pairs} "
+                f"--test-pairs {a.test_pairs} --epochs {a.epochs} --seed {a.seed} --out {a.out}")
+    save_espcn(model, a.out, meta)
+    return dict(command="train superres", out=a.out, train_s=round(t_train, 1), final_loss=round(losses[-1], 6),
+                psnr_test_espcn_db=round(float(np.mean(p_sr)), 2), psnr_test_bicubic_db=round(float(np.mean(p_bi)), 2),
+                test_pairs=a.test_pairs)
+
+
+def _eval_pose_cls():
+    from vfi.eval_pose import EvalPose
+
+    return EvalPose
+
+
+def run_eval_pose_cmd(a) -> dict:
+    from vfi.eval_pose import run_eval_pose
+
+    return run_eval_pose(a)
 class DatasetDetector:
     """Render the detector's data set from the cell (seed 000 III-A): wrist RGB
     images across the randomization and viewpoints around the detection pose,
@@ -404,6 +496,11 @@ def run_dataset_detector(a: DatasetDetector) -> dict:
     return dict(command="dataset detector", out=a.out, seed=a.seed, **res)
 
 
+def _fig(v: float) -> float | None:
+    """A figure for the JSON line: 4 decimals, None where undefined (NaN)."""
+    return None if v != v else round(v, 4)
+
+
 @dataclass
 class TrainDetector:
     """Train the socket detector from scratch on a data set from `vfi dataset
@@ -416,8 +513,10 @@ class TrainDetector:
     """Checkpoint path."""
     seed: int = 0
     """Initialisation and augmentation seed."""
-    iters: int = 1500
+    iters: int = 1800
     """Optimizer steps (batches of 8 crops)."""
+    widths: tuple[int, int, int] = (32, 64, 96)
+    """Network channels at strides 4, 8, 16."""
     threads: int = 1
     """Torch CPU threads (the machine is shared)."""
 
@@ -436,14 +535,15 @@ def run_train_detector(a: TrainDetector) -> dict:
     torch.set_num_threads(a.threads)
     data = load_dataset(a.data)
     command = "vfi " + " ".join(shlex.quote(x) for x in sys.argv[1:])
-    det, log = train_detector(data, TrainConfig(iters=a.iters), a.seed, command, progress=lambda it: tqdm(it, desc="train"))
+    det, log = train_detector(data, TrainConfig(iters=a.iters, widths=a.widths), a.seed, command,
+                              progress=lambda it: tqdm(it, desc="train"))
     path = save_detector(det, a.out)
     val = evaluate(det, data, "val")
     test = evaluate(det, data, "test") if data.split("test") else None
     return dict(command="train detector", out=str(path), data=a.data, seed=a.seed, n_train=len(data.split("train")),
                 n_val=len(data.split("val")), n_test=len(data.split("test")), train_time_s=log["train_time_s"],
-                val_map50=round(val["map50"], 4), val_type_accuracy=round(val["type_accuracy"], 4),
-                test_map50=None if test is None else round(test["map50"], 4), size_bytes=os.path.getsize(path),
+                val_map50=_fig(val["map50"]), val_type_accuracy=_fig(val["type_accuracy"]),
+                test_map50=None if test is None else _fig(test["map50"]), size_bytes=os.path.getsize(path),
                 curve=log["log"])
 
 
@@ -493,8 +593,8 @@ def run_eval_detector(a: EvalDetector) -> dict:
         per.append((dets, im))
     m = score_detections(per, data.types)
     res = dict(command="eval detector", checkpoint=a.checkpoint, data=a.data or a.out, n_images=len(data.images),
-               first_seed=min(im.episode_seed for im in data.images), map50=round(m["map50"], 4),
-               ap50={k: round(v, 4) for k, v in m["ap50"].items()}, type_accuracy=round(m["type_accuracy"], 4),
+               first_seed=min(im.episode_seed for im in data.images), map50=_fig(m["map50"]),
+               ap50={k: _fig(v) for k, v in m["ap50"].items()}, type_accuracy=_fig(m["type_accuracy"]),
                n_sockets=m["n_gt"], ms_per_image_median=round(1e3 * statistics.median(times), 1),
                ms_per_image_p90=round(1e3 * float(np.percentile(times, 90)), 1), threads=1)
     os.makedirs(a.out, exist_ok=True)
@@ -663,6 +763,8 @@ COMMANDS = {
     ("calibrate", "ft"): (CalibrateFt, run_calibrate_ft),
     ("calibrate", "stereo"): (CalibrateStereo, run_calibrate_stereo),
     ("eval", "approach"): (EvalApproach, run_eval_approach),
+    ("train", "superres"): (TrainSuperres, run_train_superres),
+    ("eval", "pose"): (_eval_pose_cls, run_eval_pose_cmd),
     ("dataset", "detector"): (DatasetDetector, run_dataset_detector),
     ("train", "detector"): (TrainDetector, run_train_detector),
     ("eval", "detector"): (EvalDetector, run_eval_detector),
