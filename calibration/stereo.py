@@ -36,10 +36,11 @@ class StereoCalibration:
     """Largest distance of a sample from the fitted plane, per camera (px)."""
     rms_px: np.ndarray
     """RMS residual per camera (px)."""
-    offset_px: np.ndarray
-    """Delta X_i at the taught position (zero error), per camera (px)."""
+    offsets_px: dict[str, np.ndarray]
+    """Per socket type, Delta X_i at its taught position (zero error), per camera (px)."""
     n_samples: int
     socket_type: str
+    """The type whose displacements gave G."""
 
     @property
     def factor_m_per_px(self) -> np.ndarray:
@@ -59,19 +60,26 @@ class StereoCalibration:
     def save(self, path: str) -> str:
         return save_json(path, SCHEMA, dict(
             G=[float(v) for v in self.G.ravel()], residual_px=[float(v) for v in self.residual_px],
-            rms_px=[float(v) for v in self.rms_px], offset_px=[float(v) for v in self.offset_px],
+            rms_px=[float(v) for v in self.rms_px],
+            offsets_px={k: [float(x) for x in v] for k, v in self.offsets_px.items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
             factor_m_per_px=[float(v) for v in self.factor_m_per_px], axis_deg=[float(v) for v in self.axis_deg]))
 
     @classmethod
     def load(cls, path: str) -> StereoCalibration:
         d = load_json(path, SCHEMA, {"G": (float, 4), "residual_px": (float, 2), "rms_px": (float, 2),
-                                     "offset_px": (float, 2), "n_samples": (int, None), "socket_type": (str, None)})
+                                     "n_samples": (int, None), "socket_type": (str, None)})
+        offs = d.get("offsets_px")
+        if not isinstance(offs, dict) or not all(
+                isinstance(k, str) and isinstance(v, list) and len(v) == 2
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
+                for k, v in offs.items()):
+            raise CalibrationError(f"{path!r}: field 'offsets_px' must map socket types to 2 finite numbers, got {offs!r}")
         G = np.array(d["G"], float).reshape(2, 2)
         if abs(np.linalg.det(G)) < 1e3:
             raise CalibrationError(f"{path!r}: G is singular (the two cameras see the same axis): {d['G']}")
-        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), np.array(d["offset_px"]), d["n_samples"],
-                   d["socket_type"])
+        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), {k: np.array(v, float) for k, v in offs.items()},
+                   d["n_samples"], d["socket_type"])
 
 
 def fit_stereo(d_W: np.ndarray, dx_px: np.ndarray, socket_type: str) -> StereoCalibration:
@@ -85,8 +93,8 @@ def fit_stereo(d_W: np.ndarray, dx_px: np.ndarray, socket_type: str) -> StereoCa
     A = np.column_stack([d_W, np.ones(len(d_W))])
     coef, *_ = np.linalg.lstsq(A, dx_px, rcond=None)
     res = dx_px - A @ coef
-    return StereoCalibration(coef[:2].T, np.abs(res).max(axis=0), np.sqrt((res**2).mean(axis=0)), coef[2], len(d_W),
-                             socket_type)
+    return StereoCalibration(coef[:2].T, np.abs(res).max(axis=0), np.sqrt((res**2).mean(axis=0)), {socket_type: coef[2]},
+                             len(d_W), socket_type)
 
 
 def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarray:
@@ -95,8 +103,17 @@ def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarr
     return np.array([(x, y) for x in g for y in g])
 
 
+def measure_offset(arm, cams, spec, X_Ws: np.ndarray, acquisitions: int = 3) -> np.ndarray:
+    """Delta X_i with the plug at the taught hover pose (zero error), mean of
+    ``acquisitions`` looks: the offset of this socket type's reference lines."""
+    d, dx, failures = collect_stereo(arm, cams, spec, X_Ws, arm.tool_pose(), np.zeros((1, 2)), acquisitions, min_ok=1)
+    if not len(dx):
+        raise CalibrationError(f"stereo calibration: no offset for {spec.name}: {failures[0]}")
+    return dx[0]
+
+
 def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displacements: np.ndarray,
-                   acquisitions: int = 3, settle_steps: int = 10) -> tuple[np.ndarray, np.ndarray, list[str]]:
+                   acquisitions: int = 3, settle_steps: int = 10, min_ok: int = 4) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Move the plug by each known displacement from the taught hover pose
     ``X0`` (tool pose) and measure both cameras' Delta X_i against the
     drawing's socket pose ``X_Ws`` (mean of ``acquisitions`` images). Returns
@@ -128,7 +145,7 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
             dx_out.append(np.mean(vals, axis=0))
         else:
             failures.append(why)
-    if len(d_out) < max(4, 0.8 * len(displacements)):
+    if len(d_out) < max(min_ok, 0.8 * len(displacements)):
         raise CalibrationError(f"stereo calibration: only {len(d_out)} of {len(displacements)} displacements measured; "
                                f"first failure: {failures[0] if failures else None}")
     move_linear(arm, X0, speed=0.02)

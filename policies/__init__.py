@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from policies.approach import VisionApproachPolicy
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import BlindPolicy, OraclePolicy
 from policies.vision import VisionOnlyPolicy
 
-POLICIES: dict[str, type] = {"oracle": OraclePolicy, "blind": BlindPolicy, "vision-only": VisionOnlyPolicy}
+POLICIES: dict[str, type] = {"oracle": OraclePolicy, "blind": BlindPolicy, "vision-only": VisionOnlyPolicy,
+                             "vision-approach": VisionApproachPolicy}
 
 
 def make_policy(name: str) -> Policy:

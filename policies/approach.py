@@ -33,7 +33,7 @@ def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, np.ndarray | No
     ``calib_dir/stereo.json`` if there is one (else the drawing's G, no offset)."""
     if ctx.calib_dir and os.path.exists(os.path.join(ctx.calib_dir, STEREO_FILE)):
         cal = StereoCalibration.load(os.path.join(ctx.calib_dir, STEREO_FILE))
-        return cal.G, (cal.offset_px if cal.socket_type == ctx.spec.name else None)
+        return cal.G, cal.offsets_px.get(ctx.spec.name)
     return None, None
 
 

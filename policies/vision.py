@@ -92,7 +92,10 @@ class VisionOnlyPolicy:
         X_Ws = None if est.X_Cs is None else world_pose(X_WH, X_HC, est.X_Cs)  # eq. 5
         return X_Ws, est.failure, time.perf_counter() - t0, dict(detector=t_det, **est.stage_s)
 
-    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+    def locate(self, ctx: EpisodeContext) -> tuple[np.ndarray | None, float, str | None, dict]:
+        """Detection pose, detect (seed 000's rectangular search while no
+        target-type socket is seen), 6-D pose: (X_Ws or None, T_detect,
+        failure, extra)."""
         self._load()
         K, X_HC, cam_source = wrist_camera(ctx.calib_dir)
         rng = np.random.default_rng(0)
@@ -101,15 +104,21 @@ class VisionOnlyPolicy:
         for k, X in enumerate([X_det, *rectangular_search_path(X_det, SEARCH_W, SEARCH_H, SEARCH_ROWS)]):
             r = move_linear(ctx.arm, X)
             if not r.ok:
-                return PolicyOutcome(None, t_detect_s=t_detect, failure=f"detection_move_{r.reason}")
+                return None, t_detect, f"detection_move_{r.reason}", {}
             obs = ctx.arm.observe(("wrist",))
             X_Ws, failure, dt, stages = self.estimate(ctx, obs.cameras["wrist"], obs.q, K, X_HC, rng)
             t_detect, stops = t_detect + dt, k
             if failure != "no_detection":
                 break
         if X_Ws is None:
-            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=dict(camera=cam_source))
+            return None, t_detect, failure, dict(camera=cam_source)
+        return X_Ws, t_detect, None, dict(camera=cam_source, search_stops=stops, stage_s=stages)
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        X_Ws, t_detect, failure, extra = self.locate(ctx)
+        if X_Ws is None:
+            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
         out = insert_at(ctx, X_Ws)
         out.t_detect_s = t_detect
-        out.extra = dict(camera=cam_source, search_stops=stops, stage_s=stages)
+        out.extra = extra
         return out

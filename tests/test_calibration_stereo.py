@@ -22,7 +22,7 @@ def test_fit_recovers_factor_direction_and_offset():
     cal = fit_stereo(d, dx, "rj45")
     assert cal.G == pytest.approx(G, abs=10.0)  # 0.3 % of the diagonal
     assert cal.factor_m_per_px == pytest.approx(1 / np.linalg.norm(G, axis=1), rel=3e-3)
-    assert cal.offset_px == pytest.approx([0.4, -0.2], abs=0.02)
+    assert cal.offsets_px["rj45"] == pytest.approx([0.4, -0.2], abs=0.02)
     assert np.all(cal.residual_px < 0.1) and np.all(cal.rms_px < 0.04)
     assert cal.axis_deg[1] == pytest.approx(np.degrees(np.arctan2(3180, -55)), abs=0.1)
 
@@ -39,7 +39,8 @@ def test_file_round_trip_and_bad_files(tmp_path):
     cal = fit_stereo(d, dx, "hdmi")
     path = cal.save(str(tmp_path / "stereo.json"))
     back = StereoCalibration.load(path)
-    assert np.array_equal(back.G, cal.G) and np.array_equal(back.offset_px, cal.offset_px) and back.socket_type == "hdmi"
+    assert np.array_equal(back.G, cal.G) and np.array_equal(back.offsets_px["hdmi"], cal.offsets_px["hdmi"])
+    assert back.socket_type == "hdmi"
     with pytest.raises(CalibrationError, match="does not exist"):
         StereoCalibration.load(str(tmp_path / "missing.json"))
     (tmp_path / "torn.json").write_text(open(path).read()[:50])
@@ -54,3 +55,8 @@ def test_file_round_trip_and_bad_files(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(data))
     with pytest.raises(CalibrationError, match="'G'"):
         StereoCalibration.load(str(tmp_path / "bad.json"))
+    data = json.loads(open(path).read())
+    data["offsets_px"] = {"hdmi": [0.1, float("nan")]}
+    (tmp_path / "nan.json").write_text(json.dumps(data).replace("NaN", "null"))
+    with pytest.raises(CalibrationError, match="offsets_px"):
+        StereoCalibration.load(str(tmp_path / "nan.json"))

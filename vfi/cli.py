@@ -612,13 +612,16 @@ def _trial_cls():
 @dataclass
 class CalibrateStereo:
     """Seed 002's vision calibration with the robot as the measuring system:
-    the plug hovers above the target socket, the robot moves it by known
-    displacements, each camera's linear pixel->mm factor and image-axis
-    direction are fitted; written to DIR/stereo.json and compared with the
-    cell's true cameras."""
+    the robot is taught one port (plug seated, lifted straight out to the
+    hover height), moves the plug by known displacements, and each camera's
+    linear pixel->mm factor and image-axis direction are fitted; then each
+    socket type's zero-error offset is taught the same way. Written to
+    DIR/stereo.json and compared with the cell's true cameras."""
 
     socket: str = "rj45"
-    """Plug/socket type used as the target."""
+    """Plug/socket type whose port the displacements are made above."""
+    offset_types: list[str] = field(default_factory=lambda: list(CONNECTORS))
+    """Socket types whose zero-error offsets are taught."""
     seed: int = 0
     """Episode seed."""
     half_range_mm: float = 2.0
@@ -631,44 +634,56 @@ class CalibrateStereo:
     """Output directory."""
 
 
-def run_calibrate_stereo(a: CalibrateStereo) -> dict:
-    from calibration.stereo import calibration_displacements, collect_stereo, fit_stereo
+def _taught_hover(socket: str, seed: int):
+    """An env of ``socket`` with the panel at its drawing pose, the plug taught
+    into the target port and lifted straight out to the approach height, as
+    an integrator jogs it once. Returns (env, arm, X_Ws drawn, hover pose)."""
     from policies.approach import APPROACH_DZ
     from tasks.builders import socket_pose_in_panel
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
-    from vfi.config import parse_perturb
     from vfi.control.motion import move_linear
-    from vfi.hardware import mono_camera_poses, mono_K
-    from vfi.perception.approach import MonoCamera
 
-    env = _make_env(a.socket, ["panel_rot_range_deg=0", "panel_pos_range=0", "panel_z_range=0"])
-    env.reset(seed=a.seed)
+    env = _make_env(socket, ["panel_rot_range_deg=0", "panel_pos_range=0", "panel_z_range=0"])
+    env.reset(seed=seed)
     u = env.unwrapped
-    cell = parse_perturb([])
-    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(cell.panel_xyz)]
-    # Teaching, as an integrator jogs the plug into the port once: seated, then
-    # lifted straight out to the hover height, the plug is on the socket's axis.
     taught = scripted_insert(u)
     if not taught.success:
-        raise ValueError(f"calibrate stereo: teaching the insertion position failed ({taught.reason})")
+        raise ValueError(f"calibrate stereo: teaching the {socket} insertion position failed ({taught.reason})")
     arm = CellArm(u)
     X0 = arm.tool_pose()
     X0[:3, 3] += X0[:3, 2] * (u.connector.insertion_depth + APPROACH_DZ)
     move_linear(arm, X0, speed=0.01)
-    # The drawing's pose of the taught port: what the windows are placed from.
     X_Ws = u.cell.X_W_panel_nominal() @ socket_pose_in_panel(u.layout, u.target_index)
+    return env, arm, X_Ws, X0
+
+
+def run_calibrate_stereo(a: CalibrateStereo) -> dict:
+    from calibration.stereo import calibration_displacements, collect_stereo, fit_stereo, measure_offset
+    from vfi.config import parse_perturb
+    from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach import MonoCamera
+
+    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
+    env, arm, X_Ws, X0 = _taught_hover(a.socket, a.seed)
+    u = env.unwrapped
     d, dx, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0, calibration_displacements(a.half_range_mm * 1e-3, a.grid),
-                           a.acquisitions)
+                                   a.acquisitions)
     cal = fit_stereo(d, dx, a.socket)
+    G_true = u.true_mono_G()
+    env.close()
+    for t in a.offset_types:
+        if t == a.socket:
+            continue
+        e, arm_t, X_Ws_t, _ = _taught_hover(t, a.seed)
+        cal.offsets_px[t] = measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, a.acquisitions)
+        e.close()
     path = cal.save(os.path.join(a.out, "stereo.json"))
     with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
         for dk, xk in zip(d, dx):
             f.write(json.dumps(dict(d_mm=[float(v) * 1e3 for v in dk], dx_px=[float(v) for v in xk])) + "\n")
         for why in failed:
             f.write(json.dumps(dict(failure=why)) + "\n")
-    G_true = u.true_mono_G()
-    env.close()
     f_true = 1.0 / np.linalg.norm(G_true, axis=1)
     return dict(command="calibrate stereo", file=path, samples=cal.n_samples, failed=len(failed),
                 factor_um_per_px=[round(float(v) * 1e6, 3) for v in cal.factor_m_per_px],
@@ -676,7 +691,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
                 factor_err_pct=[round(float(v), 3) for v in (cal.factor_m_per_px / f_true - 1) * 100],
                 axis_deg=[round(float(v), 2) for v in cal.axis_deg],
                 axis_true_deg=[round(float(v), 2) for v in np.degrees(np.arctan2(G_true[:, 1], G_true[:, 0]))],
-                offset_px=[round(float(v), 3) for v in cal.offset_px],
+                offsets_px={k: [round(float(x), 3) for x in v] for k, v in cal.offsets_px.items()},
                 residual_max_px=[round(float(v), 4) for v in cal.residual_px],
                 residual_rms_px=[round(float(v), 4) for v in cal.rms_px],
                 accuracy_um=[round(float(v) * 1e6, 1) for v in cal.accuracy_m])
@@ -727,7 +742,7 @@ def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> li
     cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(env.unwrapped.cell.panel_xyz)]
     cal = StereoCalibration.load(a.calib) if a.calib else None
     G = None if cal is None else cal.G
-    offset = cal.offset_px if cal is not None and cal.socket_type == a.socket else None
+    offset = None if cal is None else cal.offsets_px.get(a.socket)
     offsets = work_area_offsets(n, a.half_range_mm * 1e-3, np.random.default_rng([a.seed, len(name)]))
     with tqdm(total=n, desc=name) as bar:
         recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, APPROACH_DZ, G, offset, bar)
