@@ -70,3 +70,50 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
             progress.update(1)
     return out
 
+
+
+def capture_trial(env: PanelInsertEnv, seed: int, grasp_mm: float, acquisitions: int, max_iters: int,
+                  calib_dir: str | None) -> dict:
+    """One trial of the approach step's acceptance test: default randomization,
+    an in-hand offset uniform in a disc of ``grasp_mm`` (which the wrist
+    camera cannot see), the seed-000 coarse pose, the approach step; scored by
+    where the plug hangs at hand-over against the true opening."""
+    from policies.approach import approach_step, load_stereo, nominal_cameras
+    from policies.base import EpisodeContext
+    from policies.vision import VisionOnlyPolicy
+    from tasks.builders import socket_pose_in_panel
+
+    rng = np.random.default_rng([seed, 5])
+    r, a = grasp_mm * 1e-3 * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+    env.reset(seed=seed, options=dict(grasp_error=dict(dxy=(r * np.cos(a), r * np.sin(a)), rotvec=(0.0, 0.0, 0.0))))
+    arm = CellArm(env)
+    ctx = EpisodeContext(arm=arm, spec=env.connector, cell=env.cell,
+                         X_panel_s_cad=[socket_pose_in_panel(env.layout, k) for k in range(len(env.layout.types))],
+                         port_types=list(env.layout.types), calib_dir=calib_dir)
+    X_Ws, _, failure, _ = VisionOnlyPolicy().locate(ctx)
+    rec = dict(seed=seed, grasp_mm=float(r * 1e3), coarse_failure=failure, failure=None, looks=0, captured=False,
+               residual_mm=None, coarse_residual_mm=None)
+    if X_Ws is None:
+        rec["failure"] = f"coarse: {failure}"
+        return rec
+    X_TP = np.linalg.inv(env.X_HP_nominal) @ env.X_HP_true
+    X_true = env.target_socket_pose
+    cap = np.array(env.connector.capture_range)
+
+    def residual(X_WT):
+        return (np.linalg.inv(X_true) @ X_WT @ X_TP)[:2, 3]
+
+    from vfi.control.motion import pre_insertion_pose
+
+    rec["coarse_residual_mm"] = [float(v * 1e3) for v in residual(pre_insertion_pose(X_Ws, 0.015))]
+    G, offset = load_stereo(ctx)
+    res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, acquisitions, max_iters)
+    rec["looks"] = len(res.estimates)
+    if res.failure or res.X_WT_final is None:
+        rec["failure"] = res.failure
+        return rec
+    rr = residual(res.X_WT_final)
+    rec["residual_mm"] = [float(v * 1e3) for v in rr]
+    rec["captured"] = bool(np.all(np.abs(rr) < cap))
+    rec["approach_ms"] = float(res.wall_s * 1e3)
+    return rec

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import tyro
 
-from vfi.connectors import CONNECTORS
+from vfi.connectors import CONNECTORS, get_spec
 
 
 @dataclass
@@ -721,6 +721,15 @@ class EvalApproach:
     """Half-width of the work area (mm)."""
     calib: str | None = None
     """stereo.json from `vfi calibrate stereo`; without it, the drawing's G."""
+    capture_trials: int = 0
+    """Trials of the capture test (default randomization, seed-000 coarse pose,
+    in-hand offset up to capture_grasp_mm); 0 skips it."""
+    capture_grasp_mm: float = 1.5
+    """Largest in-hand plug offset of the capture test (mm)."""
+    capture_acquisitions: int = 1
+    """Image pairs per look in the capture test."""
+    calib_dir: str | None = "calibration/data"
+    """Calibration files the capture test's policies read (wrist.json, stereo.json)."""
     out: str = "out/approach"
     """Output directory."""
 
@@ -758,16 +767,59 @@ def run_eval_approach(a: EvalApproach) -> dict:
 
     os.makedirs(a.out, exist_ok=True)
     res = dict(command="eval approach", socket=a.socket, calibrated=a.calib is not None)
-    pos = _run_rig(a, a.points, dict(dxy=(0.0, 0.0), rotvec=(0.0, 0.0, 0.0)), "position")
-    res["position"] = position_summary(pos)
-    res["fig6"] = plot_fig6(pos, os.path.join(a.out, "fig6.png")) if res["position"].get("n_ok", 0) >= 4 else None
+    if a.points:
+        pos = _run_rig(a, a.points, dict(dxy=(0.0, 0.0), rotvec=(0.0, 0.0, 0.0)), "position")
+        res["position"] = position_summary(pos)
+        res["fig6"] = plot_fig6(pos, os.path.join(a.out, "fig6.png")) if res["position"].get("n_ok", 0) >= 4 else None
     if a.incl_points:
         t = np.radians(a.incl_deg) / np.sqrt(2)
         inc = _run_rig(a, a.incl_points, dict(dxy=(0.0, 0.0), rotvec=(t, t, 0.0)), "inclination")
         res["inclination"] = inclination_summary(inc)
+    if a.capture_trials:
+        res["capture"] = _run_capture(a)
     with open(os.path.join(a.out, "summary.json"), "w") as f:
         json.dump(res, f, indent=1)
     return res
+
+
+def _run_capture(a: EvalApproach) -> dict:
+    from tqdm import tqdm
+
+    from tasks.approach_rig import capture_trial
+    from vfi.experiment import wilson_interval
+
+    path = os.path.join(a.out, "capture.jsonl")
+    done = {}
+    if os.path.exists(path):
+        for line in open(path):
+            try:
+                r = json.loads(line)
+                done[r["seed"]] = r
+            except (json.JSONDecodeError, KeyError):
+                continue
+    env = _make_env(a.socket)
+    with open(path, "a") as f:
+        for i in tqdm(range(a.capture_trials), desc="capture"):
+            if a.seed + i in done:
+                continue
+            r = capture_trial(env.unwrapped, a.seed + i, a.capture_grasp_mm, a.capture_acquisitions, 3, a.calib_dir)
+            done[r["seed"]] = r
+            f.write(json.dumps(r) + "\n")
+            f.flush()
+    env.close()
+    rs = [done[a.seed + i] for i in range(a.capture_trials)]
+    k = sum(r["captured"] for r in rs)
+    lo, hi = wilson_interval(k, len(rs))
+    res = np.abs([r["residual_mm"] for r in rs if r["residual_mm"] is not None])
+    coarse = np.abs([r["coarse_residual_mm"] for r in rs if r["coarse_residual_mm"] is not None])
+    fails: dict[str, int] = {}
+    for r in rs:
+        if r["failure"]:
+            fails[r["failure"][:60]] = fails.get(r["failure"][:60], 0) + 1
+    return dict(n=len(rs), captured=k, rate=k / len(rs), ci95=[round(lo, 4), round(hi, 4)],
+                residual_p95_mm=[round(float(v), 3) for v in np.percentile(res, 95, axis=0)] if len(res) else None,
+                coarse_in_range=int(np.sum(np.all(coarse < np.array(get_spec(a.socket).capture_range) * 1e3, axis=1))),
+                looks_mean=round(float(np.mean([r["looks"] for r in rs])), 2), failures=fails)
 
 
 COMMANDS = {
