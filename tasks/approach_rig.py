@@ -109,6 +109,7 @@ def capture_trial(env: PanelInsertEnv, seed: int, grasp_mm: float, acquisitions:
     G, offset = load_stereo(ctx)
     res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, acquisitions, max_iters)
     rec["looks"] = len(res.estimates)
+    rec["E_mm"] = [[float(v * 1e3) for v in e.E_W] for e in res.estimates if e.E_W is not None]
     if res.failure or res.X_WT_final is None:
         rec["failure"] = res.failure
         return rec

@@ -766,7 +766,7 @@ def run_eval_approach(a: EvalApproach) -> dict:
     from vfi.approach_eval import inclination_summary, plot_fig6, position_summary
 
     os.makedirs(a.out, exist_ok=True)
-    res = dict(command="eval approach", socket=a.socket, calibrated=a.calib is not None)
+    res = dict(command="eval approach", socket=a.socket, position_calib=a.calib)
     if a.points:
         pos = _run_rig(a, a.points, dict(dxy=(0.0, 0.0), rotvec=(0.0, 0.0, 0.0)), "position")
         res["position"] = position_summary(pos)
