@@ -37,6 +37,10 @@ MIN_SILHOUETTE_RESPONSE = 24.0
 """Smallest kernel response (grey levels x 3) that counts as an edge point: a
 plug face turned away from the lamp is only ~10 grey levels off the panel
 behind it; the kernel's noise is ~6 (sqrt(6) x the pixel noise)."""
+PLUG_TRIM_PX = 0.3
+"""Residuals kept for the plug's shift: within this of their median (px); the
+points' noise is ~0.1 px, rows where a face boundary or the tip face stands in
+for the silhouette are ~0.3-1 px off."""
 SINGLE_EDGE_MARGIN_PX = 3
 """Window half-width for an opening side measured alone (no width check)."""
 WIDTH_TOL_PX = 1.0
@@ -254,13 +258,13 @@ def single_edge_points(img: np.ndarray, outline: Outline, side: int, v0: float, 
     return np.column_stack([d[last], vv[last]]), float(np.median(strength[last]))
 
 
-def residual_offset(points: np.ndarray, min_points: int) -> Line:
-    """An opening's shift: the trimmed mean of its edge residuals (the drawing
-    fixes the slope; its edges are too short to fit one of their own)."""
+def residual_offset(points: np.ndarray, min_points: int, trim_px: float = 0.6) -> Line:
+    """An object's shift: the trimmed mean of its edge residuals (u - u_drawn)
+    (the drawing fixes the slope)."""
     if len(points) < min_points:
         raise EdgeError(f"too few edge points ({len(points)} < {min_points})")
     d = points[:, 0]
-    keep = np.abs(d - np.median(d)) <= 0.6
+    keep = np.abs(d - np.median(d)) <= trim_px
     if keep.sum() < min_points:
         raise EdgeError(f"too few edge inliers ({int(keep.sum())} < {min_points})")
     return Line(0.0, float(np.mean(d[keep])), float(np.std(d[keep])), int(keep.sum()))
@@ -281,12 +285,17 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
     p_T, p_s, z_s = X_WT[:3, 3], X_Ws[:3, 3], X_Ws[:3, 2]
     p_aligned = p_s + z_s * (p_T[2] - p_s[2]) / z_s[2]
     uv_tip, uv_aligned = cam.project(np.array([p_T, p_aligned]))
-    v_tip = uv_tip[1]
     try:
         # One row off each end: the tip face and the fingers' line are not the silhouette.
         pl, pr = paired_edge_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX)
-        # One line through both sides' residuals: shift and tilt (seed 002's interpolation).
-        res_p = fit_line(np.vstack([pl, pr]), min_points=8)
+        pts = np.vstack([pl, pr])
+        # The shift: the trimmed mean of both sides' residuals over the visible
+        # plug (seed 002's interpolation, 1/sqrt(N)); its reference point, the
+        # paper's "centre of rotation", is mid-way up the visible plug.
+        # Extrapolating a fitted line to the tip instead amplifies the slope's
+        # scatter ~10x. The tilt comes from the line through the same residuals.
+        shift_p = residual_offset(pts, 8, PLUG_TRIM_PX)
+        res_p = fit_line(pts, min_points=8)
     except EdgeError as e:
         raise EdgeError(f"plug edges: {e}") from None
     # Opening rows below the plug (it hides the far part of the opening).
@@ -308,11 +317,11 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         if not found:
             raise EdgeError(f"opening edges: {e}") from None
         res_s = max(found, key=lambda f: f[0])[1]
-    plug_shift = res_p.u_at(v_tip) + (uv_tip[0] - uv_aligned[0])
+    plug_shift = shift_p.b + (uv_tip[0] - uv_aligned[0])
     sock_shift = res_s.b
     ang = res_p.angle_deg
-    n = res_p.n + res_s.n
-    rms = float(np.sqrt((res_p.rms**2 + res_s.rms**2) / 2))
+    n = shift_p.n + res_s.n
+    rms = float(np.sqrt((shift_p.rms**2 + res_s.rms**2) / 2))
     return ViewMeasurement(float(plug_shift - sock_shift), float(ang), n, rms, time.perf_counter() - t0,
                            float(plug_shift), float(sock_shift))
 
