@@ -264,14 +264,15 @@ def residual_offset(points: np.ndarray, min_points: int, trim_px: float = 0.6) -
     if len(points) < min_points:
         raise EdgeError(f"too few edge points ({len(points)} < {min_points})")
     d = points[:, 0]
-    # The densest cluster, not the median: where the drawing's outline steps
-    # (near and far box corners) and the image does not, the residuals split
-    # into two groups and a median can fall between them.
-    ds = np.sort(d)
-    counts = np.searchsorted(ds, ds + 2 * trim_px, side="right") - np.arange(len(ds))
-    best = np.flatnonzero(counts == counts.max())
-    start = best[np.argmin(np.abs(ds[best] + trim_px - np.median(d)))]
-    keep = np.abs(d - (ds[start] + trim_px)) <= trim_px
+    keep = np.abs(d - np.median(d)) <= trim_px
+    if keep.sum() < min_points:
+        # Where the drawing's outline steps (near and far box corners) and the
+        # image does not, the residuals split into two groups and the median
+        # falls between them: take the densest group instead.
+        ds = np.sort(d)
+        counts = np.searchsorted(ds, ds + 2 * trim_px, side="right") - np.arange(len(ds))
+        start = int(np.argmax(counts))
+        keep = np.abs(d - (ds[start] + trim_px)) <= trim_px
     if keep.sum() < min_points:
         raise EdgeError(f"too few edge inliers ({int(keep.sum())} < {min_points})")
     return Line(0.0, float(np.mean(d[keep])), float(np.std(d[keep])), int(keep.sum()))
