@@ -13,7 +13,8 @@ the camera's image axis in the panel plane. The displacements start from the
 taught position (the plug lifted straight out of the seated port, so on the
 socket's axis to within the clearance): c_i is then what the camera reads at
 zero error, the bias of the drawing-referenced offset for this socket type,
-and is subtracted at run time. Sees images and the robot's kinematics only.
+and is subtracted at run time. The plug's axis is then the socket's, so the
+edges' image angles read there are likewise the zero of the inclination. Sees images and the robot's kinematics only.
 """
 
 from __future__ import annotations
@@ -38,6 +39,10 @@ class StereoCalibration:
     """RMS residual per camera (px)."""
     offsets_px: dict[str, np.ndarray]
     """Per socket type, Delta X_i at its taught position (zero error), per camera (px)."""
+    angle_offsets_deg: dict[str, np.ndarray]
+    """Per socket type, the plug edges' image angle (measured minus drawn) at
+    the taught position, where the plug's axis is the socket's: the zero of
+    the inclination, per camera (deg)."""
     n_samples: int
     socket_type: str
     """The type whose displacements gave G."""
@@ -62,6 +67,7 @@ class StereoCalibration:
             G=[float(v) for v in self.G.ravel()], residual_px=[float(v) for v in self.residual_px],
             rms_px=[float(v) for v in self.rms_px],
             offsets_px={k: [float(x) for x in v] for k, v in self.offsets_px.items()},
+            angle_offsets_deg={k: [float(x) for x in v] for k, v in self.angle_offsets_deg.items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
             factor_m_per_px=[float(v) for v in self.factor_m_per_px], axis_deg=[float(v) for v in self.axis_deg]))
 
@@ -69,32 +75,43 @@ class StereoCalibration:
     def load(cls, path: str) -> StereoCalibration:
         d = load_json(path, SCHEMA, {"G": (float, 4), "residual_px": (float, 2), "rms_px": (float, 2),
                                      "n_samples": (int, None), "socket_type": (str, None)})
-        offs = d.get("offsets_px")
-        if not isinstance(offs, dict) or not all(
-                isinstance(k, str) and isinstance(v, list) and len(v) == 2
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
-                for k, v in offs.items()):
-            raise CalibrationError(f"{path!r}: field 'offsets_px' must map socket types to 2 finite numbers, got {offs!r}")
+        per_type = {name: _per_type_pairs(path, d, name) for name in ("offsets_px", "angle_offsets_deg")}
         G = np.array(d["G"], float).reshape(2, 2)
         if abs(np.linalg.det(G)) < 1e3:
             raise CalibrationError(f"{path!r}: G is singular (the two cameras see the same axis): {d['G']}")
-        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), {k: np.array(v, float) for k, v in offs.items()},
-                   d["n_samples"], d["socket_type"])
+        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), per_type["offsets_px"],
+                   per_type["angle_offsets_deg"], d["n_samples"], d["socket_type"])
 
 
-def fit_stereo(d_W: np.ndarray, dx_px: np.ndarray, socket_type: str) -> StereoCalibration:
+def _per_type_pairs(path: str, d: dict, name: str) -> dict[str, np.ndarray]:
+    """Field ``name`` of a calibration file: socket type -> 2 finite numbers."""
+    v = d.get(name)
+    if not isinstance(v, dict) or not all(
+            isinstance(k, str) and isinstance(x, list) and len(x) == 2
+            and all(isinstance(c, (int, float)) and not isinstance(c, bool) and np.isfinite(c) for c in x)
+            for k, x in v.items()):
+        raise CalibrationError(f"{path!r}: field {name!r} must map socket types to 2 finite numbers, got {v!r}")
+    return {k: np.array(x, float) for k, x in v.items()}
+
+
+def fit_stereo(d_W: np.ndarray, dx_px: np.ndarray, socket_type: str, angle_deg: np.ndarray | None = None) -> StereoCalibration:
     """Least-squares G and offsets from displacements ``d_W`` (N, 2, m) and the
-    offsets measured by both cameras ``dx_px`` (N, 2)."""
+    offsets measured by both cameras ``dx_px`` (N, 2); ``angle_deg`` (N, 2),
+    the plug edges' image angles at the same looks (a pure translation keeps
+    the taught inclination, so their mean is its zero; none: zero)."""
     d_W, dx_px = np.asarray(d_W, float), np.asarray(dx_px, float)
     if d_W.ndim != 2 or d_W.shape[1] != 2 or dx_px.shape != d_W.shape:
         raise ValueError(f"displacements {d_W.shape} and offsets {dx_px.shape} must both be (N, 2)")
+    angle_deg = np.zeros_like(dx_px) if angle_deg is None else np.asarray(angle_deg, float)
+    if angle_deg.shape != dx_px.shape:
+        raise ValueError(f"angles {angle_deg.shape} must be (N, 2) like the offsets")
     if len(d_W) < 4 or np.linalg.matrix_rank(d_W - d_W.mean(axis=0)) < 2:
         raise ValueError("need at least 4 displacements spanning both horizontal axes")
     A = np.column_stack([d_W, np.ones(len(d_W))])
     coef, *_ = np.linalg.lstsq(A, dx_px, rcond=None)
     res = dx_px - A @ coef
     return StereoCalibration(coef[:2].T, np.abs(res).max(axis=0), np.sqrt((res**2).mean(axis=0)), {socket_type: coef[2]},
-                             len(d_W), socket_type)
+                             {socket_type: angle_deg.mean(axis=0)}, len(d_W), socket_type)
 
 
 def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarray:
@@ -103,27 +120,29 @@ def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarr
     return np.array([(x, y) for x in g for y in g])
 
 
-def measure_offset(arm, cams, spec, X_Ws: np.ndarray, acquisitions: int = 3) -> np.ndarray:
-    """Delta X_i with the plug at the taught hover pose (zero error), mean of
-    ``acquisitions`` looks: the offset of this socket type's reference lines."""
-    d, dx, failures = collect_stereo(arm, cams, spec, X_Ws, arm.tool_pose(), np.zeros((1, 2)), acquisitions, min_ok=1)
+def measure_offset(arm, cams, spec, X_Ws: np.ndarray, acquisitions: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Delta X_i and the plug's image angles with the plug at the taught hover
+    pose (zero error), mean of ``acquisitions`` looks: the zero of this socket
+    type's reference lines and of its inclination."""
+    d, dx, ang, failures = collect_stereo(arm, cams, spec, X_Ws, arm.tool_pose(), np.zeros((1, 2)), acquisitions, min_ok=1)
     if not len(dx):
         raise CalibrationError(f"stereo calibration: no offset for {spec.name}: {failures[0]}")
-    return dx[0]
+    return dx[0], ang[0]
 
 
 def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displacements: np.ndarray,
-                   acquisitions: int = 3, settle_steps: int = 10, min_ok: int = 4) -> tuple[np.ndarray, np.ndarray, list[str]]:
+                   acquisitions: int = 3, settle_steps: int = 10,
+                   min_ok: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """Move the plug by each known displacement from the taught hover pose
     ``X0`` (tool pose) and measure both cameras' Delta X_i against the
     drawing's socket pose ``X_Ws`` (mean of ``acquisitions`` images). Returns
     the displacements the robot reached (its own kinematics), the offsets,
-    and the reasons of the displacements that could not be measured."""
+    the plug edges' image angles, and the reasons of the displacements that could not be measured."""
     from vfi.control.motion import move_linear
     from vfi.perception.approach import measure_view
     from vfi.perception.edges import EdgeError
 
-    d_out, dx_out, failures = [], [], []
+    d_out, dx_out, ang_out, failures = [], [], [], []
     for d in displacements:
         X = X0.copy()
         X[:2, 3] += d
@@ -135,21 +154,23 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
         for _ in range(acquisitions):
             obs = arm.observe(("mono1", "mono2"))
             try:
-                vals.append([measure_view(obs.cameras[n].image, cam, X_WT, X_Ws, spec, vis).dx_px
-                             for n, cam, vis in zip(("mono1", "mono2"), cams, _visible())])
+                m = [measure_view(obs.cameras[n].image, cam, X_WT, X_Ws, spec, vis)
+                     for n, cam, vis in zip(("mono1", "mono2"), cams, _visible())]
+                vals.append([[v.dx_px for v in m], [v.plug_angle_deg for v in m]])
             except EdgeError as e:
                 why = f"displacement {np.round(np.asarray(d) * 1e3, 3)} mm: {e}"
         # A look without edges is dropped and counted, never filled in.
         if vals:
             d_out.append(X_WT[:2, 3] - X0[:2, 3])
-            dx_out.append(np.mean(vals, axis=0))
+            dx_out.append(np.mean(vals, axis=0)[0])
+            ang_out.append(np.mean(vals, axis=0)[1])
         else:
             failures.append(why)
     if len(d_out) < max(min_ok, 0.8 * len(displacements)):
         raise CalibrationError(f"stereo calibration: only {len(d_out)} of {len(displacements)} displacements measured; "
                                f"first failure: {failures[0] if failures else None}")
     move_linear(arm, X0, speed=0.02)
-    return np.array(d_out), np.array(dx_out), failures
+    return np.array(d_out), np.array(dx_out), np.array(ang_out), failures
 
 
 def _visible():

@@ -28,13 +28,14 @@ def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
     return [MonoCamera(mono_K(), X) for X in mono_camera_poses(ctx.cell.panel_xyz)]
 
 
-def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """G and, for the socket type it was taught on, the zero-error offset from
-    ``calib_dir/stereo.json`` if there is one (else the drawing's G, no offset)."""
+def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """G and, for the socket type when it was taught, the zero-error offset
+    (px) and plug-angle zero (deg) from ``calib_dir/stereo.json`` if there is
+    one (else the drawing's G, no offsets)."""
     if ctx.calib_dir and os.path.exists(os.path.join(ctx.calib_dir, STEREO_FILE)):
         cal = StereoCalibration.load(os.path.join(ctx.calib_dir, STEREO_FILE))
-        return cal.G, cal.offsets_px.get(ctx.spec.name)
-    return None, None
+        return cal.G, cal.offsets_px.get(ctx.spec.name), cal.angle_offsets_deg.get(ctx.spec.name)
+    return None, None, None
 
 
 @dataclass
@@ -51,7 +52,7 @@ class ApproachResult:
 
 def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera], G: np.ndarray | None,
                   offset_px: np.ndarray | None = None, acquisitions: int = 3, max_iters: int = 3,
-                  hover_dz: float = APPROACH_DZ) -> ApproachResult:
+                  hover_dz: float = APPROACH_DZ, offset_deg: np.ndarray | None = None) -> ApproachResult:
     """Hover above the coarse socket pose, measure E with both cameras, and
     correct while |E| exceeds the chamfer (seed 002, section 2), at most
     ``max_iters`` times; the last correction is checked by one more look. A
@@ -68,7 +69,7 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
         shots = [[obs.cameras["mono1"].image, obs.cameras["mono2"].image]
                  for obs in (arm.observe(("mono1", "mono2")) for _ in range(acquisitions))]
         # The opening is looked for where the coarse pose puts it; the plug where the robot holds it.
-        est = approach_estimate(shots, cams, X_WT, X_Ws, spec, G, offset_px)
+        est = approach_estimate(shots, cams, X_WT, X_Ws, spec, G, offset_px, offset_deg=offset_deg)
         res.estimates.append(est)
         res.wall_s += est.time_s
         res.X_WT_final = X_WT
@@ -102,8 +103,9 @@ class VisionApproachPolicy:
         X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        G, offset = load_stereo(ctx)
-        res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, self.acquisitions, self.max_iters)
+        G, offset, offset_deg = load_stereo(ctx)
+        res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, self.acquisitions, self.max_iters,
+                            offset_deg=offset_deg)
         # A failed look corrects nothing (never a guess): insert at the coarse pose, say why.
         target = X_Ws if res.failure else res.X_Ws_corrected
         out = insert_at(ctx, target)

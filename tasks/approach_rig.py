@@ -35,7 +35,7 @@ def plug_inclination(env: PanelInsertEnv) -> np.ndarray:
 
 def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.ndarray, acquisitions: int,
                        hover_dz: float, G: np.ndarray | None, offset_px: np.ndarray | None = None,
-                       progress=None) -> list[dict]:
+                       progress=None, offset_deg: np.ndarray | None = None) -> list[dict]:
     """Hover the plug at each offset from the correct position, take
     ``acquisitions`` image pairs, and record vision against truth."""
     arm = CellArm(env)
@@ -56,7 +56,7 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
             fr = env.render_cameras(("mono1", "mono2"))
             imgs = [fr["mono1"].image, fr["mono2"].image]
             t0 = time.perf_counter()
-            est = approach_estimate([imgs], cams, X_WT, X_Ws, env.connector, G, offset_px)
+            est = approach_estimate([imgs], cams, X_WT, X_Ws, env.connector, G, offset_px, offset_deg=offset_deg)
             rec["pair_ms"].append((time.perf_counter() - t0) * 1e3)
             if est.failure:
                 rec["failure"] = est.failure
@@ -106,8 +106,8 @@ def capture_trial(env: PanelInsertEnv, seed: int, grasp_mm: float, acquisitions:
     from vfi.control.motion import pre_insertion_pose
 
     rec["coarse_residual_mm"] = [float(v * 1e3) for v in residual(pre_insertion_pose(X_Ws, 0.015))]
-    G, offset = load_stereo(ctx)
-    res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, acquisitions, max_iters)
+    G, offset, offset_deg = load_stereo(ctx)
+    res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, acquisitions, max_iters, offset_deg=offset_deg)
     rec["looks"] = len(res.estimates)
     rec["E_mm"] = [[float(v * 1e3) for v in e.E_W] for e in res.estimates if e.E_W is not None]
     if res.failure or res.X_WT_final is None:

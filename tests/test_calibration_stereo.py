@@ -19,10 +19,12 @@ def synthetic(noise_px=0.02, seed=0):
 
 def test_fit_recovers_factor_direction_and_offset():
     G, d, dx = synthetic()
-    cal = fit_stereo(d, dx, "rj45")
+    ang = np.array([0.3, -2.9]) + np.random.default_rng(1).normal(0, 0.1, dx.shape)
+    cal = fit_stereo(d, dx, "rj45", ang)
     assert cal.G == pytest.approx(G, abs=10.0)  # 0.3 % of the diagonal
     assert cal.factor_m_per_px == pytest.approx(1 / np.linalg.norm(G, axis=1), rel=3e-3)
     assert cal.offsets_px["rj45"] == pytest.approx([0.4, -0.2], abs=0.02)
+    assert cal.angle_offsets_deg["rj45"] == pytest.approx([0.3, -2.9], abs=0.06)
     assert np.all(cal.residual_px < 0.1) and np.all(cal.rms_px < 0.04)
     assert cal.axis_deg[1] == pytest.approx(np.degrees(np.arctan2(3180, -55)), abs=0.1)
 
@@ -32,14 +34,18 @@ def test_fit_refuses_degenerate_displacements():
         fit_stereo(np.column_stack([np.linspace(-1e-3, 1e-3, 9), np.zeros(9)]), np.zeros((9, 2)), "rj45")
     with pytest.raises(ValueError, match=r"\(N, 2\)"):
         fit_stereo(np.zeros((5, 3)), np.zeros((5, 2)), "rj45")
+    G, d, dx = synthetic()
+    with pytest.raises(ValueError, match="angles"):
+        fit_stereo(d, dx, "rj45", np.zeros((len(d), 3)))
 
 
 def test_file_round_trip_and_bad_files(tmp_path):
     G, d, dx = synthetic()
-    cal = fit_stereo(d, dx, "hdmi")
+    cal = fit_stereo(d, dx, "hdmi", np.full(dx.shape, 1.5))
     path = cal.save(str(tmp_path / "stereo.json"))
     back = StereoCalibration.load(path)
     assert np.array_equal(back.G, cal.G) and np.array_equal(back.offsets_px["hdmi"], cal.offsets_px["hdmi"])
+    assert np.array_equal(back.angle_offsets_deg["hdmi"], [1.5, 1.5])
     assert back.socket_type == "hdmi"
     with pytest.raises(CalibrationError, match="does not exist"):
         StereoCalibration.load(str(tmp_path / "missing.json"))
@@ -60,3 +66,8 @@ def test_file_round_trip_and_bad_files(tmp_path):
     (tmp_path / "nan.json").write_text(json.dumps(data).replace("NaN", "null"))
     with pytest.raises(CalibrationError, match="offsets_px"):
         StereoCalibration.load(str(tmp_path / "nan.json"))
+    data = json.loads(open(path).read())
+    del data["angle_offsets_deg"]
+    (tmp_path / "old.json").write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match="angle_offsets_deg"):
+        StereoCalibration.load(str(tmp_path / "old.json"))

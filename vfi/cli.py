@@ -667,21 +667,23 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
     env, arm, X_Ws, X0 = _taught_hover(a.socket, a.seed)
     u = env.unwrapped
-    d, dx, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0, calibration_displacements(a.half_range_mm * 1e-3, a.grid),
-                                   a.acquisitions)
-    cal = fit_stereo(d, dx, a.socket)
+    d, dx, ang, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0,
+                                        calibration_displacements(a.half_range_mm * 1e-3, a.grid), a.acquisitions)
+    cal = fit_stereo(d, dx, a.socket, ang)
     G_true = u.true_mono_G()
     env.close()
     for t in a.offset_types:
         if t == a.socket:
             continue
         e, arm_t, X_Ws_t, _ = _taught_hover(t, a.seed)
-        cal.offsets_px[t] = measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, a.acquisitions)
+        cal.offsets_px[t], cal.angle_offsets_deg[t] = measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t,
+                                                                     a.acquisitions)
         e.close()
     path = cal.save(os.path.join(a.out, "stereo.json"))
     with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
-        for dk, xk in zip(d, dx):
-            f.write(json.dumps(dict(d_mm=[float(v) * 1e3 for v in dk], dx_px=[float(v) for v in xk])) + "\n")
+        for dk, xk, ak in zip(d, dx, ang):
+            f.write(json.dumps(dict(d_mm=[float(v) * 1e3 for v in dk], dx_px=[float(v) for v in xk],
+                                    angle_deg=[float(v) for v in ak])) + "\n")
         for why in failed:
             f.write(json.dumps(dict(failure=why)) + "\n")
     f_true = 1.0 / np.linalg.norm(G_true, axis=1)
@@ -692,6 +694,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
                 axis_deg=[round(float(v), 2) for v in cal.axis_deg],
                 axis_true_deg=[round(float(v), 2) for v in np.degrees(np.arctan2(G_true[:, 1], G_true[:, 0]))],
                 offsets_px={k: [round(float(x), 3) for x in v] for k, v in cal.offsets_px.items()},
+                angle_offsets_deg={k: [round(float(x), 3) for x in v] for k, v in cal.angle_offsets_deg.items()},
                 residual_max_px=[round(float(v), 4) for v in cal.residual_px],
                 residual_rms_px=[round(float(v), 4) for v in cal.rms_px],
                 accuracy_um=[round(float(v) * 1e6, 1) for v in cal.accuracy_m])
@@ -752,9 +755,11 @@ def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> li
     cal = StereoCalibration.load(a.calib) if a.calib else None
     G = None if cal is None else cal.G
     offset = None if cal is None else cal.offsets_px.get(a.socket)
+    offset_deg = None if cal is None else cal.angle_offsets_deg.get(a.socket)
     offsets = work_area_offsets(n, a.half_range_mm * 1e-3, np.random.default_rng([a.seed, len(name)]))
     with tqdm(total=n, desc=name) as bar:
-        recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, APPROACH_DZ, G, offset, bar)
+        recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, APPROACH_DZ, G, offset, bar,
+                                  offset_deg)
     env.close()
     with open(os.path.join(a.out, f"{name}.jsonl"), "w") as f:
         for r in recs:

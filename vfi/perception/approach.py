@@ -369,13 +369,14 @@ def tilt_from_angles(angles_deg: np.ndarray, cams: list[MonoCamera]) -> np.ndarr
 
 def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
                       spec: ConnectorSpec, G: np.ndarray | None = None, offset_px: np.ndarray | None = None,
-                      visible_mm=PLUG_VISIBLE_MM) -> ApproachEstimate:
+                      visible_mm=PLUG_VISIBLE_MM, offset_deg: np.ndarray | None = None) -> ApproachEstimate:
     """The approach step from one or more acquisitions (``images[k][i]``:
     acquisition k, camera i), averaged (seed 002 used three).
 
     ``X_WT``: the tool (plug tip) pose from the robot's kinematics; ``X_Ws``:
-    the coarse socket pose; ``G`` and ``offset_px`` from `calibrate stereo`
-    (default: the drawing's G, no offset). Never raises on bad images: the
+    the coarse socket pose; ``G``, ``offset_px`` and the plug-angle zero
+    ``offset_deg`` from `calibrate stereo` (default: the drawing's G, no
+    offsets). Never raises on bad images: the
     reason is returned and no correction is proposed.
     """
     t0 = time.perf_counter()
@@ -398,6 +399,8 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     if offset_px is not None:
         dx = dx - np.asarray(offset_px, float)
     ang = np.array([[m.plug_angle_deg for m in acq] for acq in meas]).mean(axis=0)
+    if offset_deg is not None:
+        ang = ang - np.asarray(offset_deg, float)
     E = np.linalg.solve(G, dx)
     incl = tilt_from_angles(ang, cams)
     # Edge-fit scatter -> pixel sigma of each Delta X_i -> metres.
