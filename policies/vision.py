@@ -4,6 +4,13 @@ pre-insertion pose and insert with impedance control, no search (III, IV-A).
 
 If no socket of the target type is detected, the camera follows seed 000's
 rectangular search trajectory above the panel, re-detecting at each corner.
+
+Each candidate's pose is checked before it is taken: it must be one of the
+panel's ports as the fixture drawing places them (tilt and position within
+the fixture's tolerances), and, for HDMI and USB-A, whose opening outline
+the yaw step reads, the drawing its size matches must be the target type's.
+A detection of the other of these two whose outline measures as the target
+is taken too (they look alike to the small detector).
 """
 
 from __future__ import annotations
@@ -15,11 +22,12 @@ import numpy as np
 
 from policies.base import EpisodeContext, PolicyOutcome
 from policies.bounds import insert_at
+from vfi.connectors import CONNECTORS
 from vfi.control.motion import camera_above_pose, move_linear, rectangular_search_path
 from vfi.control.robot_model import PandaModel
 from vfi.geometry import inv
 from vfi.hardware import WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
-from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, opening_centre_in_socket, world_pose
+from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, opening_centre_in_socket, outline_type, world_pose
 
 DETECT_HEIGHT = 0.30
 """Camera height above the nominal panel face at the detection pose (m)."""
@@ -48,11 +56,46 @@ def detection_pose(ctx: EpisodeContext, X_HC: np.ndarray) -> np.ndarray:
     return camera_above_pose(ctx.cell.panel_xyz, DETECT_HEIGHT, X_WH[:3, :3], X_HC, X_HT)
 
 
-def leftmost(detections, socket_type: str):
-    """Seed 000's target: the leftmost detected port of the type (the port
-    order runs along the camera's x at the detection pose)."""
-    cands = [d for d in detections if d.socket_type == socket_type]
-    return min(cands, key=lambda d: d.box[0] + d.box[2]) if cands else None
+def candidates(detections, socket_type: str) -> list:
+    """Detections in the order they are tried for the target: those of the
+    type left to right (seed 000's target is the leftmost port of the type;
+    the port order runs along the camera's x at the detection pose), then
+    the others left to right that the outline's size can re-type
+    (:data:`OUTLINE_TYPES`, :func:`outline_type`)."""
+    def x(d):
+        return d.box[0] + d.box[2]
+
+    others = [d for d in detections if d.socket_type != socket_type
+              and socket_type in OUTLINE_TYPES and d.socket_type in OUTLINE_TYPES]
+    return sorted((d for d in detections if d.socket_type == socket_type), key=x) + sorted(others, key=x)
+
+
+FIXTURE_MARGIN = 0.005
+"""Slack (m) of the fixture check beyond the randomization ranges."""
+OUTLINE_TYPES = ("hdmi", "usb-a")
+"""Types whose opening outline the yaw step traces on the face, so that its
+rectangle's size can check the detector's label between them (the two the
+detector confuses). The RJ45's dark shell merges with its opening: its
+rectangle (about 18 x 9 mm in the cell) is not the opening's."""
+
+
+def off_fixture(X_Ws: np.ndarray, cell, X_panel_s_cad: list[np.ndarray]) -> str | None:
+    """Why a socket pose cannot be one of the panel's ports (None if it can):
+    against the fixture drawing (nominal panel pose, the ports' CAD poses
+    ``X_panel_s_cad``), its tilt and its distance from every port's nominal
+    position must stay within the fixture's tolerances (``cell`` ranges,
+    rotations moving a port by at most its lever arm times the angle).
+    Rejects detections on the clutter around the panel."""
+    d = inv(cell.X_W_panel_nominal()) @ X_Ws
+    rot = np.radians(cell.panel_rot_range_deg) * np.sqrt(2)
+    if np.arccos(np.clip(d[2, 2], -1.0, 1.0)) > rot + np.radians(5.0):
+        return "off_fixture_tilt"
+    for X_ps in X_panel_s_cad:
+        c, arm = X_ps[:3, 3], np.linalg.norm(X_ps[:2, 3])
+        lateral = np.linalg.norm(d[:2, 3] - c[:2]) <= cell.panel_pos_range * np.sqrt(2) + arm * rot + FIXTURE_MARGIN
+        if lateral and abs(d[2, 3] - c[2]) <= cell.panel_z_range + arm * np.tan(rot) + FIXTURE_MARGIN:
+            return None
+    return "off_fixture_position" if X_panel_s_cad else None
 
 
 class VisionOnlyPolicy:
@@ -78,19 +121,36 @@ class VisionOnlyPolicy:
 
     def estimate(self, ctx: EpisodeContext, frame, q: np.ndarray, K: np.ndarray, X_HC: np.ndarray, rng):
         """Detect and estimate on one frame: (X_Ws or None, failure, seconds
-        of detector + pose, per-stage seconds)."""
+        of detector + pose, per-stage seconds of the pose taken). The
+        candidates are tried in :func:`candidates` order until one passes
+        the checks; ``no_detection`` when none is of the type at all."""
         t0 = time.perf_counter()
-        det = leftmost(self._detector.detect(frame.image), ctx.spec.name)
+        dets = candidates(self._detector.detect(frame.image), ctx.spec.name)
         t_det = time.perf_counter() - t0
-        if det is None:
-            return None, "no_detection", t_det, dict(detector=t_det)
         X_WH = self._model.frame_pose(q, "panda_hand")
         # The expected socket x (the drawing's panel x) in C: the <180 deg prior.
         x_ref_C = (inv(X_WH @ X_HC)[:3, :3] @ ctx.cell.X_W_panel_nominal()[:3, 0])
-        est = estimate_socket_pose(frame.image, frame.depth, K, det.box, options=self.options, sr_model=self._sr,
-                                   x_ref_C=x_ref_C, opening_centre_s=opening_centre_in_socket(ctx.spec), rng=rng)
-        X_Ws = None if est.X_Cs is None else world_pose(X_WH, X_HC, est.X_Cs)  # eq. 5
-        return X_Ws, est.failure, time.perf_counter() - t0, dict(detector=t_det, **est.stage_s)
+        failure, stages = "no_detection", dict(detector=t_det)
+        for det in dets:
+            labelled = det.socket_type == ctx.spec.name
+            est = estimate_socket_pose(frame.image, frame.depth, K, det.box, options=self.options, sr_model=self._sr,
+                                       x_ref_C=x_ref_C, opening_centre_s=opening_centre_in_socket(ctx.spec), rng=rng)
+            stages = dict(detector=t_det, **est.stage_s)
+            if est.X_Cs is None:
+                failure = est.failure if labelled else failure
+                continue
+            X_Ws = world_pose(X_WH, X_HC, est.X_Cs)  # eq. 5
+            why = off_fixture(X_Ws, ctx.cell, ctx.X_panel_s_cad)
+            seen = None
+            if est.opening_wh_m is not None and ctx.spec.name in OUTLINE_TYPES:
+                seen = outline_type(est.opening_wh_m, [CONNECTORS[t] for t in OUTLINE_TYPES])
+            if why is None and seen is not None and seen != ctx.spec.name:
+                why = f"outline_is_{seen}"
+            if why is None and (labelled or seen == ctx.spec.name):
+                return X_Ws, None, time.perf_counter() - t0, stages
+            if labelled:
+                failure = f"check:{why}"
+        return None, failure, time.perf_counter() - t0, stages
 
     def locate(self, ctx: EpisodeContext) -> tuple[np.ndarray | None, float, str | None, dict]:
         """Detection pose, detect (seed 000's rectangular search while no
@@ -108,7 +168,8 @@ class VisionOnlyPolicy:
             obs = ctx.arm.observe(("wrist",))
             X_Ws, failure, dt, stages = self.estimate(ctx, obs.cameras["wrist"], obs.q, K, X_HC, rng)
             t_detect, stops = t_detect + dt, k
-            if failure != "no_detection":
+            # Search on while nothing of the type is seen or all it saw failed the checks.
+            if X_Ws is not None or not failure.startswith(("no_detection", "check:")):
                 break
         if X_Ws is None:
             return None, t_detect, failure, dict(camera=cam_source)

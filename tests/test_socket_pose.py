@@ -28,7 +28,7 @@ def project_s(X_Cs, pts_s, K=K):
     return uv[:, :2] / uv[:, 2:]
 
 
-def synthetic_frame(X_Cs, w=0.012, h=0.007, rng=None, noise=True):
+def synthetic_frame(X_Cs, w=0.012, h=0.007, rng=None, noise=True, dark=30):
     """A grey face with a dark w x h opening at the socket origin; depth of
     the face with D435-like noise, 1 mm steps and the opening (plus a rim)
     invalid, as the cell's depth model blanks it."""
@@ -37,7 +37,7 @@ def synthetic_frame(X_Cs, w=0.012, h=0.007, rng=None, noise=True):
     rgb = np.full((WRIST_H, WRIST_W, 3), 150, np.uint8)
     corners = [[sx * w / 2, sy * h / 2, 0] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
     uv = project_s(X_Cs, corners)
-    cv2.fillPoly(rgb, [np.round(uv * 16).astype(np.int32)], (30, 30, 30), lineType=cv2.LINE_AA, shift=4)
+    cv2.fillPoly(rgb, [np.round(uv * 16).astype(np.int32)], (dark, dark, dark), lineType=cv2.LINE_AA, shift=4)
     if noise:
         rgb = np.clip(rgb + rng.normal(0, 2, rgb.shape), 0, 255).astype(np.uint8)
         z = np.round((z + rng.normal(0, 4e-4, z.shape)) / 1e-3) * 1e-3
@@ -249,3 +249,45 @@ def test_pose_report_tables_and_figures(tmp_path):
     assert "| beta \\ alpha, gamma |" in md and md.count("\n| 5 |") + md.count("\n| -5 |") == 2
     for k in ("heatmap", "fig5"):
         assert (tmp_path / out[k].split("/")[-1]).stat().st_size > 5000
+
+
+def test_outline_size_is_read_and_matched_to_the_drawing():
+    """The yaw step's rectangle gives the opening's size; the nearest drawing
+    re-types a detection (HDMI 14.00 x 4.55, USB-A 12.50 x 5.12 mm)."""
+    from vfi.connectors import CONNECTORS, get_spec
+
+    specs = CONNECTORS.values()
+    long = {}
+    for name in ("hdmi", "usb-a"):
+        w, h = get_spec(name).opening_wh
+        X_Cs = socket_in_camera((5, -5, 0))
+        # A low-contrast opening (35 grey levels, like a lit wall seen
+        # through it): the outline then runs close to the edge, as in renders.
+        rgb, depth, box = synthetic_frame(X_Cs, w=w, h=h, dark=115)
+        est = sp.estimate_socket_pose(rgb, depth, K, box, options=sp.PoseOptions(superres="bicubic"))
+        assert est.opening_wh_m == pytest.approx((w, h), abs=1e-3), name
+        assert sp.outline_type(est.opening_wh_m, specs) == name
+        long[name] = est.opening_wh_m[0]
+    assert long["hdmi"] - long["usb-a"] == pytest.approx(1.5e-3, abs=2e-4)
+    assert sp.outline_type((0.0137, 0.0044), specs) == "hdmi"
+    assert sp.outline_type((0.0130, 0.0049), specs) == "usb-a"
+
+
+def test_candidates_order_and_the_fixture_check():
+    from policies.vision import candidates, off_fixture
+    from vfi.config import CellConfig
+    from vfi.perception.detector import Detection
+
+    dets = [Detection((300, 0, 330, 10), "hdmi", 0.9), Detection((100, 0, 130, 10), "usb-a", 0.8),
+            Detection((200, 0, 230, 10), "hdmi", 0.5), Detection((50, 0, 80, 10), "rj45", 0.4)]
+    # The RJ45 is never re-typed by its outline: only the HDMI / USB-A pair.
+    assert [d.box[0] for d in candidates(dets, "hdmi")] == [200, 300, 100]
+    assert [d.box[0] for d in candidates(dets, "rj45")] == [50]
+    cell = CellConfig()
+    cad = [make_pose(p=np.array([x, 0.0, 0.0])) for x in (-0.04, 0.0, 0.04)]
+    # A port 40 mm out, the panel shifted 20 / 15 / 4 mm and turned 8 deg.
+    X = cell.X_W_panel_nominal() @ make_pose(euler_xyz_to_R(*np.radians([8.0, -8.0, 8.0])), np.array([0.02, 0.015, 0.004])) @ cad[2]
+    assert off_fixture(X, cell, cad) is None
+    assert off_fixture(X @ make_pose(rot_x(np.radians(25.0))), cell, cad) == "off_fixture_tilt"
+    assert off_fixture(make_pose(p=np.array([0.0, 0.0, -0.03])) @ X, cell, cad) == "off_fixture_position"
+    assert off_fixture(make_pose(p=np.array([0.0, 0.15, 0.0])) @ X, cell, cad) == "off_fixture_position"

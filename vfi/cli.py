@@ -204,6 +204,7 @@ def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
 
     from policies import EpisodeContext
     from policies.vision import VisionOnlyPolicy, detection_pose, wrist_camera
+    from tasks.builders import socket_pose_in_panel
     from tasks.interface import CellArm
     from vfi.control.motion import move_linear
 
@@ -216,7 +217,8 @@ def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
     for i in range(max(1, a.repeats // 4)):
         u.reset(seed=a.seed + i)
         arm = CellArm(u)
-        ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, X_panel_s_cad=[], port_types=list(u.layout.types))
+        ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, port_types=list(u.layout.types),
+                             X_panel_s_cad=[socket_pose_in_panel(u.layout, k) for k in range(len(u.layout.types))])
         move_linear(arm, detection_pose(ctx, X_HC))
         obs = arm.observe(("wrist",))
         for _ in range(4):

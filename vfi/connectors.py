@@ -98,6 +98,12 @@ class ConnectorSpec:
         return w * MM, h * MM
 
     @property
+    def opening_wh(self) -> tuple[float, float]:
+        """Width and height (m) of the bounding rectangle of the whole opening."""
+        w, h = _extent(self.opening)
+        return w * MM, h * MM
+
+    @property
     def clearance(self) -> tuple[float, float]:
         """Nominal clearance per side (x, y) of the main body, metres."""
         pw, ph = self.plug_body_wh

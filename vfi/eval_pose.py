@@ -128,7 +128,8 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
                 qdet[sock] = arm.observe().q.copy()
             envs[sock].reset(seed=a.seed + n, options=dict(opts, qpos=qdet[sock]))
             arm = CellArm(u)
-            ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, X_panel_s_cad=[], port_types=list(u.layout.types))
+            ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, port_types=list(u.layout.types),
+                                 X_panel_s_cad=[socket_pose_in_panel(u.layout, i) for i in range(len(u.layout.types))])
             obs = arm.observe(("wrist",))
             fr = obs.cameras["wrist"]
             X_Ws_true = u.target_socket_pose

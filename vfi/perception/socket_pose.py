@@ -81,6 +81,11 @@ class PoseEstimate:
     frame rot_x(pi) (socket z towards the camera, x along the camera x)."""
     n_plane_points: int = 0
     n_plane_inliers: int = 0
+    opening_wh_m: tuple[float, float] | None = None
+    """Long and short side of the yaw step's minimum-area rectangle on the
+    face (m): the size of the opening's outline, to check against the
+    drawing; None when the outline runs out of the front view (a dark shell
+    as dark as the opening: no size to read)."""
 
     @property
     def t_s(self) -> float:
@@ -323,7 +328,7 @@ def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box,
         front = cv2.warpPerspective(up, H, (size, size), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                     borderMode=cv2.BORDER_REPLICATE)
         xr = R_CF.T @ np.asarray(x_ref_C, float)
-        gamma, c_px, _ = rect_yaw(cv2.cvtColor(front, cv2.COLOR_RGB2GRAY), res, float(np.arctan2(xr[1], xr[0])))
+        gamma, c_px, rect = rect_yaw(cv2.cvtColor(front, cv2.COLOR_RGB2GRAY), res, float(np.arctan2(xr[1], xr[0])))
         R_Cs = R_CF @ rot_z(gamma)
         if options.centre == "contour":
             c = (size - 1) / 2
@@ -340,7 +345,22 @@ def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box,
     if not np.all(np.isfinite(X_Cs)):
         return PoseEstimate(None, "yaw:non_finite_pose", times)
     abg = tuple(float(v) for v in R_to_euler_xyz(rot_x(np.pi).T @ R_Cs))
-    return PoseEstimate(X_Cs, None, times, abg, n_pts, n_inl)
+    corners = cv2.boxPoints(rect)
+    closed = bool(np.all(corners >= 2) and np.all(corners <= size - 3))
+    wh = (max(rect[1]) * res, min(rect[1]) * res) if closed else None
+    return PoseEstimate(X_Cs, None, times, abg, n_pts, n_inl, wh)
+
+
+def outline_type(wh_m: tuple[float, float], specs) -> str:
+    """The type whose drawn opening (bounding rectangle, long and short side)
+    is nearest the measured outline ``wh_m``: the check of the detector's
+    label by the geometry the yaw step measures anyway (HDMI and USB-A look
+    alike at the detector's resolution; 14.00 vs 12.50 mm wide)."""
+    def dist(spec):
+        w, h = sorted(spec.opening_wh, reverse=True)
+        return np.hypot(wh_m[0] - w, wh_m[1] - h)
+
+    return min(specs, key=dist).name
 
 
 def world_pose(X_WH: np.ndarray, X_HC: np.ndarray, X_Cs: np.ndarray) -> np.ndarray:
