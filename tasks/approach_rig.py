@@ -77,7 +77,8 @@ def capture_trial(env: PanelInsertEnv, seed: int, grasp_mm: float, acquisitions:
     """One trial of the approach step's acceptance test: default randomization,
     an in-hand offset uniform in a disc of ``grasp_mm`` (which the wrist
     camera cannot see), the seed-000 coarse pose, the approach step; scored by
-    where the plug hangs at hand-over against the true opening."""
+    where the plug hangs at hand-over against the true opening of the port of
+    the type nearest the coarse pose."""
     from policies.approach import approach_step, load_stereo, nominal_cameras
     from policies.base import EpisodeContext
     from policies.vision import VisionOnlyPolicy
@@ -97,7 +98,11 @@ def capture_trial(env: PanelInsertEnv, seed: int, grasp_mm: float, acquisitions:
         rec["failure"] = f"coarse: {failure}"
         return rec
     X_TP = np.linalg.inv(env.X_HP_nominal) @ env.X_HP_true
-    X_true = env.target_socket_pose
+    # Scored against the port of the target type the coarse pose went for:
+    # the cell's success is a seat in any port of the type (the leftmost may
+    # have been missed by the detector and another taken).
+    ports = [X for t, X in zip(env.layout.types, env.socket_poses()) if t == env.connector.name]
+    X_true = min(ports, key=lambda X: np.linalg.norm(X[:3, 3] - X_Ws[:3, 3]))
     cap = np.array(env.connector.capture_range)
 
     def residual(X_WT):

@@ -555,8 +555,9 @@ class PanelInsertEnv(BaseEnv):
         v0 = int(np.clip(round(uv[1]) - n // 2, 0, MONO_H - n))
         win = self.scene.sensors[f"{name}_window"].camera._render_cameras[0]
         win.set_focal_lengths(s * K[0, 0], s * K[1, 1])
-        # Hi-res pixel k maps to u0 + (k + 0.5) / s - 0.5 of the full frame.
-        win.set_principal_point(s * (K[0, 2] - u0 + 0.5) - 0.5, s * (K[1, 2] - v0 + 0.5) - 0.5)
+        # SAPIEN's principal point is in pixel-edge coordinates (pixel i spans
+        # [i, i + 1]): the window's edge u0 maps to 0, s x s hi-res pixels per pixel.
+        win.set_principal_point(s * (K[0, 2] - u0), s * (K[1, 2] - v0))
         win.take_picture()
         hi = _rgb8(win).astype(np.float32)
         rgb[v0:v0 + n, u0:u0 + n] = cv2.resize(hi, (n, n), interpolation=cv2.INTER_AREA)

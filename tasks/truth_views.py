@@ -21,13 +21,17 @@ def true_socket_boxes(env) -> list[tuple[str, tuple[float, float, float, float]]
 def render_wrist_x4(env, u0: int, v0: int) -> np.ndarray:
     """Noise-free RGB render of the wrist view window [u0, u0 + W/4) x
     [v0, v0 + H/4) of the normal image at 4x resolution: the same camera with
-    4x focal lengths and the principal point moved to the window (pixel
-    centres aligned so that 4x4 high-res pixels cover one normal pixel)."""
+    4x focal lengths and the principal point moved to the window, so that
+    4x4 high-res pixels cover one normal pixel. SAPIEN's principal point is
+    in pixel-edge coordinates (pixel i spans [i, i + 1]): the window's edge
+    u0 maps to 0 and the scaling is exact, with no (s - 1) / 2 term; that
+    term belongs to OpenCV's centre convention and shifted the targets by
+    3/8 px."""
     cam = env.scene.sensors["wrist"].camera._render_cameras[0]
     fx, fy, cx, cy = cam.fx, cam.fy, cam.cx, cam.cy
     try:
         cam.set_focal_lengths(4 * fx, 4 * fy)
-        cam.set_principal_point(4 * (cx - u0) + 1.5, 4 * (cy - v0) + 1.5)
+        cam.set_principal_point(4 * (cx - u0), 4 * (cy - v0))
         env.scene.update_render()
         cam.take_picture()
         return (np.clip(cam.get_picture("Color")[..., :3], 0, 1) * 255).astype(np.uint8)

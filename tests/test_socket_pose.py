@@ -118,6 +118,23 @@ def test_pipeline_on_a_synthetic_frame(abg):
     assert set(est.stage_s) == {"position", "plane", "superres", "yaw"}
 
 
+def test_upscaling_keeps_the_geometry():
+    """The x4 upscaler must not move the image: the position from the
+    rectified front view (OpenCV pixel centres, ``crop_intrinsics``) is as
+    unbiased with the shipped ESPCN as with bicubic (a half-pixel shift of
+    the network's training targets once showed as 0.2 mm here)."""
+    sr = load_espcn()
+    errs = {"bicubic": [], "espcn": []}
+    for i in range(4):
+        X_Cs = socket_in_camera((0, 0, 0), p=(0.01 + 0.003 * i, -0.005, 0.3))
+        rgb, depth, box = synthetic_frame(X_Cs, rng=np.random.default_rng(i), dark=100)
+        for mode in errs:
+            est = sp.estimate_socket_pose(rgb, depth, K, box, options=sp.PoseOptions(superres=mode), sr_model=sr)
+            errs[mode].append((est.X_Cs[:3, 3] - X_Cs[:3, 3])[:2])
+    for mode, e in errs.items():
+        assert np.all(np.abs(np.mean(e, axis=0)) < 1e-4), (mode, np.mean(e, axis=0))
+
+
 def test_bad_input_gives_a_failure_reason_not_a_pose():
     X_Cs = socket_in_camera((5, 0, 0))
     rgb, depth, box = synthetic_frame(X_Cs)
@@ -189,7 +206,7 @@ def test_pose_of_a_rendered_socket_with_a_truth_box():
     assert move_linear(arm, camera_above_pose(u.cell.panel_xyz, 0.3, X_WH[:3, :3], X_HC_CAD, arm.X_HT)).ok
     obs = arm.observe(("wrist",))
     fr = obs.cameras["wrist"]
-    X_WC, K_true = u.true_camera_pose("wrist"), u.true_intrinsics("wrist")
+    X_WC, K_true = u.true_camera_pose("wrist"), u.true_intrinsics_opencv("wrist")
     X_WH = PandaModel().frame_pose(obs.q, "panda_hand")
     X_HC = inv(X_WH) @ X_WC
     for (t, box), X_Ws in zip(true_socket_boxes(u), u.socket_poses()):

@@ -144,7 +144,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
                 if a.boxes == "detector":
                     variants["truth_box"] = ("calibrated", PoseOptions(), "truth")
                 cams["nominal"] = wrist_camera(None)[:2]
-                cams["true"] = (u.true_intrinsics("wrist"), inv(_fk(obs.q)) @ u.true_camera_pose("wrist"))
+                cams["true"] = (u.true_intrinsics_opencv("wrist"), inv(_fk(obs.q)) @ u.true_camera_pose("wrist"))
             for name, (cam, po, boxes) in variants.items():
                 K, X_HC = cams[cam]
                 if boxes == "detector":
