@@ -266,6 +266,18 @@ def test_pose_report_tables_and_figures(tmp_path):
     assert "| beta \\ alpha, gamma |" in md and md.count("\n| 5 |") + md.count("\n| -5 |") == 2
     for k in ("heatmap", "fig5"):
         assert (tmp_path / out[k].split("/")[-1]).stat().st_size > 5000
+    assert "beside seed 000" not in md  # not the paper's grid
+
+
+def test_pose_report_sets_the_paper_table_beside_ours(tmp_path):
+    from vfi.eval_pose import write_pose_report
+
+    A = [10.0, 5.0, 0.0, -5.0, -10.0]
+    recs = [dict(kind="grid", socket="hdmi", abg_deg=[a, b, g], variants=dict(espcn=dict(
+        failure=None, t_s=0.05, stage_s={}, eps_pos_mm=0.3, eps_ori_deg=0.5))) for a in A for b in A for g in A]
+    md = open(write_pose_report(recs, str(tmp_path), A)["markdown"]).read()
+    # Seed 000's HDMI cell alpha 10, beta 10, gamma 10 is 1.75 deg; its mean 1.60.
+    assert "means 0.50 / 1.60" in md and "| 10 | 0.50 / 1.75 |" in md
 
 
 def test_outline_size_is_read_and_matched_to_the_drawing():

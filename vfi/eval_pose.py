@@ -214,12 +214,35 @@ def _stats(v: list) -> dict:
                 std=round(float(np.std(v)), 3), p95=round(float(np.percentile(v, 95)), 3), max=round(float(np.max(v)), 3))
 
 
+PAPER_TABLE_I = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "pose",
+                             "paper_table_I.json")
+"""Seed 000's Table I (mean eps_ori per cell, transcribed), shown beside ours."""
+
 GROSS_MM, GROSS_DEG = 5.0, 10.0
 """An estimate this far off is a gross error (a wrong port or a lost box), not accuracy."""
 
 
 def _gross(x: dict) -> bool:
     return x["eps_pos_mm"] is not None and (x["eps_pos_mm"] > GROSS_MM or x["eps_ori_deg"] > GROSS_DEG)
+
+
+def _beside_paper(sock: str, variant: str, M: np.ndarray, A: list[float], label: dict) -> list[str]:
+    """Our Table I cells beside the paper's ("ours / paper"), for the
+    detector boxes on the paper's grid; nothing if the grid differs."""
+    if variant != "espcn" or A != [10.0, 5.0, 0.0, -5.0, -10.0] or not os.path.exists(PAPER_TABLE_I):
+        return []
+    with open(PAPER_TABLE_I) as fh:
+        paper = json.load(fh)["table"].get(sock)
+    if paper is None:
+        return []
+    P = np.array(paper, float)
+    lines = [f"## {sock}, {label[variant]} beside seed 000's Table I: ours / paper (deg); "
+             f"means {np.nanmean(M):.2f} / {P.mean():.2f}", "",
+             "| beta \\ alpha, gamma | " + " | ".join(f"a{al:g} g{g:g}" for al, g in itertools.product(A, A)) + " |",
+             "|---" * (1 + len(A) ** 2) + "|"]
+    for i, b in enumerate(A):
+        lines.append(f"| {b:g} | " + " | ".join(f"{x:.2f} / {y:.2f}" for x, y in zip(M[i], P[i])) + " |")
+    return lines + [""]
 
 
 def write_pose_report(recs: list[dict], out: str, angles: list[float]) -> dict:
@@ -263,6 +286,7 @@ def write_pose_report(recs: list[dict], out: str, angles: list[float]) -> dict:
                 lines.append(f"| {b:g} | " + " | ".join("-" if np.isnan(x) else f"{x:.2f}" + ("*" if gg else "")
                                                         for x, gg in zip(M[i], G[i])) + " |")
             lines.append("")
+            lines += _beside_paper(s, v, M, A, label)
     variants = sorted({k for r in recs for k in r["variants"]})
     lines += ["## Summary and ablations (all frames: grid + position test)", "",
               f"Gross: eps_pos > {GROSS_MM:g} mm or eps_ori > {GROSS_DEG:g} deg; 'mean w/o gross' leaves them out.", "",
