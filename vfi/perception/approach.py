@@ -23,8 +23,12 @@ from vfi.connectors import MM, Box2, ConnectorSpec
 from vfi.geometry import make_pose, transform_points
 from vfi.perception.edges import EdgeError, Line, check_frame, edge_response, fit_line
 
-PLUG_VISIBLE_MM = (9.0, 4.0)
-"""Length of the plug above its tip each camera sees below the fingers (mm)."""
+PLUG_VISIBLE_MM = (9.0, 8.0)
+"""Length of the plug above its tip drawn for each camera (mm): what it sees
+below the fingers and the overmold. Rows beyond what a camera sees give no
+width-matched pair and drop out; too short a window leaves few rows (camera
+2 at 4 mm: RJ45 accuracy 133 um, at 8 mm 12 um, with 1/sqrt(N) as the paper
+says)."""
 PLUG_MARGIN_PX = 7
 """Half-width of a plug edge window across the edge: the grasp error the step
 must catch (up to 1.5 mm, ~5 px at 0.31 mm/px) plus the robot's."""
