@@ -14,7 +14,8 @@ taught position (the plug lifted straight out of the seated port, so on the
 socket's axis to within the clearance): c_i is then what the camera reads at
 zero error, the bias of the drawing-referenced offset for this socket type,
 and is subtracted at run time. The plug's axis is then the socket's, so the
-edges' image angles read there are likewise the zero of the inclination. Sees images and the robot's kinematics only.
+edges' image angles read there are likewise the zero of the inclination.
+Sees images and the robot's kinematics only.
 """
 
 from __future__ import annotations
@@ -137,7 +138,8 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
     ``X0`` (tool pose) and measure both cameras' Delta X_i against the
     drawing's socket pose ``X_Ws`` (mean of ``acquisitions`` images). Returns
     the displacements the robot reached (its own kinematics), the offsets,
-    the plug edges' image angles, and the reasons of the displacements that could not be measured."""
+    the plug edges' image angles, and the reasons of the displacements that
+    could not be measured."""
     from vfi.control.motion import move_linear
     from vfi.perception.approach import measure_view
     from vfi.perception.edges import EdgeError
@@ -162,8 +164,9 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
         # A look without edges is dropped and counted, never filled in.
         if vals:
             d_out.append(X_WT[:2, 3] - X0[:2, 3])
-            dx_out.append(np.mean(vals, axis=0)[0])
-            ang_out.append(np.mean(vals, axis=0)[1])
+            dx_mean, ang_mean = np.mean(vals, axis=0)
+            dx_out.append(dx_mean)
+            ang_out.append(ang_mean)
         else:
             failures.append(why)
     if len(d_out) < max(min_ok, 0.8 * len(displacements)):

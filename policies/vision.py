@@ -130,11 +130,13 @@ class VisionOnlyPolicy:
         X_WH = self._model.frame_pose(q, "panda_hand")
         # The expected socket x (the drawing's panel x) in C: the <180 deg prior.
         x_ref_C = (inv(X_WH @ X_HC)[:3, :3] @ ctx.cell.X_W_panel_nominal()[:3, 0])
+        centre_s = opening_centre_in_socket(ctx.spec)
+        typed_by_outline = [CONNECTORS[t] for t in OUTLINE_TYPES] if ctx.spec.name in OUTLINE_TYPES else None
         failure, stages = "no_detection", dict(detector=t_det)
         for det in dets:
             labelled = det.socket_type == ctx.spec.name
             est = estimate_socket_pose(frame.image, frame.depth, K, det.box, options=self.options, sr_model=self._sr,
-                                       x_ref_C=x_ref_C, opening_centre_s=opening_centre_in_socket(ctx.spec), rng=rng)
+                                       x_ref_C=x_ref_C, opening_centre_s=centre_s, rng=rng)
             stages = dict(detector=t_det, **est.stage_s)
             if est.X_Cs is None:
                 failure = est.failure if labelled else failure
@@ -142,8 +144,8 @@ class VisionOnlyPolicy:
             X_Ws = world_pose(X_WH, X_HC, est.X_Cs)  # eq. 5
             why = off_fixture(X_Ws, ctx.cell, ctx.X_panel_s_cad)
             seen = None
-            if est.opening_wh_m is not None and ctx.spec.name in OUTLINE_TYPES:
-                seen = outline_type(est.opening_wh_m, [CONNECTORS[t] for t in OUTLINE_TYPES])
+            if est.opening_wh_m is not None and typed_by_outline:
+                seen = outline_type(est.opening_wh_m, typed_by_outline)
             if why is None and seen is not None and seen != ctx.spec.name:
                 why = f"outline_is_{seen}"
             if why is None and (labelled or seen == ctx.spec.name):

@@ -82,14 +82,14 @@ def capture_trial(env: PanelInsertEnv, seed: int, grasp_mm: float, acquisitions:
     from policies.approach import approach_step, load_stereo, nominal_cameras
     from policies.base import EpisodeContext
     from policies.vision import VisionOnlyPolicy
-    from tasks.builders import socket_pose_in_panel
+    from tasks.builders import port_poses_in_panel
 
     rng = np.random.default_rng([seed, 5])
     r, a = grasp_mm * 1e-3 * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
     env.reset(seed=seed, options=dict(grasp_error=dict(dxy=(r * np.cos(a), r * np.sin(a)), rotvec=(0.0, 0.0, 0.0))))
     arm = CellArm(env)
     ctx = EpisodeContext(arm=arm, spec=env.connector, cell=env.cell,
-                         X_panel_s_cad=[socket_pose_in_panel(env.layout, k) for k in range(len(env.layout.types))],
+                         X_panel_s_cad=port_poses_in_panel(env.layout),
                          port_types=list(env.layout.types), calib_dir=calib_dir)
     X_Ws, _, failure, _ = VisionOnlyPolicy().locate(ctx)
     rec = dict(seed=seed, grasp_mm=float(r * 1e3), coarse_failure=failure, failure=None, looks=0, captured=False,

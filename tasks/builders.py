@@ -259,3 +259,8 @@ def socket_pose_in_panel(layout: PanelLayout, index: int) -> np.ndarray:
     """X_panel_s of port ``index``."""
     cx, cy = layout.centres_mm[index]
     return make_pose(p=np.array([cx, cy, 0.0]) * MM)
+
+
+def port_poses_in_panel(layout: PanelLayout) -> list[np.ndarray]:
+    """X_panel_s of every port, left to right: the panel drawing a policy is handed."""
+    return [socket_pose_in_panel(layout, i) for i in range(len(layout.types))]

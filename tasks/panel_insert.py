@@ -23,7 +23,7 @@ from tasks.builders import (
     panel_layout,
     panel_prims,
     plug_prims,
-    socket_pose_in_panel,
+    port_poses_in_panel,
 )
 from tasks.robot import HOME_QPOS, ROBOT_COLLISION_BIT, PandaVfi  # noqa: F401  (registers the agent)
 from vfi.config import CellConfig
@@ -409,7 +409,7 @@ class PanelInsertEnv(BaseEnv):
     # ---------------------------------------------------------- truth (scoring)
     def socket_poses(self) -> list[np.ndarray]:
         """True X_Ws of every port, left to right."""
-        return [self._X_W_panel @ socket_pose_in_panel(self.layout, i) for i in range(len(self.layout.types))]
+        return [self._X_W_panel @ X for X in port_poses_in_panel(self.layout)]
 
     @property
     def target_socket_pose(self) -> np.ndarray:

@@ -204,7 +204,7 @@ def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
 
     from policies import EpisodeContext
     from policies.vision import VisionOnlyPolicy, detection_pose, wrist_camera
-    from tasks.builders import socket_pose_in_panel
+    from tasks.builders import port_poses_in_panel
     from tasks.interface import CellArm
     from vfi.control.motion import move_linear
 
@@ -218,7 +218,7 @@ def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
         u.reset(seed=a.seed + i)
         arm = CellArm(u)
         ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, port_types=list(u.layout.types),
-                             X_panel_s_cad=[socket_pose_in_panel(u.layout, k) for k in range(len(u.layout.types))])
+                             X_panel_s_cad=port_poses_in_panel(u.layout))
         move_linear(arm, detection_pose(ctx, X_HC))
         obs = arm.observe(("wrist",))
         for _ in range(4):
@@ -761,7 +761,7 @@ def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> li
     offsets = work_area_offsets(n, a.half_range_mm * 1e-3, np.random.default_rng([a.seed, len(name)]))
     with tqdm(total=n, desc=name) as bar:
         recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, APPROACH_DZ, G, offset, bar,
-                                  offset_deg)
+                                  offset_deg=offset_deg)
     env.close()
     with open(os.path.join(a.out, f"{name}.jsonl"), "w") as f:
         for r in recs:

@@ -80,7 +80,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
     import tasks  # noqa: F401
     from policies.base import EpisodeContext
     from policies.vision import detection_pose, wrist_camera
-    from tasks.builders import socket_pose_in_panel
+    from tasks.builders import port_poses_in_panel
     from tasks.interface import CellArm
     from tasks.truth_views import true_socket_boxes
     from vfi.config import CellConfig
@@ -122,14 +122,14 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
                 envs[sock].reset(seed=a.seed, options=opts)
                 arm = CellArm(u)
                 ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell,
-                                     X_panel_s_cad=[socket_pose_in_panel(u.layout, i) for i in range(len(u.layout.types))],
+                                     X_panel_s_cad=port_poses_in_panel(u.layout),
                                      port_types=list(u.layout.types))
                 move_linear(arm, detection_pose(ctx, X_HC_cal))
                 qdet[sock] = arm.observe().q.copy()
             envs[sock].reset(seed=a.seed + n, options=dict(opts, qpos=qdet[sock]))
             arm = CellArm(u)
             ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, port_types=list(u.layout.types),
-                                 X_panel_s_cad=[socket_pose_in_panel(u.layout, i) for i in range(len(u.layout.types))])
+                                 X_panel_s_cad=port_poses_in_panel(u.layout))
             obs = arm.observe(("wrist",))
             fr = obs.cameras["wrist"]
             X_Ws_true = u.target_socket_pose

@@ -159,7 +159,7 @@ def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
 
     import tasks  # noqa: F401
     from policies import EpisodeContext, make_policy
-    from tasks.builders import socket_pose_in_panel
+    from tasks.builders import port_poses_in_panel
     from tasks.interface import CellArm
 
     policy = make_policy(cfg.policy)
@@ -181,7 +181,7 @@ def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
             frames = _attach_video(u, arm) if (cfg.video and i in cfg.video_episodes) else None
             ctx = EpisodeContext(
                 arm=arm, spec=u.connector, cell=cell,
-                X_panel_s_cad=[socket_pose_in_panel(u.layout, k) for k in range(len(u.layout.types))],
+                X_panel_s_cad=port_poses_in_panel(u.layout),
                 port_types=list(u.layout.types), calib_dir=cfg.calib_dir, force_limit=cfg.force_limit,
                 oracle_X_Ws=u.target_socket_pose if getattr(policy, "uses_truth", False) else None,
             )

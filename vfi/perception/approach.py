@@ -380,8 +380,8 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     ``X_WT``: the tool (plug tip) pose from the robot's kinematics; ``X_Ws``:
     the coarse socket pose; ``G``, ``offset_px`` and the plug-angle zero
     ``offset_deg`` from `calibrate stereo` (default: the drawing's G, no
-    offsets). Never raises on bad images: the
-    reason is returned and no correction is proposed.
+    offsets). Never raises on bad images: the reason is returned and no
+    correction is proposed.
     """
     t0 = time.perf_counter()
     G = nominal_G(cams, X_WT) if G is None else np.asarray(G, float)
