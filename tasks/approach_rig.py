@@ -73,26 +73,34 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
 
 
 def capture_trial(env: PanelInsertEnv, seed: int, grasp_mm: float, acquisitions: int, max_iters: int,
-                  calib_dir: str | None) -> dict:
+                  calib_dir: str | None, grasp: str = "disc") -> dict:
     """One trial of the approach step's acceptance test: default randomization,
-    an in-hand offset uniform in a disc of ``grasp_mm`` (which the wrist
-    camera cannot see), the seed-000 coarse pose, the approach step; scored by
-    where the plug hangs at hand-over against the true opening of the port of
-    the type nearest the coarse pose."""
+    an in-hand offset (which the wrist camera cannot see) uniform in a disc of
+    ``grasp_mm`` or, with ``grasp="pads"``, uniform along the finger pads (the
+    plug's x) within ``grasp_mm``; the seed-000 coarse pose, the approach step;
+    scored by where the plug hangs at hand-over against the true opening of
+    the port of the type nearest the coarse pose."""
     from policies.approach import approach_step, load_stereo, nominal_cameras
     from policies.base import EpisodeContext
     from policies.vision import VisionOnlyPolicy
     from tasks.builders import port_poses_in_panel
 
+    if grasp not in ("disc", "pads"):
+        raise ValueError(f"unknown in-hand offset model {grasp!r}; known: disc, pads")
     rng = np.random.default_rng([seed, 5])
     r, a = grasp_mm * 1e-3 * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+    if grasp == "pads":
+        # The same draw's offset, all of it along the pads (sign from the angle).
+        a = 0.0 if np.cos(a) >= 0 else np.pi
+        r = grasp_mm * 1e-3 * abs(2 * rng.random() - 1)
     env.reset(seed=seed, options=dict(grasp_error=dict(dxy=(r * np.cos(a), r * np.sin(a)), rotvec=(0.0, 0.0, 0.0))))
     arm = CellArm(env)
     ctx = EpisodeContext(arm=arm, spec=env.connector, cell=env.cell,
                          X_panel_s_cad=port_poses_in_panel(env.layout),
                          port_types=list(env.layout.types), calib_dir=calib_dir)
     X_Ws, _, failure, _ = VisionOnlyPolicy().locate(ctx)
-    rec = dict(seed=seed, grasp_mm=float(r * 1e3), coarse_failure=failure, failure=None, looks=0, captured=False,
+    rec = dict(seed=seed, grasp=grasp, acquisitions=acquisitions, grasp_mm=float(r * 1e3),
+               coarse_failure=failure, failure=None, looks=0, captured=False,
                residual_mm=None, coarse_residual_mm=None)
     if X_Ws is None:
         rec["failure"] = f"coarse: {failure}"

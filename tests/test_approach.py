@@ -7,7 +7,15 @@ from vfi.config import CellConfig
 from vfi.connectors import get_spec
 from vfi.geometry import make_pose, rot_z
 from vfi.hardware import MONO_H, MONO_W, mono_camera_poses, mono_K
-from vfi.perception.approach import MonoCamera, approach_estimate, nominal_G, tilt_from_angles
+from vfi.perception.approach import (
+    MonoCamera,
+    Outline,
+    approach_estimate,
+    nominal_G,
+    opening_side_points,
+    plug_centre_points,
+    tilt_from_angles,
+)
 
 CAMS = [MonoCamera(mono_K(), X) for X in mono_camera_poses(CellConfig().panel_xyz)]
 X_WS = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.08]))
@@ -71,3 +79,34 @@ def test_approach_step_catches_a_grasp_error_the_wrist_cannot_see():
     assert np.all(np.abs(r) < np.array(env.connector.capture_range)), r
     assert len(res.estimates) <= 4
     env.close()
+
+
+def _vertical_outline(u_left: float, u_right: float, v_top: float, v_bottom: float) -> Outline:
+    return Outline(np.array([[[u_left, v_bottom], [u_left, v_top]], [[u_right, v_bottom], [u_right, v_top]]]))
+
+
+def test_opening_rims_are_the_outermost_edges_not_a_lit_inner_wall():
+    """A panel tilt turns one inner wall towards the camera: its bright strip's
+    edge lies inside the rim and must not stand in for it."""
+    img = np.full((60, 120), 128, np.uint8)
+    img[10:50, 40:80] = 20  # dark interior, rims between columns 39|40 and 79|80
+    img[10:50, 40:43] = 220  # lit inner wall next to the left rim, inside the window
+    rng = np.random.default_rng(0)
+    img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+    drawn = _vertical_outline(40.5, 80.5, 10, 49)  # the coarse pose puts it 1 px right
+    left, right = opening_side_points(img, drawn, 12, 47, 3)
+    assert len(left) == len(right) == 36
+    assert np.median(left[:, 0]) == pytest.approx(-1.0, abs=0.15)
+    assert np.median(right[:, 0]) == pytest.approx(-1.0, abs=0.15)
+
+
+def test_plug_pairs_take_a_narrower_lit_face_only_when_allowed():
+    """A face turned from the lamp merges with the panel: the lit face between
+    is narrower than the silhouette. Its centre is the plug's centre only in a
+    view across the plug's mirror-symmetric wide side, where it is allowed."""
+    img = np.full((60, 120), 128, np.uint8)
+    img[5:55, 43:77] = 210  # lit face 34 px; the 40 px silhouette is unseen
+    drawn = _vertical_outline(41.5, 81.5, 5, 54)  # drawn 2 px right of where the plug hangs
+    pts = plug_centre_points(img, drawn, 8, 50, 7, lit_face=True)
+    assert len(pts) == 43 and np.allclose(pts[:, 0], -2.0, atol=0.05)
+    assert len(plug_centre_points(img, drawn, 8, 50, 7, lit_face=False)) == 0

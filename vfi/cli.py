@@ -8,6 +8,7 @@ import os
 import statistics
 import time
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import tyro
@@ -731,6 +732,10 @@ class EvalApproach:
     in-hand offset up to capture_grasp_mm); 0 skips it."""
     capture_grasp_mm: float = 1.5
     """Largest in-hand plug offset of the capture test (mm)."""
+    capture_grasp: Literal["disc", "pads"] = "disc"
+    """In-hand offset of the capture test: uniform in a disc in the plug's
+    cross-section, or along the finger pads only (the plug's long side; a
+    parallel gripper centres the plug between its jaws)."""
     capture_acquisitions: int = 1
     """Image pairs per look in the capture test."""
     calib_dir: str | None = "calibration/data"
@@ -801,15 +806,19 @@ def _run_capture(a: EvalApproach) -> dict:
         for line in open(path):
             try:
                 r = json.loads(line)
-                done[r["seed"]] = r
-            except (json.JSONDecodeError, KeyError):
+                # Records of another configuration in the same file are not this run's.
+                if (r.get("grasp", "disc"), r.get("acquisitions", a.capture_acquisitions)) == (
+                        a.capture_grasp, a.capture_acquisitions):
+                    done[r["seed"]] = r
+            except (json.JSONDecodeError, KeyError, AttributeError):
                 continue
     env = _make_env(a.socket)
     with open(path, "a") as f:
         for i in tqdm(range(a.capture_trials), desc="capture"):
             if a.seed + i in done:
                 continue
-            r = capture_trial(env.unwrapped, a.seed + i, a.capture_grasp_mm, a.capture_acquisitions, 3, a.calib_dir)
+            r = capture_trial(env.unwrapped, a.seed + i, a.capture_grasp_mm, a.capture_acquisitions, 3, a.calib_dir,
+                              grasp=a.capture_grasp)
             done[r["seed"]] = r
             f.write(json.dumps(r) + "\n")
             f.flush()

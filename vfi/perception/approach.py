@@ -32,23 +32,29 @@ says)."""
 PLUG_MARGIN_PX = 7
 """Half-width of a plug edge window across the edge: the grasp error the step
 must catch (up to 1.5 mm, ~5 px at 0.31 mm/px) plus the robot's."""
-OPENING_MARGIN_PX = 5
-"""Half-width of an opening edge window: the coarse (wrist) pose error. Wider
-windows reach the dark interior's own edges inside narrow openings."""
+OPENING_MARGIN_PX = 3
+"""Half-width of an opening rim window: the coarse (wrist) pose error (~1 mm)."""
 ROW_GAP_PX = 3
 """Rows kept clear between the plug and the opening's windows."""
 MIN_SILHOUETTE_RESPONSE = 24.0
 """Smallest kernel response (grey levels x 3) that counts as an edge point: a
 plug face turned away from the lamp is only ~10 grey levels off the panel
 behind it; the kernel's noise is ~6 (sqrt(6) x the pixel noise)."""
+MIN_PLUG_ROWS = 4
+"""Fewest rows with a plug edge pair for a plug measurement (lit-face pairs:
+one more, their centres are the only points)."""
 PLUG_TRIM_PX = 0.3
 """Residuals kept for the plug's shift: within this of their median (px); the
 points' noise is ~0.1 px, rows where a face boundary or the tip face stands in
 for the silhouette are ~0.3-1 px off."""
-SINGLE_EDGE_MARGIN_PX = 3
-"""Window half-width for an opening side measured alone (no width check)."""
+PLUG_INSET_PX = 4
+"""How far inside the drawn silhouette a lit face's boundary may stand in for
+it (px): HDMI's bevels to camera 2 are ~3 px wide."""
 WIDTH_TOL_PX = 1.0
-"""How far a candidate pair's separation may be from the drawn width (px)."""
+"""How far a plug edge pair's separation may be from the drawn width (px)."""
+SYMMETRIC_MIN_WIDTH = 0.8
+"""Narrowest plug edge pair, as a fraction of the drawn width, in a view
+across the plug's wide side (HDMI's lit face to camera 2: 0.86)."""
 
 
 @dataclass(frozen=True)
@@ -193,17 +199,9 @@ def _rows(v0: float, v1: float) -> np.ndarray:
     return v
 
 
-def paired_edge_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
-                       margin: int) -> tuple[np.ndarray, np.ndarray]:
-    """Residuals of an object's left and right edges against the drawing, row
-    by row: (N, 2) arrays of (u_measured - u_drawn, v) for each side.
-
-    Per row, every kernel peak within ``margin`` of each drawn bound is a
-    candidate; the pair kept is the one whose separation matches the drawn
-    width (within WIDTH_TOL_PX). A plug shows several lit faces and an opening
-    its lit inner wall: the strongest or outermost boundary is often not the
-    silhouette, but only the silhouette pair has the object's width.
-    """
+def _row_candidates(img: np.ndarray, outline: Outline, v0: float, v1: float, margin: int):
+    """Kernel peaks row by row in the window around an outline's drawn bounds:
+    yields (row v, drawn u_left, drawn u_right, peak columns u)."""
     v = _rows(v0, v1)
     ul_all, ur_all = outline.bounds(v)
     keep = np.isfinite(ul_all)
@@ -215,56 +213,91 @@ def paired_edge_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
     rows, cols, _ = _row_peaks(np.abs(edge_response(img, win)))
     u = win[0] + cols
     drawn = {float(vv): (a, b) for vv, a, b in zip(v, ul_all, ur_all)}
-    pl, pr = [], []
     splits = np.flatnonzero(np.diff(rows)) + 1  # np.nonzero lists peaks row by row
     for row, uu in zip(rows[np.r_[0, splits]] if len(rows) else [], np.split(u, splits)):
         vv = float(win[1] + row)
-        if vv not in drawn:
-            continue
-        ul, ur = drawn[vv]
-        cl, cr = uu[np.abs(uu - ul) <= margin], uu[np.abs(uu - ur) <= margin]
+        if vv in drawn:
+            yield vv, *drawn[vv], uu
+
+
+def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, margin: int,
+                       lit_face: bool) -> np.ndarray:
+    """The plug's edges against the drawing, row by row: (N, 2) array of
+    (u_measured - u_drawn, v), both sides' points, or with ``lit_face`` the
+    pair's centre against the drawn centre.
+
+    Per row, every kernel peak near each drawn bound is a candidate; the pair
+    kept is the one whose separation is nearest the drawn width, within
+    WIDTH_TOL_PX of it. Where a face turned from the lamp merges with the
+    background (HDMI's and USB-A's sides to camera 2), the widest visible pair
+    is the lit face's, narrower than the silhouette. Every plug is mirror
+    symmetric across its wide side (x of the plug frame), so in a view of
+    that side (the wide side across the image) that pair's centre is still
+    the plug's centre: with ``lit_face``, pairs down to SYMMETRIC_MIN_WIDTH of
+    the drawn width count. Fingers and overmold edges beside the plug give
+    pairs wider than the drawing and are refused.
+    """
+    inset = PLUG_INSET_PX if lit_face else 0
+    out = []
+    for vv, ul, ur, uu in _row_candidates(img, outline, v0, v1, margin + inset):
+        w = ur - ul
+        cl = uu[(uu >= ul - margin) & (uu <= ul + margin + inset)]
+        cr = uu[(uu <= ur + margin) & (uu >= ur - margin - inset)]
         if not len(cl) or not len(cr):
             continue
-        err = np.abs((cr[None, :] - cl[:, None]) - (ur - ul))
+        sep = cr[None, :] - cl[:, None]
+        w_min = SYMMETRIC_MIN_WIDTH * w if lit_face else w - WIDTH_TOL_PX
+        ok = (sep >= w_min) & (sep <= w + WIDTH_TOL_PX)
+        if not ok.any():
+            continue
+        err = np.where(ok, np.abs(sep - w), np.inf)
         i, j = np.unravel_index(np.argmin(err), err.shape)
-        if err[i, j] <= WIDTH_TOL_PX:
-            pl.append((cl[i] - ul, vv))
-            pr.append((cr[j] - ur, vv))
+        if lit_face:
+            out.append((0.5 * (cl[i] + cr[j]) - 0.5 * (ul + ur), vv))
+        else:
+            # Each side against its own drawn edge: a row where one side's
+            # drawn edge steps (the RJ45 latch's end) loses only that point.
+            out += [(cl[i] - ul, vv), (cr[j] - ur, vv)]
+    return np.array(out).reshape(-1, 2)
+
+
+def opening_side_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
+                        margin: int) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals (u - u_drawn, v) of the opening's left and right rims, row by
+    row: the widest pair of kernel peaks near the drawn bounds that is no
+    wider than the drawn width (within WIDTH_TOL_PX). The rim is where the
+    face ends; everything inside it (a lit inner wall the panel's tilt turns
+    towards a camera, the dark interior, the tongue) lies between the rims;
+    the shell ring's outer edge lies outside and gives a pair too wide. Where
+    only one side has peaks, its outermost is that side's rim."""
+    pl, pr = [], []
+    for vv, ul, ur, uu in _row_candidates(img, outline, v0, v1, margin):
+        cl, cr = uu[np.abs(uu - ul) <= margin], uu[np.abs(uu - ur) <= margin]
+        if len(cl) and len(cr):
+            sep = cr[None, :] - cl[:, None]
+            sep = np.where(sep <= ur - ul + WIDTH_TOL_PX, sep, -np.inf)
+            i, j = np.unravel_index(np.argmax(sep), sep.shape)
+            if np.isfinite(sep[i, j]):
+                pl.append((cl[i] - ul, vv))
+                pr.append((cr[j] - ur, vv))
+        elif len(cl):
+            pl.append((cl.min() - ul, vv))
+        elif len(cr):
+            pr.append((cr.max() - ur, vv))
     return np.array(pl).reshape(-1, 2), np.array(pr).reshape(-1, 2)
-
-
-def single_edge_points(img: np.ndarray, outline: Outline, side: int, v0: float, v1: float,
-                       margin: int) -> tuple[np.ndarray, float]:
-    """Per row, the strongest kernel peak within ``margin`` of one drawn bound
-    (side -1: left, +1: right), as residuals (u - u_drawn, v); with the
-    median peak strength (grey levels x 3)."""
-    v = _rows(v0, v1)
-    ul, ur = outline.bounds(v)
-    ub = ul if side < 0 else ur
-    keep = np.isfinite(ub)
-    if keep.sum() < 2:
-        raise EdgeError("the drawn outline covers no rows of the window")
-    v, ub = v[keep], ub[keep]
-    win = _roi(img, ub, ub, v, margin)
-    check_frame(img, win)
-    rows, cols, strength = _row_peaks(np.abs(edge_response(img, win)))
-    vv = win[1] + rows.astype(float)
-    drawn = np.full(win[3] - win[1], np.nan)
-    drawn[(v - win[1]).astype(int)] = ub
-    d = win[0] + cols - drawn[rows]
-    near = np.abs(d) <= margin
-    rows, d, vv, strength = rows[near], d[near], vv[near], strength[near]
-    if not len(rows):
-        return np.zeros((0, 2)), 0.0
-    # The strongest peak of each row: sort by (row, strength), keep each row's last.
-    order = np.lexsort((strength, rows))
-    last = order[np.r_[np.flatnonzero(np.diff(rows[order])), len(order) - 1]]
-    return np.column_stack([d[last], vv[last]]), float(np.median(strength[last]))
 
 
 def residual_offset(points: np.ndarray, min_points: int, trim_px: float = 0.6) -> Line:
     """An object's shift: the trimmed mean of its edge residuals (u - u_drawn)
     (the drawing fixes the slope)."""
+    keep = residual_inliers(points, min_points, trim_px)
+    d = points[keep, 0]
+    return Line(0.0, float(np.mean(d)), float(np.std(d)), int(keep.sum()))
+
+
+def residual_inliers(points: np.ndarray, min_points: int, trim_px: float) -> np.ndarray:
+    """Mask of the residuals within ``trim_px`` of their median, or of their
+    densest group where the median falls between two groups."""
     if len(points) < min_points:
         raise EdgeError(f"too few edge points ({len(points)} < {min_points})")
     d = points[:, 0]
@@ -279,7 +312,7 @@ def residual_offset(points: np.ndarray, min_points: int, trim_px: float = 0.6) -
         keep = np.abs(d - (ds[start] + trim_px)) <= trim_px
     if keep.sum() < min_points:
         raise EdgeError(f"too few edge inliers ({int(keep.sum())} < {min_points})")
-    return Line(0.0, float(np.mean(d[keep])), float(np.std(d[keep])), int(keep.sum()))
+    return keep
 
 
 def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.ndarray, spec: ConnectorSpec,
@@ -299,36 +332,49 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
     uv_tip, uv_aligned = cam.project(np.array([p_T, p_aligned]))
     try:
         # One row off each end: the tip face and the fingers' line are not the silhouette.
-        pl, pr = paired_edge_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX)
-        pts = np.vstack([pl, pr])
-        # The shift: the trimmed mean of both sides' residuals over the visible
+        x_C = cam.X_WC[:3, 0]
+        symmetric = abs(x_C @ X_WT[:3, 0]) > abs(x_C @ X_WT[:3, 1])
+        # The silhouette's pairs first; a lit face's only where too few rows
+        # show the silhouette (a narrower pair can also be one outer and one
+        # inner boundary, off-centre, where the silhouette does show).
+        tries = (False, True) if symmetric else (False,)
+        for k, lit_face in enumerate(tries):
+            pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX, lit_face)
+            n_min = MIN_PLUG_ROWS + 1 if lit_face else 2 * MIN_PLUG_ROWS
+            try:
+                inl = residual_inliers(pts, n_min, PLUG_TRIM_PX)
+                break
+            except EdgeError:
+                if k == len(tries) - 1:
+                    raise
+        # The shift: the mean of the inlying centre residuals over the visible
         # plug (seed 002's interpolation, 1/sqrt(N)); its reference point, the
         # paper's "centre of rotation", is mid-way up the visible plug.
         # Extrapolating a fitted line to the tip instead amplifies the slope's
         # scatter ~10x. The tilt comes from the line through the same residuals.
-        shift_p = residual_offset(pts, 8, PLUG_TRIM_PX)
-        res_p = fit_line(pts, min_points=8)
+        d = pts[inl, 0]
+        shift_p = Line(0.0, float(np.mean(d)), float(np.std(d)), int(inl.sum()))
+        res_p = fit_line(pts[inl], min_points=n_min)
     except EdgeError as e:
         raise EdgeError(f"plug edges: {e}") from None
     # Opening rows below the plug (it hides the far part of the opening).
     s_v0, s_v1 = max(opening.v_top, plug.v_bottom + ROW_GAP_PX), opening.v_bottom - 1
     try:
-        sl, sr = paired_edge_points(img, opening, s_v0, s_v1, OPENING_MARGIN_PX)
-        res_s = residual_offset(np.vstack([sl, sr]), 4)
-    except EdgeError as e:
-        # One side of an opening may show no contrast from this camera (the
-        # shell and the lit inner wall alike): the other side alone is the
-        # reference line (seed 002, section 4), found close to the drawing.
-        found = []
-        for side in (-1, +1):
+        # Each rim's trimmed mean; the opening's shift is their mean (one rim
+        # alone where the other shows no contrast: seed 002's single reference
+        # line, section 4).
+        sides = []
+        for pts_s in opening_side_points(img, opening, s_v0, s_v1, OPENING_MARGIN_PX):
             try:
-                pts, strength = single_edge_points(img, opening, side, s_v0, s_v1, SINGLE_EDGE_MARGIN_PX)
-                found.append((strength, residual_offset(pts, 3)))
+                sides.append(residual_offset(pts_s, 2))
             except EdgeError:
                 continue
-        if not found:
-            raise EdgeError(f"opening edges: {e}") from None
-        res_s = max(found, key=lambda f: f[0])[1]
+        if not sides:
+            raise EdgeError("neither rim has 2 consistent edge points")
+    except EdgeError as e:
+        raise EdgeError(f"opening edges: {e}") from None
+    res_s = Line(0.0, float(np.mean([r.b for r in sides])), float(np.sqrt(np.mean([r.rms**2 for r in sides]))),
+                 sum(r.n for r in sides))
     plug_shift = shift_p.b + (uv_tip[0] - uv_aligned[0])
     sock_shift = res_s.b
     ang = res_p.angle_deg
@@ -375,7 +421,8 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
                       spec: ConnectorSpec, G: np.ndarray | None = None, offset_px: np.ndarray | None = None,
                       visible_mm=PLUG_VISIBLE_MM, offset_deg: np.ndarray | None = None) -> ApproachEstimate:
     """The approach step from one or more acquisitions (``images[k][i]``:
-    acquisition k, camera i), averaged (seed 002 used three).
+    acquisition k, camera i), averaged (seed 002 used three) over those in
+    which both cameras' edges were measured.
 
     ``X_WT``: the tool (plug tip) pose from the robot's kinematics; ``X_Ws``:
     the coarse socket pose; ``G``, ``offset_px`` and the plug-angle zero
@@ -385,11 +432,12 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     """
     t0 = time.perf_counter()
     G = nominal_G(cams, X_WT) if G is None else np.asarray(G, float)
-    meas = []
-    try:
-        for acq in images:
-            if len(acq) != len(cams):
-                raise EdgeError(f"{len(acq)} images for {len(cams)} cameras")
+    meas, reasons = [], []
+    for acq in images:
+        if len(acq) != len(cams):
+            return ApproachEstimate(None, None, False, 0.0, failure=f"{len(acq)} images for {len(cams)} cameras",
+                                    time_s=time.perf_counter() - t0)
+        try:
             views = []
             for i, (img, cam, vis) in enumerate(zip(acq, cams, visible_mm)):
                 try:
@@ -397,8 +445,13 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
                 except EdgeError as e:
                     raise EdgeError(f"camera {i + 1}: {e}") from None
             meas.append(views)
-    except EdgeError as e:
-        return ApproachEstimate(None, None, False, 0.0, failure=f"no edge: {e}", time_s=time.perf_counter() - t0)
+        except EdgeError as e:
+            # An acquisition with an unusable frame is left out of the mean;
+            # the look fails only when none is usable.
+            reasons.append(str(e))
+    if not meas:
+        return ApproachEstimate(None, None, False, 0.0, failure=f"no edge: {reasons[0]}",
+                                time_s=time.perf_counter() - t0)
     dx = np.array([[m.dx_px for m in acq] for acq in meas]).mean(axis=0)
     if offset_px is not None:
         dx = dx - np.asarray(offset_px, float)
