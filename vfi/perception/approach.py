@@ -354,7 +354,12 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # scatter ~10x. The tilt comes from the line through the same residuals.
         d = pts[inl, 0]
         shift_p = Line(0.0, float(np.mean(d)), float(np.std(d)), int(inl.sum()))
-        res_p = fit_line(pts[inl], min_points=n_min)
+        try:
+            res_p = fit_line(pts, min_points=n_min)
+        except EdgeError:
+            # Two groups of rows (a finger's edge standing in on some) can
+            # defeat the line's robust start; the shift's inliers cannot.
+            res_p = fit_line(pts[inl], min_points=n_min)
     except EdgeError as e:
         raise EdgeError(f"plug edges: {e}") from None
     # Opening rows below the plug (it hides the far part of the opening).
