@@ -174,16 +174,16 @@ def opening_outline(cam: MonoCamera, X_Ws: np.ndarray, spec: ConnectorSpec) -> O
     return Outline(np.array(segs))
 
 
-def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Local maxima of |response| above MIN_SILHOUETTE_RESPONSE: (rows, subpixel
-    cols, strength), refined by a parabola across the gradient."""
+    cols), refined by a parabola across the gradient."""
     inner = r[:, 1:-1]
     rows, c = np.nonzero((inner >= r[:, :-2]) & (inner > r[:, 2:]) & (inner >= MIN_SILHOUETTE_RESPONSE))
     c = c + 1
     left, mid, right = r[rows, c - 1], r[rows, c], r[rows, c + 1]
     den = left - 2 * mid + right
     delta = np.where(np.abs(den) > 1e-9, 0.5 * (left - right) / np.where(np.abs(den) > 1e-9, den, 1.0), 0.0)
-    return rows, c + np.clip(delta, -0.5, 0.5), mid
+    return rows, c + np.clip(delta, -0.5, 0.5)
 
 
 def _roi(img: np.ndarray, ul: np.ndarray, ur: np.ndarray, v: np.ndarray, margin: int) -> tuple[int, int, int, int]:
@@ -210,7 +210,7 @@ def _row_candidates(img: np.ndarray, outline: Outline, v0: float, v1: float, mar
     v, ul_all, ur_all = v[keep], ul_all[keep], ur_all[keep]
     win = _roi(img, ul_all, ur_all, v, margin)
     check_frame(img, win)
-    rows, cols, _ = _row_peaks(np.abs(edge_response(img, win)))
+    rows, cols = _row_peaks(np.abs(edge_response(img, win)))
     u = win[0] + cols
     drawn = {float(vv): (a, b) for vv, a, b in zip(v, ul_all, ur_all)}
     splits = np.flatnonzero(np.diff(rows)) + 1  # np.nonzero lists peaks row by row
@@ -290,9 +290,12 @@ def opening_side_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
 def residual_offset(points: np.ndarray, min_points: int, trim_px: float = 0.6) -> Line:
     """An object's shift: the trimmed mean of its edge residuals (u - u_drawn)
     (the drawing fixes the slope)."""
-    keep = residual_inliers(points, min_points, trim_px)
-    d = points[keep, 0]
-    return Line(0.0, float(np.mean(d)), float(np.std(d)), int(keep.sum()))
+    return _shift_line(points[residual_inliers(points, min_points, trim_px), 0])
+
+
+def _shift_line(d: np.ndarray) -> Line:
+    """A shift as a slope-free Line: mean, scatter and count of residuals ``d``."""
+    return Line(0.0, float(np.mean(d)), float(np.std(d)), len(d))
 
 
 def residual_inliers(points: np.ndarray, min_points: int, trim_px: float) -> np.ndarray:
@@ -352,8 +355,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # paper's "centre of rotation", is mid-way up the visible plug.
         # Extrapolating a fitted line to the tip instead amplifies the slope's
         # scatter ~10x. The tilt comes from the line through the same residuals.
-        d = pts[inl, 0]
-        shift_p = Line(0.0, float(np.mean(d)), float(np.std(d)), int(inl.sum()))
+        shift_p = _shift_line(pts[inl, 0])
         try:
             res_p = fit_line(pts, min_points=n_min)
         except EdgeError:
