@@ -14,6 +14,9 @@ from vfi.perception.approach import (
     nominal_G,
     opening_side_points,
     plug_centre_points,
+    residual_inliers,
+    residual_offset,
+    rim_offset,
     tilt_from_angles,
 )
 
@@ -110,3 +113,50 @@ def test_plug_pairs_take_a_narrower_lit_face_only_when_allowed():
     pts = plug_centre_points(img, drawn, 8, 50, 7, lit_face=True)
     assert len(pts) == 43 and np.allclose(pts[:, 0], -2.0, atol=0.05)
     assert len(plug_centre_points(img, drawn, 8, 50, 7, lit_face=False)) == 0
+
+
+def test_a_slanted_slots_ends_are_separate_bounds():
+    """Seen slanted, a slot's two ends cover different rows: a row that only
+    the left end covers has no right bound (it is not also the right rim)."""
+    drawn = Outline(np.array([[[40.0, 30.0], [40.0, 20.0]], [[80.0, 24.0], [80.0, 14.0]]]), np.array([-1, 1]))
+    ul, ur = drawn.bounds(np.array([16.0, 22.0, 28.0]))
+    assert np.isnan(ul[0]) and ur[0] == pytest.approx(80.0)
+    assert ul[1] == pytest.approx(40.0) and ur[1] == pytest.approx(80.0)
+    assert ul[2] == pytest.approx(40.0) and np.isnan(ur[2])
+    img = np.full((40, 120), 30, np.uint8)
+    img[20:31, 41:80] = 200  # the lit slot; its right end one row higher
+    img[14:20, 41:81] = 200
+    img[20:24, 80] = 200
+    left, right = opening_side_points(img, drawn, 15, 29, 3)
+    assert np.all(left[:, 1] >= 20) and np.all(right[:, 1] <= 24)
+    assert np.median(left[:, 0]) == pytest.approx(0.5, abs=0.2)
+    assert np.median(right[:, 0]) == pytest.approx(0.5, abs=0.2)
+
+
+def test_rim_shift_pools_rows_that_show_the_chamfers_inner_edge():
+    """A dark shell hides the rim on some rows, where the chamfer's inner
+    edge (1.3 px inside) is found instead: both groups give one rim shift,
+    not whichever the trimmed median lands on."""
+    rng = np.random.default_rng(1)
+    d = np.r_[-0.45 + rng.normal(0, 0.05, 8), 0.85 + rng.normal(0, 0.05, 10)]
+    pts = np.column_stack([d, np.arange(len(d))])
+    assert residual_offset(pts, 2).b == pytest.approx(0.85, abs=0.05)  # the inner group's
+    assert rim_offset(pts, np.full(len(d), 1.3), 2).b == pytest.approx(-0.45, abs=0.03)
+    # A chamfer within two trims (~1 px, HDMI, USB-A) keeps the trimmed median.
+    assert rim_offset(pts, np.full(len(d), 1.0), 2).b == pytest.approx(0.85, abs=0.05)
+
+
+def test_a_plug_parts_pairs_outvote_a_silhouette_wide_pair_one_bevel_off():
+    """HDMI to camera 1: a lit flat end (9 px), its bevel merged with the panel
+    (5 px) and a dark feature of the panel beside part of it. There, the dark
+    edge and the bevel's start are a silhouette-wide pair 5 px off; the flat
+    end's own pairs, against its own drawn edges on every row, outvote it."""
+    img = np.full((60, 120), 128, np.uint8)
+    img[5:25, 36:41] = 40  # dark panel feature beside the plug's upper part
+    img[5:55, 41:50] = 210  # lit flat end, columns 41-49; bevel 50-54 as the panel
+    drawn = _vertical_outline(42.5, 56.5, 5, 54)  # the plug hangs 2 px left of the drawing
+    flat = _vertical_outline(42.5, 51.5, 5, 54)
+    silhouette_only = plug_centre_points(img, drawn, 8, 50, 7, lit_face=False)
+    assert np.median(silhouette_only[:, 0]) == pytest.approx(-7.0, abs=0.3)
+    pts = plug_centre_points(img, drawn, 8, 50, 7, lit_face=False, parts=[flat])
+    assert np.mean(pts[residual_inliers(pts, 8, 0.3), 0]) == pytest.approx(-2.0, abs=0.1)

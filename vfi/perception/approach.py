@@ -52,6 +52,10 @@ PLUG_INSET_PX = 4
 it (px): HDMI's bevels to camera 2 are ~3 px wide."""
 WIDTH_TOL_PX = 1.0
 """How far a plug edge pair's separation may be from the drawn width (px)."""
+PART_MIN_FRAC = 0.5
+"""Narrowest plug part (one box of the drawing) whose own edge pair counts, as
+a fraction of the silhouette's width at the row (HDMI's flat end beside its
+bevel, to camera 1: 0.61; USB-A's 0.35 mm walls stay out)."""
 SYMMETRIC_MIN_WIDTH = 0.8
 """Narrowest plug edge pair, as a fraction of the drawn width, in a view
 across the plug's wide side (HDMI's lit face to camera 2: 0.86)."""
@@ -80,9 +84,13 @@ class Outline:
     """An object's near-vertical outline edges as the drawing puts them in one
     image: segments ``seg[k] = (lower end, upper end)`` in pixels. Its left and
     right bounds at a row are the extreme segments covering that row, so a
-    plug's latch or a socket's slot counts only on the rows it spans."""
+    plug's latch or a socket's slot counts only on the rows it spans. With
+    ``side`` (-1 left, +1 right per segment) each bound comes from its own
+    side's segments only: a slot seen slanted has rows that only one of its
+    ends covers, and that end is not also the other bound."""
 
     seg: np.ndarray
+    side: np.ndarray | None = None
 
     def bounds(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(u_left, u_right) at rows ``v``; NaN where no edge covers the row."""
@@ -91,10 +99,12 @@ class Outline:
         t = (v[None, :] - hi_end[:, 1:2]) / np.where(np.abs(dv) > 1e-9, dv, 1e-9)[:, None]
         u = hi_end[:, 0:1] + t * (lo_end[:, 0] - hi_end[:, 0])[:, None]
         cover = (t >= -1e-6) & (t <= 1 + 1e-6)
-        ul = np.where(cover, u, np.inf).min(axis=0)
-        ur = np.where(cover, u, -np.inf).max(axis=0)
-        ok = cover.any(axis=0)
-        return np.where(ok, ul, np.nan), np.where(ok, ur, np.nan)
+        cl = cr = cover
+        if self.side is not None:
+            cl, cr = cover & (self.side < 0)[:, None], cover & (self.side > 0)[:, None]
+        ul = np.where(cl, u, np.inf).min(axis=0)
+        ur = np.where(cr, u, -np.inf).max(axis=0)
+        return np.where(cl.any(axis=0), ul, np.nan), np.where(cr.any(axis=0), ur, np.nan)
 
     @property
     def v_top(self) -> float:
@@ -146,11 +156,12 @@ def _rect_corners(b: Box2) -> np.ndarray:
     return (pts @ np.array([[c, s], [-s, c]]) + [b.cx, b.cy]) * MM
 
 
-def plug_outline(cam: MonoCamera, X_WT: np.ndarray, spec: ConnectorSpec, visible_mm: float) -> Outline:
+def plug_outline(cam: MonoCamera, X_WT: np.ndarray, spec: ConnectorSpec, visible_mm: float,
+                 boxes=None) -> Outline:
     """The vertical edges of the plug's boxes from the tip up to ``visible_mm``
     (tip frame T = plug frame P, z back along the plug)."""
     ends = []
-    for b in spec.plug:
+    for b in spec.plug if boxes is None else boxes:
         z0 = b.z0 * MM
         z1 = visible_mm * MM if b.z1 is None else min(b.z1, visible_mm) * MM
         if z1 > z0:
@@ -158,20 +169,29 @@ def plug_outline(cam: MonoCamera, X_WT: np.ndarray, spec: ConnectorSpec, visible
     return Outline(cam.project(transform_points(X_WT, np.array(ends))).reshape(-1, 2, 2))
 
 
-def opening_outline(cam: MonoCamera, X_Ws: np.ndarray, spec: ConnectorSpec) -> Outline:
+def opening_outline(cam: MonoCamera, X_Ws: np.ndarray, spec: ConnectorSpec, rim: bool = True) -> Outline:
     """The sides of the opening's boxes that run along this camera's view, on
-    the face: the body widened by its lead-in chamfer, whose rim is what shows."""
+    the face: the body widened by its lead-in chamfer, whose rim is what shows
+    (``rim=False``: the chamfer's inner edge, the body one chamfer deep).
+    Each side is drawn as its own bound (see `Outline`)."""
     b0 = spec.opening[0]
-    boxes = [Box2(b0.cx, b0.cy, b0.w + 2 * spec.chamfer_mm, b0.h + 2 * spec.chamfer_mm, b0.angle), *spec.opening[1:]]
-    segs = []
-    for b in boxes:
-        uv = cam.project(transform_points(X_Ws, np.column_stack([_rect_corners(b), np.zeros(4)])))
+    if rim:
+        boxes = [(Box2(b0.cx, b0.cy, b0.w + 2 * spec.chamfer_mm, b0.h + 2 * spec.chamfer_mm, b0.angle), 0.0)]
+    else:
+        boxes = [(b0, -spec.chamfer_mm * MM)]
+    boxes += [(b, 0.0) for b in spec.opening[1:]]
+    segs, side = [], []
+    for b, z in boxes:
+        uv = cam.project(transform_points(X_Ws, np.column_stack([_rect_corners(b), np.full(4, z)])))
         sides = [(uv[i], uv[(i + 1) % 4]) for i in range(4)]
         vert = [abs(q[1] - p[1]) / (np.linalg.norm(q - p) + 1e-12) for p, q in sides]
         i = int(np.argmax(vert))
-        for p, q in (sides[i], sides[(i + 2) % 4]):
+        pair = [sides[i], sides[(i + 2) % 4]]
+        first_left = pair[0][0][0] + pair[0][1][0] < pair[1][0][0] + pair[1][1][0]
+        for (p, q), lr in zip(pair, (-1, 1) if first_left else (1, -1)):
             segs.append((p, q) if p[1] >= q[1] else (q, p))
-    return Outline(np.array(segs))
+            side.append(lr)
+    return Outline(np.array(segs), np.array(side))
 
 
 def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -188,8 +208,9 @@ def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _roi(img: np.ndarray, ul: np.ndarray, ur: np.ndarray, v: np.ndarray, margin: int) -> tuple[int, int, int, int]:
     h, w = img.shape[:2]
-    return (max(int(np.floor(np.nanmin(ul))) - margin - 2, 0), max(int(v[0]), 0),
-            min(int(np.ceil(np.nanmax(ur))) + margin + 3, w), min(int(v[-1]) + 1, h))
+    u = np.r_[ul, ur]
+    return (max(int(np.floor(np.nanmin(u))) - margin - 2, 0), max(int(v[0]), 0),
+            min(int(np.ceil(np.nanmax(u))) + margin + 3, w), min(int(v[-1]) + 1, h))
 
 
 def _rows(v0: float, v1: float) -> np.ndarray:
@@ -204,7 +225,7 @@ def _row_candidates(img: np.ndarray, outline: Outline, v0: float, v1: float, mar
     yields (row v, drawn u_left, drawn u_right, peak columns u)."""
     v = _rows(v0, v1)
     ul_all, ur_all = outline.bounds(v)
-    keep = np.isfinite(ul_all)
+    keep = np.isfinite(ul_all) | np.isfinite(ur_all)
     if keep.sum() < 2:
         raise EdgeError("the drawn outline covers no rows of the window")
     v, ul_all, ur_all = v[keep], ul_all[keep], ur_all[keep]
@@ -221,7 +242,7 @@ def _row_candidates(img: np.ndarray, outline: Outline, v0: float, v1: float, mar
 
 
 def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, margin: int,
-                       lit_face: bool) -> np.ndarray:
+                       lit_face: bool, parts=()) -> np.ndarray:
     """The plug's edges against the drawing, row by row: (N, 2) array of
     (u_measured - u_drawn, v), both sides' points, or with ``lit_face`` the
     pair's centre against the drawn centre.
@@ -236,29 +257,52 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
     the plug's centre: with ``lit_face``, pairs down to SYMMETRIC_MIN_WIDTH of
     the drawn width count. Fingers and overmold edges beside the plug give
     pairs wider than the drawing and are refused.
+
+    ``parts``: outlines of single boxes of the plug whose own pairs count too,
+    against their own drawn edges (HDMI's flat end, 2.7 of its 4.45 mm, is
+    lit where its bevel merges with the panel; a dark panel feature beside
+    the flat end and the bevel's start give a silhouette-wide pair one bevel
+    off, which the flat end's pairs outvote in the shift's inliers).
     """
     inset = PLUG_INSET_PX if lit_face else 0
     out = []
+    vg = _rows(v0, v1)
+    part_bounds = [dict(zip(vg, zip(*o.bounds(vg)))) for o in parts]
     for vv, ul, ur, uu in _row_candidates(img, outline, v0, v1, margin + inset):
         w = ur - ul
-        cl = uu[(uu >= ul - margin) & (uu <= ul + margin + inset)]
-        cr = uu[(uu <= ur + margin) & (uu >= ur - margin - inset)]
-        if not len(cl) or not len(cr):
+        for pb in part_bounds:
+            bl, br = pb.get(vv, (np.nan, np.nan))
+            wb = br - bl
+            if np.isfinite(wb) and wb >= PART_MIN_FRAC * w and abs(wb - w) > WIDTH_TOL_PX:
+                ij = _width_matched_pair(uu[np.abs(uu - bl) <= margin], uu[np.abs(uu - br) <= margin],
+                                         wb, wb - WIDTH_TOL_PX)
+                if ij is not None:
+                    out += [(ij[0] - bl, vv), (ij[1] - br, vv)]
+        ij = _width_matched_pair(uu[(uu >= ul - margin) & (uu <= ul + margin + inset)],
+                                 uu[(uu <= ur + margin) & (uu >= ur - margin - inset)],
+                                 w, SYMMETRIC_MIN_WIDTH * w if lit_face else w - WIDTH_TOL_PX)
+        if ij is None:
             continue
-        sep = cr[None, :] - cl[:, None]
-        w_min = SYMMETRIC_MIN_WIDTH * w if lit_face else w - WIDTH_TOL_PX
-        ok = (sep >= w_min) & (sep <= w + WIDTH_TOL_PX)
-        if not ok.any():
-            continue
-        err = np.where(ok, np.abs(sep - w), np.inf)
-        i, j = np.unravel_index(np.argmin(err), err.shape)
         if lit_face:
-            out.append((0.5 * (cl[i] + cr[j]) - 0.5 * (ul + ur), vv))
+            out.append((0.5 * (ij[0] + ij[1]) - 0.5 * (ul + ur), vv))
         else:
             # Each side against its own drawn edge: a row where one side's
             # drawn edge steps (the RJ45 latch's end) loses only that point.
-            out += [(cl[i] - ul, vv), (cr[j] - ur, vv)]
+            out += [(ij[0] - ul, vv), (ij[1] - ur, vv)]
     return np.array(out).reshape(-1, 2)
+
+
+def _width_matched_pair(cl: np.ndarray, cr: np.ndarray, w: float, w_min: float) -> tuple[float, float] | None:
+    """The (left, right) peaks whose separation is nearest ``w``, between
+    ``w_min`` and w + WIDTH_TOL_PX; None if there is none."""
+    if not len(cl) or not len(cr):
+        return None
+    sep = cr[None, :] - cl[:, None]
+    err = np.where((sep >= w_min) & (sep <= w + WIDTH_TOL_PX), np.abs(sep - w), np.inf)
+    if not np.isfinite(err).any():
+        return None
+    i, j = np.unravel_index(np.argmin(err), err.shape)
+    return float(cl[i]), float(cr[j])
 
 
 def opening_side_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
@@ -291,6 +335,35 @@ def residual_offset(points: np.ndarray, min_points: int, trim_px: float = 0.6) -
     """An object's shift: the trimmed mean of its edge residuals (u - u_drawn)
     (the drawing fixes the slope)."""
     return _shift_line(points[residual_inliers(points, min_points, trim_px), 0])
+
+
+def rim_offset(points: np.ndarray, inner_px: np.ndarray, min_points: int, trim_px: float = 0.6) -> Line:
+    """A rim's shift from its residuals against the drawn rim, where some rows
+    may show the chamfer's inner edge instead (``inner_px``: where the drawing
+    puts that edge, against the rim, per point). A dark shell (RJ45) hides the
+    rim on the rows its ring meets the dark chamfer; there the inner edge, one
+    chamfer width inside, is the edge found, and the trimmed median flips
+    between the two groups from one image to the next. Where that width is
+    over two trims, a point on the inner edge counts at its rim-equivalent
+    residual, and the shift that explains most points is taken if it
+    explains clearly more than the trimmed median's (HDMI's and USB-A's 0.3
+    mm chamfers, ~1 px, stay with the trimmed median)."""
+    d = points[:, 0]
+    base = d[residual_inliers(points, min_points, trim_px)]
+    alt = np.where(np.abs(inner_px) > 2 * trim_px, d - inner_px, np.nan)
+    if not np.isfinite(alt).any():
+        return _shift_line(base)
+    best = None
+    for c in np.r_[d, alt[np.isfinite(alt)]]:
+        on_rim = np.abs(d - c) <= trim_px
+        on_inner = ~on_rim & (np.abs(alt - c) <= trim_px)
+        key = (int(on_rim.sum() + on_inner.sum()), int(on_rim.sum()))
+        if best is None or key > best[0]:
+            best = (key, np.r_[d[on_rim], alt[on_inner]])
+    vals = best[1]
+    if len(vals) < len(base) + max(2, 0.25 * len(d)):
+        vals = base
+    return _shift_line(vals)
 
 
 def _shift_line(d: np.ndarray) -> Line:
@@ -328,6 +401,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         raise EdgeError(f"expected a monochrome image, got shape {img.shape}")
     plug = plug_outline(cam, X_WT, spec, visible_mm)
     opening = opening_outline(cam, X_Ws, spec)
+    inner = opening_outline(cam, X_Ws, spec, rim=False)
     # Where the drawing puts the plug if its tip were on the socket's axis at
     # the same height: the measured plug is compared with that.
     p_T, p_s, z_s = X_WT[:3, 3], X_Ws[:3, 3], X_Ws[:3, 2]
@@ -341,8 +415,13 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # show the silhouette (a narrower pair can also be one outer and one
         # inner boundary, off-centre, where the silhouette does show).
         tries = (False, True) if symmetric else (False,)
+        # In a view along the plug's wide side its boxes' ends stand side by
+        # side (HDMI's flat end and its bevel): each box's own pair is a
+        # reference too; their residuals pool with the silhouette's.
+        parts = [] if symmetric else [plug_outline(cam, X_WT, spec, visible_mm, [b])
+                                      for b in spec.plug if b.angle % 90 == 0]
         for k, lit_face in enumerate(tries):
-            pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX, lit_face)
+            pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX, lit_face, parts)
             n_min = MIN_PLUG_ROWS + 1 if lit_face else 2 * MIN_PLUG_ROWS
             try:
                 inl = residual_inliers(pts, n_min, PLUG_TRIM_PX)
@@ -371,9 +450,10 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # alone where the other shows no contrast: seed 002's single reference
         # line, section 4).
         sides = []
-        for pts_s in opening_side_points(img, opening, s_v0, s_v1, OPENING_MARGIN_PX):
+        for side, pts_s in enumerate(opening_side_points(img, opening, s_v0, s_v1, OPENING_MARGIN_PX)):
             try:
-                sides.append(residual_offset(pts_s, 2))
+                inner_px = inner.bounds(pts_s[:, 1])[side] - opening.bounds(pts_s[:, 1])[side]
+                sides.append(rim_offset(pts_s, np.nan_to_num(inner_px), 2))
             except EdgeError:
                 continue
         if not sides:
