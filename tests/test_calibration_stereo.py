@@ -71,3 +71,10 @@ def test_file_round_trip_and_bad_files(tmp_path):
     (tmp_path / "old.json").write_text(json.dumps(data))
     with pytest.raises(CalibrationError, match="angle_offsets_deg"):
         StereoCalibration.load(str(tmp_path / "old.json"))
+
+
+def test_calibrate_stereo_needs_an_offset_episode():
+    from vfi.cli import CalibrateStereo, run_calibrate_stereo
+
+    with pytest.raises(ValueError, match="offset_episodes=0"):
+        run_calibrate_stereo(CalibrateStereo(offset_episodes=0))

@@ -618,8 +618,9 @@ class CalibrateStereo:
     the robot is taught one port (plug seated, lifted straight out to the
     hover height), moves the plug by known displacements, and each camera's
     linear pixel->mm factor and image-axis direction are fitted; then each
-    socket type's zero-error offset is taught the same way. Written to
-    DIR/stereo.json and compared with the cell's true cameras."""
+    socket type's zero-error offset is taught the same way, in several
+    episodes and averaged. Written to DIR/stereo.json and compared with the
+    cell's true cameras."""
 
     socket: str = "rj45"
     """Plug/socket type whose port the displacements are made above."""
@@ -627,6 +628,11 @@ class CalibrateStereo:
     """Socket types whose zero-error offsets are taught."""
     seed: int = 0
     """Episode seed."""
+    offset_episodes: int = 5
+    """Episodes (seeds seed, seed + 1, ...) each type's zero offset is taught
+    in, averaged: one episode's lighting, port neighbours and lenses put
+    ~0.3 px of its own into the offset (HDMI's and USB-A's camera 1 taught
+    once sat 0.44 px from their mean over 80 randomized episodes)."""
     half_range_mm: float = 2.0
     """Displacements on a square grid within +-this (mm)."""
     grid: int = 5
@@ -667,6 +673,8 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     from vfi.hardware import mono_camera_poses, mono_K
     from vfi.perception.approach import MonoCamera
 
+    if a.offset_episodes < 1:
+        raise ValueError(f"offset_episodes={a.offset_episodes}: at least one episode is needed")
     cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
     env, arm, X_Ws, X0 = _taught_hover(a.socket, a.seed)
     u = env.unwrapped
@@ -676,12 +684,13 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     G_true = u.true_mono_G()
     env.close()
     for t in a.offset_types:
-        if t == a.socket:
-            continue
-        e, arm_t, X_Ws_t, _ = _taught_hover(t, a.seed)
-        cal.offsets_px[t], cal.angle_offsets_deg[t] = measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t,
-                                                                     a.acquisitions)
-        e.close()
+        taught = [(cal.offsets_px[t], cal.angle_offsets_deg[t])] if t == a.socket else []
+        for seed in range(a.seed + len(taught), a.seed + a.offset_episodes):
+            e, arm_t, X_Ws_t, _ = _taught_hover(t, seed)
+            taught.append(measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, a.acquisitions))
+            e.close()
+        cal.offsets_px[t] = np.mean([o for o, _ in taught], axis=0)
+        cal.angle_offsets_deg[t] = np.mean([g for _, g in taught], axis=0)
     path = cal.save(os.path.join(a.out, "stereo.json"))
     with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
         for dk, xk, ak in zip(d, dx, ang):
