@@ -11,6 +11,7 @@ from vfi.perception.approach import (
     MonoCamera,
     Outline,
     approach_estimate,
+    edge_slope,
     nominal_G,
     opening_side_points,
     plug_centre_points,
@@ -19,6 +20,7 @@ from vfi.perception.approach import (
     rim_offset,
     tilt_from_angles,
 )
+from vfi.perception.edges import EdgeError
 
 CAMS = [MonoCamera(mono_K(), X) for X in mono_camera_poses(CellConfig().panel_xyz)]
 X_WS = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.08]))
@@ -160,3 +162,18 @@ def test_a_plug_parts_pairs_outvote_a_silhouette_wide_pair_one_bevel_off():
     assert np.median(silhouette_only[:, 0]) == pytest.approx(-7.0, abs=0.3)
     pts = plug_centre_points(img, drawn, 8, 50, 7, lit_face=False, parts=[flat])
     assert np.mean(pts[residual_inliers(pts, 8, 0.3), 0]) == pytest.approx(-2.0, abs=0.1)
+
+
+def test_plug_tilt_ignores_a_step_on_one_side():
+    """One side's found edge steps 1 px on the rows near the tip (a side face
+    lit on the upper rows only): a line through all points tilts by ~2 deg,
+    the median of within-edge slopes keeps the plug's true 0.5 deg."""
+    v = np.arange(255.0, 278.0)
+    a = np.tan(np.radians(0.5))
+    left = np.column_stack([-0.4 + a * (v - v[0]), v, np.zeros_like(v)])
+    right = np.column_stack([np.where(v < 272, -1.35, -0.4) + a * (v - v[0]), v, np.ones_like(v)])
+    pts = np.vstack([left, right])
+    assert np.degrees(np.arctan(np.polyfit(pts[:, 1], pts[:, 0], 1)[0])) > 1.5
+    assert np.degrees(np.arctan(edge_slope(pts))) == pytest.approx(0.5, abs=0.05)
+    with pytest.raises(EdgeError, match="different rows"):
+        edge_slope(np.array([[0.1, 250.0, 0], [0.2, 251.0, 1]]))

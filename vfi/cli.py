@@ -619,7 +619,7 @@ class CalibrateStereo:
     hover height), moves the plug by known displacements, and each camera's
     linear pixel->mm factor and image-axis direction are fitted; then each
     socket type's zero-error offset is taught the same way, in several
-    episodes and averaged. Written to DIR/stereo.json and compared with the
+    episodes. Written to DIR/stereo.json and compared with the
     cell's true cameras."""
 
     socket: str = "rj45"
@@ -629,10 +629,11 @@ class CalibrateStereo:
     seed: int = 0
     """Episode seed."""
     offset_episodes: int = 5
-    """Episodes (seeds seed, seed + 1, ...) each type's zero offset is taught
-    in, averaged: one episode's lighting, port neighbours and lenses put
-    ~0.3 px of its own into the offset (HDMI's and USB-A's camera 1 taught
-    once sat 0.44 px from their mean over 80 randomized episodes)."""
+    """Episodes (seeds seed, seed + 1, ...) each type's zero offset (their
+    mean) and plug-angle zero (their median) are taught in: one episode's
+    lighting and port neighbours put ~0.3 px of its own into the offset
+    (HDMI's and USB-A's camera 1 taught once sat 0.44 px from their median
+    over 80 randomized episodes)."""
     half_range_mm: float = 2.0
     """Displacements on a square grid within +-this (mm)."""
     grid: int = 5
@@ -689,8 +690,14 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
             e, arm_t, X_Ws_t, _ = _taught_hover(t, seed)
             taught.append(measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, a.acquisitions))
             e.close()
+        # Offsets: the mean (an episode's lighting and port neighbours move
+        # them both ways: HDMI's camera 1 read -0.32..+0.46 px over seeds
+        # 0-7). Angle zeros: the median, as an episode whose room light lights
+        # a side face can move a plug edge by a pixel on part of the rows
+        # (RJ45's camera 2 read -0.2..0.1 deg in four of seeds 0-5, 1.6-2.6
+        # in two).
         cal.offsets_px[t] = np.mean([o for o, _ in taught], axis=0)
-        cal.angle_offsets_deg[t] = np.mean([g for _, g in taught], axis=0)
+        cal.angle_offsets_deg[t] = np.median([g for _, g in taught], axis=0)
     path = cal.save(os.path.join(a.out, "stereo.json"))
     with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
         for dk, xk, ak in zip(d, dx, ang):

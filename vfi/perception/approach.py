@@ -21,7 +21,7 @@ import numpy as np
 
 from vfi.connectors import MM, Box2, ConnectorSpec
 from vfi.geometry import make_pose, transform_points
-from vfi.perception.edges import EdgeError, Line, check_frame, edge_response, fit_line
+from vfi.perception.edges import EdgeError, Line, check_frame, edge_response
 
 PLUG_VISIBLE_MM = (9.0, 8.0)
 """Length of the plug above its tip drawn for each camera (mm): what it sees
@@ -243,9 +243,10 @@ def _row_candidates(img: np.ndarray, outline: Outline, v0: float, v1: float, mar
 
 def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, margin: int,
                        lit_face: bool, parts=()) -> np.ndarray:
-    """The plug's edges against the drawing, row by row: (N, 2) array of
-    (u_measured - u_drawn, v), both sides' points, or with ``lit_face`` the
-    pair's centre against the drawn centre.
+    """The plug's edges against the drawing, row by row: (N, 3) array of
+    (u_measured - u_drawn, v, edge), both sides' points, or with ``lit_face``
+    the pair's centre against the drawn centre; ``edge`` numbers the edge a
+    point lies on (silhouette left 0, right 1; parts' edges from 2).
 
     Per row, every kernel peak near each drawn bound is a candidate; the pair
     kept is the one whose separation is nearest the drawn width, within
@@ -270,26 +271,46 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
     part_bounds = [dict(zip(vg, zip(*o.bounds(vg)))) for o in parts]
     for vv, ul, ur, uu in _row_candidates(img, outline, v0, v1, margin + inset):
         w = ur - ul
-        for pb in part_bounds:
+        for k, pb in enumerate(part_bounds):
             bl, br = pb.get(vv, (np.nan, np.nan))
             wb = br - bl
             if np.isfinite(wb) and wb >= PART_MIN_FRAC * w and abs(wb - w) > WIDTH_TOL_PX:
                 ij = _width_matched_pair(uu[np.abs(uu - bl) <= margin], uu[np.abs(uu - br) <= margin],
                                          wb, wb - WIDTH_TOL_PX)
                 if ij is not None:
-                    out += [(ij[0] - bl, vv), (ij[1] - br, vv)]
+                    out += [(ij[0] - bl, vv, 2 + 2 * k), (ij[1] - br, vv, 3 + 2 * k)]
         ij = _width_matched_pair(uu[(uu >= ul - margin) & (uu <= ul + margin + inset)],
                                  uu[(uu <= ur + margin) & (uu >= ur - margin - inset)],
                                  w, SYMMETRIC_MIN_WIDTH * w if lit_face else w - WIDTH_TOL_PX)
         if ij is None:
             continue
         if lit_face:
-            out.append((0.5 * (ij[0] + ij[1]) - 0.5 * (ul + ur), vv))
+            out.append((0.5 * (ij[0] + ij[1]) - 0.5 * (ul + ur), vv, 0))
         else:
             # Each side against its own drawn edge: a row where one side's
             # drawn edge steps (the RJ45 latch's end) loses only that point.
-            out += [(ij[0] - ul, vv), (ij[1] - ur, vv)]
-    return np.array(out).reshape(-1, 2)
+            out += [(ij[0] - ul, vv, 0), (ij[1] - ur, vv, 1)]
+    return np.array(out, float).reshape(-1, 3)
+
+
+def edge_slope(points: np.ndarray) -> float:
+    """The plug edges' slope du/dv against the drawing: the Theil-Sen median
+    of the slopes between points of the same edge (``points[:, 2]``). A side
+    whose found edge steps part-way up (RJ45's side face standing in for the
+    silhouette on the rows above its latch in some lighting, a 1 px step)
+    tilted the least-squares line through all points by ~3 deg; within-edge
+    pairs across the step are a minority, so their median keeps the plug's
+    tilt, and a tilted plug's ends still count (unlike the shift's inliers)."""
+    slopes = []
+    for e in np.unique(points[:, 2]):
+        u, v = points[points[:, 2] == e, 0], points[points[:, 2] == e, 1]
+        i, j = np.triu_indices(len(v), 1)
+        ok = v[j] != v[i]
+        slopes.append((u[j] - u[i])[ok] / (v[j] - v[i])[ok])
+    s = np.concatenate(slopes) if slopes else np.zeros(0)
+    if not len(s):
+        raise EdgeError("no two plug edge points on different rows")
+    return float(np.median(s))
 
 
 def _width_matched_pair(cl: np.ndarray, cr: np.ndarray, w: float, w_min: float) -> tuple[float, float] | None:
@@ -433,14 +454,9 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # plug (seed 002's interpolation, 1/sqrt(N)); its reference point, the
         # paper's "centre of rotation", is mid-way up the visible plug.
         # Extrapolating a fitted line to the tip instead amplifies the slope's
-        # scatter ~10x. The tilt comes from the line through the same residuals.
+        # scatter ~10x.
         shift_p = _shift_line(pts[inl, 0])
-        try:
-            res_p = fit_line(pts, min_points=n_min)
-        except EdgeError:
-            # Two groups of rows (a finger's edge standing in on some) can
-            # defeat the line's robust start; the shift's inliers cannot.
-            res_p = fit_line(pts[inl], min_points=n_min)
+        res_p = Line(edge_slope(pts), 0.0, 0.0, len(pts))
     except EdgeError as e:
         raise EdgeError(f"plug edges: {e}") from None
     # Opening rows below the plug (it hides the far part of the opening).
