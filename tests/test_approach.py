@@ -16,7 +16,6 @@ from vfi.perception.approach import (
     opening_side_points,
     plug_centre_points,
     residual_inliers,
-    residual_offset,
     rim_offset,
     tilt_from_angles,
 )
@@ -142,7 +141,8 @@ def test_rim_shift_pools_rows_that_show_the_chamfers_inner_edge():
     rng = np.random.default_rng(1)
     d = np.r_[-0.45 + rng.normal(0, 0.05, 8), 0.85 + rng.normal(0, 0.05, 10)]
     pts = np.column_stack([d, np.arange(len(d))])
-    assert residual_offset(pts, 2).b == pytest.approx(0.85, abs=0.05)  # the inner group's
+    # Without a chamfer to pool across, the trimmed median takes the inner group.
+    assert rim_offset(pts, np.zeros(len(d)), 2).b == pytest.approx(0.85, abs=0.05)
     assert rim_offset(pts, np.full(len(d), 1.3), 2).b == pytest.approx(-0.45, abs=0.03)
     # A chamfer within two trims (~1 px, HDMI, USB-A) keeps the trimmed median.
     assert rim_offset(pts, np.full(len(d), 1.0), 2).b == pytest.approx(0.85, abs=0.05)

@@ -352,14 +352,9 @@ def opening_side_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
     return np.array(pl).reshape(-1, 2), np.array(pr).reshape(-1, 2)
 
 
-def residual_offset(points: np.ndarray, min_points: int, trim_px: float = 0.6) -> Line:
-    """An object's shift: the trimmed mean of its edge residuals (u - u_drawn)
-    (the drawing fixes the slope)."""
-    return _shift_line(points[residual_inliers(points, min_points, trim_px), 0])
-
-
 def rim_offset(points: np.ndarray, inner_px: np.ndarray, min_points: int, trim_px: float = 0.6) -> Line:
-    """A rim's shift from its residuals against the drawn rim, where some rows
+    """A rim's shift: the trimmed mean of its residuals against the drawn rim
+    (the drawing fixes the slope), where some rows
     may show the chamfer's inner edge instead (``inner_px``: where the drawing
     puts that edge, against the rim, per point). A dark shell (RJ45) hides the
     rim on the rows its ring meets the dark chamfer; there the inner edge, one
@@ -456,7 +451,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # Extrapolating a fitted line to the tip instead amplifies the slope's
         # scatter ~10x.
         shift_p = _shift_line(pts[inl, 0])
-        res_p = Line(edge_slope(pts), 0.0, 0.0, len(pts))
+        ang = float(np.degrees(np.arctan(edge_slope(pts))))
     except EdgeError as e:
         raise EdgeError(f"plug edges: {e}") from None
     # Opening rows below the plug (it hides the far part of the opening).
@@ -480,10 +475,9 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
                  sum(r.n for r in sides))
     plug_shift = shift_p.b + (uv_tip[0] - uv_aligned[0])
     sock_shift = res_s.b
-    ang = res_p.angle_deg
     n = shift_p.n + res_s.n
     rms = float(np.sqrt((shift_p.rms**2 + res_s.rms**2) / 2))
-    return ViewMeasurement(float(plug_shift - sock_shift), float(ang), n, rms, time.perf_counter() - t0,
+    return ViewMeasurement(float(plug_shift - sock_shift), ang, n, rms, time.perf_counter() - t0,
                            float(plug_shift), float(sock_shift))
 
 
