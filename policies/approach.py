@@ -50,6 +50,19 @@ class ApproachResult:
     """Wall-clock of the image processing (not the rendering or the motion)."""
 
 
+def corrected_target(target: np.ndarray, X_hover: np.ndarray, X_WT: np.ndarray, E_W: np.ndarray) -> np.ndarray:
+    """The socket pose to hover above next (seed 002, section 2: move by -E).
+
+    ``E_W`` is the plug's error where the images saw it, at the tool pose the
+    kinematics measured (``X_WT``); move_linear stops within its 50 um
+    tolerance of the commanded hover ``X_hover`` (above ``target``), so the
+    correction starts from ``X_WT``: from ``X_hover`` it would keep that lag.
+    """
+    out = np.array(target, float, copy=True)
+    out[:2, 3] += (X_WT[:3, 3] - X_hover[:3, 3])[:2] - np.asarray(E_W, float)
+    return out
+
+
 def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera], G: np.ndarray | None,
                   offset_px: np.ndarray | None = None, acquisitions: int = 3, max_iters: int = 3,
                   hover_dz: float = APPROACH_DZ, offset_deg: np.ndarray | None = None) -> ApproachResult:
@@ -61,7 +74,8 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
     target = X_Ws.copy()
     res = ApproachResult(target)
     for it in range(max_iters + 1):
-        r = move_linear(arm, pre_insertion_pose(target, hover_dz), speed=0.05)
+        X_hover = pre_insertion_pose(target, hover_dz)
+        r = move_linear(arm, X_hover, speed=0.05)
         if not r.ok:
             res.failure = f"approach: {r.reason}"
             break
@@ -79,8 +93,7 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
         # Seed 002's rule: inside the chamfer the insertion takes over.
         if not est.correct or it == max_iters:
             break
-        target = target.copy()
-        target[:2, 3] -= est.E_W
+        target = corrected_target(target, X_hover, X_WT, est.E_W)
     res.X_Ws_corrected = target
     return res
 

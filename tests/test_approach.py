@@ -177,3 +177,35 @@ def test_plug_tilt_ignores_a_step_on_one_side():
     assert np.degrees(np.arctan(edge_slope(pts))) == pytest.approx(0.5, abs=0.05)
     with pytest.raises(EdgeError, match="different rows"):
         edge_slope(np.array([[0.1, 250.0, 0], [0.2, 251.0, 1]]))
+
+
+def test_correction_starts_from_where_the_plug_was_seen():
+    from policies.approach import corrected_target
+    from vfi.control.motion import pre_insertion_pose
+
+    target = make_pose(rot_z(0.3), np.array([0.55, 0.01, 0.08]))
+    X_hover = pre_insertion_pose(target, 0.015)
+    aim = X_hover[:2, 3] + np.array([-0.8e-3, 0.5e-3])  # over the true opening
+    X_WT = X_hover.copy()
+    X_WT[:2, 3] += np.array([40e-6, -30e-6])  # move_linear stopped within its tolerance
+    E_W = X_WT[:2, 3] - aim  # what the cameras measure of the plug they see
+    new = corrected_target(target, X_hover, X_WT, E_W)
+    assert pre_insertion_pose(new, 0.015)[:2, 3] == pytest.approx(aim, abs=1e-9)
+    assert np.array_equal(new[:3, :3], target[:3, :3]) and new[2, 3] == target[2, 3]
+    assert np.array_equal(target[:2, 3], [0.55, 0.01])  # the caller's pose is not changed
+
+
+def test_acquisitions_pool_each_rim_so_a_lost_rim_does_not_move_the_opening():
+    from vfi.perception.approach import ViewMeasurement, pooled_dx
+
+    nan = float("nan")
+    # Both rims show inside the drawn ones (1.1 and 1.6 px, HDMI's camera 1);
+    # the opening's centre is their mean, -0.25 px.
+    both = ViewMeasurement(0.4 + 0.25, 0.0, 20, 0.1, 0.0, 0.4, -0.25, (1.1, -1.6))
+    lost = ViewMeasurement(0.4 + 1.6, 0.0, 20, 0.1, 0.0, 0.4, -1.6, (nan, -1.6))
+    assert pooled_dx([both]) == pytest.approx(both.dx_px)
+    assert pooled_dx([both, lost, both]) == pytest.approx(0.65)
+    assert np.mean([v.dx_px for v in (both, lost, both)]) == pytest.approx(1.1)  # the mean of dx: 0.45 px off
+    assert pooled_dx([lost]) == pytest.approx(2.0)  # one acquisition, one rim: all there is
+    with pytest.raises(ValueError, match="no acquisitions"):
+        pooled_dx([])

@@ -14,16 +14,18 @@ def _ok(records: list[dict]) -> list[dict]:
 
 
 def position_summary(records: list[dict]) -> dict:
-    """Per camera: the linear fit of Delta X_i (mean of the acquisitions) on
+    """Per camera: the linear fit of Delta X_i (all acquisitions, as the
+    approach step pools them: ``dx_pooled_px``; older records, their mean) on
     the true 2-D offset, its factor, the accuracy (max distance of a sample
     from the fit, converted to mm) with one and with all acquisitions, the
-    repeatability (pooled std over acquisitions, px); and the error of E."""
+    repeatability (pooled std over single acquisitions, px); and the error of
+    E (pooled)."""
     ok = _ok(records)
     if len(ok) < 4:
         return dict(n=len(records), n_ok=len(ok), failures=[r["failure"] for r in records if r["failure"]][:5])
     E_true = np.array([r["true_E_mm"] for r in ok]) * 1e-3
     dx_all = [np.array(r["dx_px"]) for r in ok]
-    dx_mean = np.array([d.mean(axis=0) for d in dx_all])
+    dx_mean = np.array([r.get("dx_pooled_px", d.mean(axis=0)) for r, d in zip(ok, dx_all)])
     dx_first = np.array([d[0] for d in dx_all])
     A = np.column_stack([E_true, np.ones(len(ok))])
     out = dict(n=len(records), n_ok=len(ok), acquisitions=int(min(len(d) for d in dx_all)))
@@ -39,7 +41,7 @@ def position_summary(records: list[dict]) -> dict:
             accuracy_single_um=round(float(np.abs(res_first).max() * factor * 1e6), 1),
             rms_um=round(float(np.sqrt(np.mean(res_mean**2)) * factor * 1e6), 1),
             repeatability_px=None if rep is None else round(float(rep), 4))
-    E_est = np.array([np.mean(r["E_mm"], axis=0) for r in ok]) * 1e-3
+    E_est = np.array([r.get("E_pooled_mm", np.mean(r["E_mm"], axis=0)) for r in ok]) * 1e-3
     err = E_est - E_true
     out["E_error_um"] = dict(mean=[round(float(v), 1) for v in err.mean(axis=0) * 1e6],
                              max_abs=[round(float(v), 1) for v in np.abs(err).max(axis=0) * 1e6],

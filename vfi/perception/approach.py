@@ -41,8 +41,13 @@ MIN_SILHOUETTE_RESPONSE = 24.0
 plug face turned away from the lamp is only ~10 grey levels off the panel
 behind it; the kernel's noise is ~6 (sqrt(6) x the pixel noise)."""
 MIN_PLUG_ROWS = 4
-"""Fewest rows with a plug edge pair for a plug measurement (lit-face pairs:
-one more, their centres are the only points)."""
+"""Fewest rows with a plug edge pair for a plug measurement."""
+MIN_LIT_FACE_ROWS = 3
+"""Fewest rows with a lit face's pair, used where too few rows show the
+silhouette. Where the plug's upper rows stand against something as light as
+the plug, camera 2 may see only 3 rows against the panel: on the development
+set, HDMI camera 2's look failures went 22 -> 12 of 320 with 3 rows instead
+of 5, and its gross errors did not increase."""
 PLUG_TRIM_PX = 0.3
 """Residuals kept for the plug's shift: within this of their median (px); the
 points' noise is ~0.1 px, rows where a face boundary or the tip face stands in
@@ -130,6 +135,8 @@ class ViewMeasurement:
     """The plug's lines against the drawing (tip on the socket axis)."""
     opening_shift_px: float = 0.0
     """The opening's lines against the drawing (coarse socket pose)."""
+    rim_shifts_px: tuple[float, float] = (float("nan"), float("nan"))
+    """Each rim's shift (image left, right); NaN where it showed no contrast."""
 
 
 @dataclass
@@ -438,7 +445,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
                                       for b in spec.plug if b.angle % 90 == 0]
         for k, lit_face in enumerate(tries):
             pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX, lit_face, parts)
-            n_min = MIN_PLUG_ROWS + 1 if lit_face else 2 * MIN_PLUG_ROWS
+            n_min = MIN_LIT_FACE_ROWS if lit_face else 2 * MIN_PLUG_ROWS
             try:
                 inl = residual_inliers(pts, n_min, PLUG_TRIM_PX)
                 break
@@ -460,11 +467,12 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # Each rim's trimmed mean; the opening's shift is their mean (one rim
         # alone where the other shows no contrast: seed 002's single reference
         # line, section 4).
-        sides = []
+        sides, rims = [], [float("nan"), float("nan")]
         for side, pts_s in enumerate(opening_side_points(img, opening, s_v0, s_v1, OPENING_MARGIN_PX)):
             try:
                 inner_px = inner.bounds(pts_s[:, 1])[side] - opening.bounds(pts_s[:, 1])[side]
                 sides.append(rim_offset(pts_s, np.nan_to_num(inner_px), 2))
+                rims[side] = sides[-1].b
             except EdgeError:
                 continue
         if not sides:
@@ -478,7 +486,23 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
     n = shift_p.n + res_s.n
     rms = float(np.sqrt((shift_p.rms**2 + res_s.rms**2) / 2))
     return ViewMeasurement(float(plug_shift - sock_shift), ang, n, rms, time.perf_counter() - t0,
-                           float(plug_shift), float(sock_shift))
+                           float(plug_shift), float(sock_shift), (float(rims[0]), float(rims[1])))
+
+
+def pooled_dx(views: list[ViewMeasurement]) -> float:
+    """One camera's Delta X_i from several acquisitions of the same scene
+    (seed 002 averages three): the plug's shifts averaged, the opening's from
+    each rim's mean over the acquisitions that found it. An acquisition that
+    lost one rim must not stand for the opening with the other alone: HDMI's
+    two rims show 1.1 and 1.6 px inside the drawn rims in camera 1, so either
+    one alone is ~1.4 px off the opening's centre, their mean is not."""
+    if not views:
+        raise ValueError("pooled_dx: no acquisitions")
+    rims = np.array([v.rim_shifts_px for v in views], float)
+    found = [float(np.nanmean(rims[:, side])) for side in range(2) if not np.isnan(rims[:, side]).all()]
+    if not found:
+        raise ValueError("pooled_dx: no acquisition found a rim")
+    return float(np.mean([v.plug_shift_px for v in views]) - np.mean(found))
 
 
 def nominal_G(cams: list[MonoCamera], X_WT: np.ndarray, step: float = 1e-4) -> np.ndarray:
@@ -549,7 +573,7 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     if not meas:
         return ApproachEstimate(None, None, False, 0.0, failure=f"no edge: {reasons[0]}",
                                 time_s=time.perf_counter() - t0)
-    dx = np.array([[m.dx_px for m in acq] for acq in meas]).mean(axis=0)
+    dx = np.array([pooled_dx(list(col)) for col in zip(*meas)])
     if offset_px is not None:
         dx = dx - np.asarray(offset_px, float)
     ang = np.array([[m.plug_angle_deg for m in acq] for acq in meas]).mean(axis=0)
