@@ -68,11 +68,13 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
                   hover_dz: float = APPROACH_DZ, offset_deg: np.ndarray | None = None) -> ApproachResult:
     """Hover above the coarse socket pose, measure E with both cameras, and
     correct while |E| exceeds the chamfer (seed 002, section 2), at most
-    ``max_iters`` times; the last correction is checked by one more look. A
-    failed look (no edge) ends the step with its reason and no correction."""
+    ``max_iters`` times, each time to the mean of the socket positions the
+    looks so far measured; the last correction is checked by one more look.
+    A failed look (no edge) ends the step with its reason and no correction."""
     arm, spec = ctx.arm, ctx.spec
     target = X_Ws.copy()
     res = ApproachResult(target)
+    seen = []
     for it in range(max_iters + 1):
         X_hover = pre_insertion_pose(target, hover_dz)
         r = move_linear(arm, X_hover, speed=0.05)
@@ -93,7 +95,13 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
         # Seed 002's rule: inside the chamfer the insertion takes over.
         if not est.correct or it == max_iters:
             break
-        target = corrected_target(target, X_hover, X_WT, est.E_W)
+        # Every look measures the same socket: the next hover is over the mean
+        # of the looks' socket positions, not the last one's alone (a camera-2
+        # edge pair that flips with the plug's position made HDMI's successive
+        # corrections alternate by +-0.45 mm).
+        seen.append(corrected_target(target, X_hover, X_WT, est.E_W)[:2, 3])
+        target = target.copy()
+        target[:2, 3] = np.mean(seen, axis=0)
     res.X_Ws_corrected = target
     return res
 

@@ -209,3 +209,53 @@ def test_acquisitions_pool_each_rim_so_a_lost_rim_does_not_move_the_opening():
     assert pooled_dx([lost]) == pytest.approx(2.0)  # one acquisition, one rim: all there is
     with pytest.raises(ValueError, match="no acquisitions"):
         pooled_dx([])
+
+
+class _HoverArm:
+    """The tool goes exactly where it is commanded; the cameras' frames are
+    not looked at (the measurement is faked)."""
+
+    dt = 0.02
+
+    def __init__(self, X):
+        self.X = X.copy()
+
+    def step(self, X_WD):
+        self.X = X_WD.copy()
+        return np.zeros((1, 6))
+
+    def tool_pose(self):
+        return self.X.copy()
+
+    def observe(self, names):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(cameras={n: SimpleNamespace(image=None) for n in names})
+
+
+def test_approach_step_corrects_to_the_mean_of_its_looks(monkeypatch):
+    import policies.approach as pa
+    from policies.base import EpisodeContext
+    from vfi.control.motion import pre_insertion_pose
+    from vfi.perception.approach import ApproachEstimate
+
+    spec = get_spec("hdmi")
+    X_true = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.08]))
+    X_coarse = X_true.copy()
+    X_coarse[:2, 3] += [0.8e-3, -0.6e-3]
+    looks = []
+
+    def fake_estimate(shots, cams, X_WT, X_Ws, spec, G, offset_px, offset_deg=None):
+        # The plug's true error plus a flip of +-0.45 mm from look to look (a
+        # camera-2 pair that changes with the plug's position).
+        E = X_WT[:2, 3] - pre_insertion_pose(X_true, pa.APPROACH_DZ)[:2, 3] + [0.0, 0.45e-3 * (-1) ** len(looks)]
+        looks.append(E)
+        return ApproachEstimate(E, np.zeros(2), bool(np.linalg.norm(E) > spec.chamfer), 1.0, None, [], 0.0)
+
+    monkeypatch.setattr(pa, "approach_estimate", fake_estimate)
+    arm = _HoverArm(pre_insertion_pose(X_coarse, 0.03))
+    ctx = EpisodeContext(arm=arm, spec=spec, cell=CellConfig(), X_panel_s_cad=[], port_types=[])
+    res = pa.approach_step(ctx, X_coarse, CAMS, None, acquisitions=1, max_iters=3)
+    err = res.X_WT_final[:2, 3] - pre_insertion_pose(X_true, pa.APPROACH_DZ)[:2, 3]
+    # Following the last look alone would leave the plug 0.45 mm off.
+    assert len(looks) == 4 and np.linalg.norm(err) < 0.2e-3, err
