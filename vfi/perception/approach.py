@@ -42,12 +42,14 @@ plug face turned away from the lamp is only ~10 grey levels off the panel
 behind it; the kernel's noise is ~6 (sqrt(6) x the pixel noise)."""
 MIN_PLUG_ROWS = 4
 """Fewest rows with a plug edge pair for a plug measurement."""
-MIN_LIT_FACE_ROWS = 3
+MIN_LIT_FACE_ROWS = 4
 """Fewest rows with a lit face's pair, used where too few rows show the
 silhouette. Where the plug's upper rows stand against something as light as
-the plug, camera 2 may see only 3 rows against the panel: on the development
-set, HDMI camera 2's look failures went 22 -> 12 of 320 with 3 rows instead
-of 5, and its gross errors did not increase."""
+the plug, camera 2 may see only a few rows against the panel: on the
+development set HDMI camera 2's look failures went 22 -> 19 of 320 with 4
+rows instead of 5 (-> 12 with 3), and its gross errors did not increase; but
+in the capture test 3 rows gave one look 1 mm wrong (seed 5081), which 4
+rows refuse."""
 PLUG_TRIM_PX = 0.3
 """Residuals kept for the plug's shift: within this of their median (px); the
 points' noise is ~0.1 px, rows where a face boundary or the tip face stands in
