@@ -121,14 +121,17 @@ def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarr
     return np.array([(x, y) for x in g for y in g])
 
 
-def measure_offset(arm, cams, spec, X_Ws: np.ndarray, acquisitions: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def measure_offset(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, acquisitions: int = 3,
+                   G: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Delta X_i and the plug's image angles with the plug at the taught hover
     pose (zero error), mean of ``acquisitions`` looks: the zero of this socket
-    type's reference lines and of its inclination."""
-    d, dx, ang, failures = collect_stereo(arm, cams, spec, X_Ws, arm.tool_pose(), np.zeros((1, 2)), acquisitions, min_ok=1)
+    type's reference lines and of its inclination. ``X0``: the taught hover
+    (tool pose). With the fitted ``G``, the micrometres by which the robot
+    stopped short of it (its kinematics) are taken out."""
+    d, dx, ang, failures = collect_stereo(arm, cams, spec, X_Ws, X0, np.zeros((1, 2)), acquisitions, min_ok=1)
     if not len(dx):
         raise CalibrationError(f"stereo calibration: no offset for {spec.name}: {failures[0]}")
-    return dx[0], ang[0]
+    return (dx[0] if G is None else dx[0] - np.asarray(G, float) @ d[0]), ang[0]
 
 
 def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displacements: np.ndarray,
@@ -141,7 +144,7 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
     the plug edges' image angles, and the reasons of the displacements that
     could not be measured."""
     from vfi.control.motion import move_linear
-    from vfi.perception.approach import measure_view
+    from vfi.perception.approach import measure_view, pooled_dx
     from vfi.perception.edges import EdgeError
 
     d_out, dx_out, ang_out, failures = [], [], [], []
@@ -158,15 +161,14 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
             try:
                 m = [measure_view(obs.cameras[n].image, cam, X_WT, X_Ws, spec, vis)
                      for n, cam, vis in zip(("mono1", "mono2"), cams, _visible())]
-                vals.append([[v.dx_px for v in m], [v.plug_angle_deg for v in m]])
+                vals.append(m)
             except EdgeError as e:
                 why = f"displacement {np.round(np.asarray(d) * 1e3, 3)} mm: {e}"
         # A look without edges is dropped and counted, never filled in.
         if vals:
             d_out.append(X_WT[:2, 3] - X0[:2, 3])
-            dx_mean, ang_mean = np.mean(vals, axis=0)
-            dx_out.append(dx_mean)
-            ang_out.append(ang_mean)
+            dx_out.append([pooled_dx(list(col)) for col in zip(*vals)])
+            ang_out.append(np.mean([[v.plug_angle_deg for v in m] for m in vals], axis=0))
         else:
             failures.append(why)
     if len(d_out) < max(min_ok, 0.8 * len(displacements)):

@@ -78,3 +78,23 @@ def test_calibrate_stereo_needs_an_offset_episode():
 
     with pytest.raises(ValueError, match="offset_episodes=0"):
         run_calibrate_stereo(CalibrateStereo(offset_episodes=0))
+
+
+@pytest.mark.sim
+def test_an_offset_is_taught_where_the_robot_seated_the_plug_on_a_randomized_panel():
+    from tasks.builders import socket_pose_in_panel
+    from vfi.cli import _taught_hover
+
+    env, arm, X_Ws, X0 = _taught_hover("hdmi", 3, drawing_pose=False)
+    u = env.unwrapped
+    X_true = u.target_socket_pose
+    X_drawing = u.cell.X_W_panel_nominal() @ socket_pose_in_panel(u.layout, u.target_index)
+    # The panel is where the episode put it, not at its drawing pose...
+    assert np.linalg.norm(X_drawing[:3, 3] - X_true[:3, 3]) > 2e-3
+    # ...and the taught socket is the seat's, within the in-hand error (0.15 mm,
+    # 0.3 deg over the plug) the robot cannot see.
+    assert np.linalg.norm(X_Ws[:3, 3] - X_true[:3, 3]) < 0.4e-3
+    assert np.degrees(np.arccos(np.clip(X_Ws[:3, 2] @ X_true[:3, 2], -1, 1))) < 1.0
+    # The hover is straight above the seat at the approach height.
+    assert np.linalg.norm(arm.tool_pose()[:3, 3] - X0[:3, 3]) < 5e-5
+    env.close()

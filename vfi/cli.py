@@ -628,12 +628,13 @@ class CalibrateStereo:
     """Socket types whose zero-error offsets are taught."""
     seed: int = 0
     """Episode seed."""
-    offset_episodes: int = 5
-    """Episodes (seeds seed, seed + 1, ...) each type's zero offset (their
-    mean) and plug-angle zero (their median) are taught in: one episode's
-    lighting and port neighbours put ~0.3 px of its own into the offset
-    (HDMI's and USB-A's camera 1 taught once sat 0.44 px from their median
-    over 80 randomized episodes)."""
+    offset_episodes: int = 20
+    """Randomized episodes (seeds seed, seed + 1, ...) each type's zero offset
+    (their mean) and plug-angle zero (their median) are taught in: an
+    episode's panel pose, lighting and port neighbours put their own into the
+    offset (sd over 20 episodes: 0.24 / 0.43 px for HDMI's cameras, 0.56 /
+    0.56 px for USB-A's), so five episodes left HDMI's and USB-A's means
+    0.24-0.42 px from those of 80 other episodes."""
     half_range_mm: float = 2.0
     """Displacements on a square grid within +-this (mm)."""
     grid: int = 5
@@ -644,32 +645,44 @@ class CalibrateStereo:
     """Output directory."""
 
 
-def _taught_hover(socket: str, seed: int):
-    """An env of ``socket`` with the panel at its drawing pose, the plug taught
-    into the target port and lifted straight out to the approach height, as
-    an integrator jogs it once. Returns (env, arm, X_Ws drawn, hover pose)."""
+def _taught_hover(socket: str, seed: int, drawing_pose: bool = True):
+    """An env of ``socket`` with the plug taught into the target port and
+    lifted straight out to the approach height, as an integrator jogs it.
+    ``drawing_pose``: the panel at its drawing pose and the socket pose the
+    drawing's; otherwise the panel as the episode randomizes it and the
+    socket pose where the robot seated the plug (its kinematics: the tool
+    frame at the seat, raised by the insertion depth). Returns (env, arm,
+    X_Ws, hover pose), or raises ValueError if the insertion failed."""
     from policies.approach import APPROACH_DZ
     from tasks.builders import socket_pose_in_panel
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
     from vfi.control.motion import move_linear
+    from vfi.geometry import make_pose
 
-    env = _make_env(socket, ["panel_rot_range_deg=0", "panel_pos_range=0", "panel_z_range=0"])
+    env = _make_env(socket, ["panel_rot_range_deg=0", "panel_pos_range=0", "panel_z_range=0"] if drawing_pose else [])
     env.reset(seed=seed)
     u = env.unwrapped
     taught = scripted_insert(u)
     if not taught.success:
-        raise ValueError(f"calibrate stereo: teaching the {socket} insertion position failed ({taught.reason})")
+        env.close()
+        raise ValueError(f"calibrate stereo: teaching the {socket} insertion position in episode {seed} failed "
+                         f"({taught.reason})")
     arm = CellArm(u)
-    X0 = arm.tool_pose()
+    X_seat = arm.tool_pose()
+    X0 = X_seat.copy()
     X0[:3, 3] += X0[:3, 2] * (u.connector.insertion_depth + APPROACH_DZ)
     move_linear(arm, X0, speed=0.01)
-    X_Ws = u.cell.X_W_panel_nominal() @ socket_pose_in_panel(u.layout, u.target_index)
+    if drawing_pose:
+        X_Ws = u.cell.X_W_panel_nominal() @ socket_pose_in_panel(u.layout, u.target_index)
+    else:
+        X_Ws = X_seat @ make_pose(p=np.array([0.0, 0.0, u.connector.insertion_depth]))
     return env, arm, X_Ws, X0
 
 
 def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     from calibration.stereo import calibration_displacements, collect_stereo, fit_stereo, measure_offset
+    from vfi.calib_io import CalibrationError
     from vfi.config import parse_perturb
     from vfi.hardware import mono_camera_poses, mono_K
     from vfi.perception.approach import MonoCamera
@@ -684,19 +697,34 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     cal = fit_stereo(d, dx, a.socket, ang)
     G_true = u.true_mono_G()
     env.close()
+    skipped, spread, episodes = {}, {}, []
     for t in a.offset_types:
-        taught = [(cal.offsets_px[t], cal.angle_offsets_deg[t])] if t == a.socket else []
-        for seed in range(a.seed + len(taught), a.seed + a.offset_episodes):
-            e, arm_t, X_Ws_t, _ = _taught_hover(t, seed)
-            taught.append(measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, a.acquisitions))
+        # Taught on panels as the episodes randomize them, where the approach
+        # step will work; an episode whose teaching fails is skipped and
+        # reported, never filled in.
+        taught, skipped[t] = [], []
+        for seed in range(a.seed, a.seed + a.offset_episodes):
+            try:
+                e, arm_t, X_Ws_t, X0_t = _taught_hover(t, seed, drawing_pose=False)
+            except ValueError as err:
+                skipped[t].append(str(err))
+                continue
+            try:
+                taught.append(measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, X0_t, a.acquisitions, cal.G))
+                episodes.append(dict(socket=t, episode=seed, dx_px=[float(v) for v in taught[-1][0]],
+                                     angle_deg=[float(v) for v in taught[-1][1]]))
+            except CalibrationError as err:
+                skipped[t].append(f"episode {seed}: {err}")
             e.close()
-        # Offsets: the mean (an episode's lighting and port neighbours move
-        # them both ways: HDMI's camera 1 read -0.32..+0.46 px over seeds
-        # 0-7). Angle zeros: the median, as an episode whose room light lights
-        # a side face can move a plug edge by a pixel on part of the rows
-        # (RJ45's camera 2 read -0.2..0.1 deg in four of seeds 0-5, 1.6-2.6
-        # in two).
+        if not taught:
+            raise CalibrationError(f"calibrate stereo: no {t} offset could be taught: {skipped[t][0]}")
+        # Offsets: the mean (an episode's panel pose, lighting and port
+        # neighbours move them both ways, sd 0.24-0.56 px). Angle zeros: the
+        # median, as an episode whose room light lights a side face can move
+        # a plug edge by a pixel on part of the rows (RJ45's camera 2 read
+        # -0.2..0.1 deg in four of seeds 0-5, 1.6-2.6 in two).
         cal.offsets_px[t] = np.mean([o for o, _ in taught], axis=0)
+        spread[t] = np.std([o for o, _ in taught], axis=0)
         cal.angle_offsets_deg[t] = np.median([g for _, g in taught], axis=0)
     path = cal.save(os.path.join(a.out, "stereo.json"))
     with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
@@ -705,6 +733,11 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
                                     angle_deg=[float(v) for v in ak])) + "\n")
         for why in failed:
             f.write(json.dumps(dict(failure=why)) + "\n")
+        for rec in episodes:
+            f.write(json.dumps(rec) + "\n")
+        for t, whys in skipped.items():
+            for why in whys:
+                f.write(json.dumps(dict(socket=t, failure=why)) + "\n")
     f_true = 1.0 / np.linalg.norm(G_true, axis=1)
     return dict(command="calibrate stereo", file=path, samples=cal.n_samples, failed=len(failed),
                 factor_um_per_px=[round(float(v) * 1e6, 3) for v in cal.factor_m_per_px],
@@ -713,6 +746,8 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
                 axis_deg=[round(float(v), 2) for v in cal.axis_deg],
                 axis_true_deg=[round(float(v), 2) for v in np.degrees(np.arctan2(G_true[:, 1], G_true[:, 0]))],
                 offsets_px={k: [round(float(x), 3) for x in v] for k, v in cal.offsets_px.items()},
+                offset_episodes_skipped=skipped,
+                offset_spread_px={k: [round(float(x), 3) for x in v] for k, v in spread.items()},
                 angle_offsets_deg={k: [round(float(x), 3) for x in v] for k, v in cal.angle_offsets_deg.items()},
                 residual_max_px=[round(float(v), 4) for v in cal.residual_px],
                 residual_rms_px=[round(float(v), 4) for v in cal.rms_px],
