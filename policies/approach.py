@@ -41,7 +41,8 @@ def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, np.ndarray | No
 @dataclass
 class ApproachResult:
     X_Ws_corrected: np.ndarray
-    """The insertion target after the corrections (the coarse pose moved by -E)."""
+    """The insertion target after the corrections (the coarse pose moved to
+    the mean of the socket positions the looks measured)."""
     X_WT_final: np.ndarray | None = None
     """Tool pose at the last look: where the step hands over to the insertion."""
     estimates: list[ApproachEstimate] = field(default_factory=list)
