@@ -167,7 +167,7 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
         # A look without edges is dropped and counted, never filled in.
         if vals:
             d_out.append(X_WT[:2, 3] - X0[:2, 3])
-            dx_out.append([pooled_dx(list(col)) for col in zip(*vals)])
+            dx_out.append(pooled_dx(vals))
             ang_out.append(np.mean([[v.plug_angle_deg for v in m] for m in vals], axis=0))
         else:
             failures.append(why)

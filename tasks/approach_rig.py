@@ -12,7 +12,7 @@ import numpy as np
 from tasks.interface import CellArm
 from tasks.panel_insert import PanelInsertEnv
 from vfi.control.motion import move_linear, pre_insertion_pose
-from vfi.perception.approach import MonoCamera, approach_estimate, pooled_dx
+from vfi.perception.approach import MonoCamera, approach_estimate, estimate_from_views, pooled_dx
 
 
 def work_area_offsets(n: int, half_range: float, rng: np.random.Generator) -> np.ndarray:
@@ -52,17 +52,17 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
         rec = dict(offset_mm=[float(v * 1e3) for v in o], true_E_mm=[float(v * 1e3) for v in plug_tip_error(env)],
                    true_incl_deg=[float(np.degrees(v)) for v in plug_inclination(env)], dx_px=[], angle_deg=[],
                    E_mm=[], incl_deg=[], pair_ms=[], failure=None)
-        shots = []
+        meas = []
         for _ in range(acquisitions):
             fr = env.render_cameras(("mono1", "mono2"))
             imgs = [fr["mono1"].image, fr["mono2"].image]
-            shots.append(imgs)
             t0 = time.perf_counter()
             est = approach_estimate([imgs], cams, X_WT, X_Ws, env.connector, G, offset_px, offset_deg=offset_deg)
             rec["pair_ms"].append((time.perf_counter() - t0) * 1e3)
             if est.failure:
                 rec["failure"] = est.failure
                 break
+            meas.append(est.views)
             rec["dx_px"].append([v.dx_px for v in est.views])
             rec["angle_deg"].append([v.plug_angle_deg for v in est.views])
             rec["E_mm"].append([float(v * 1e3) for v in est.E_W])
@@ -70,9 +70,8 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
         if rec["failure"] is None:
             # The acquisitions together, as the approach step takes them
             # (each rim pooled over the acquisitions that found it).
-            est = approach_estimate(shots, cams, X_WT, X_Ws, env.connector, G, offset_px, offset_deg=offset_deg)
-            views = np.array(est.views).reshape(len(shots), len(cams))
-            rec["dx_pooled_px"] = [pooled_dx(list(views[:, i])) for i in range(len(cams))]
+            est = estimate_from_views(meas, cams, X_WT, env.connector, G, offset_px, offset_deg)
+            rec["dx_pooled_px"] = [float(v) for v in pooled_dx(meas)]
             rec["E_pooled_mm"] = [float(v * 1e3) for v in est.E_W]
         out.append(rec)
         if progress is not None:

@@ -203,10 +203,11 @@ def test_acquisitions_pool_each_rim_so_a_lost_rim_does_not_move_the_opening():
     # the opening's centre is their mean, -0.25 px.
     both = ViewMeasurement(0.4 + 0.25, 0.0, 20, 0.1, 0.0, 0.4, -0.25, (1.1, -1.6))
     lost = ViewMeasurement(0.4 + 1.6, 0.0, 20, 0.1, 0.0, 0.4, -1.6, (nan, -1.6))
-    assert pooled_dx([both]) == pytest.approx(both.dx_px)
-    assert pooled_dx([both, lost, both]) == pytest.approx(0.65)
+    assert pooled_dx([[both]]) == pytest.approx([both.dx_px])
+    assert pooled_dx([[both], [lost], [both]]) == pytest.approx([0.65])
     assert np.mean([v.dx_px for v in (both, lost, both)]) == pytest.approx(1.1)  # the mean of dx: 0.45 px off
-    assert pooled_dx([lost]) == pytest.approx(2.0)  # one acquisition, one rim: all there is
+    assert pooled_dx([[lost]]) == pytest.approx([2.0])  # one acquisition, one rim: all there is
+    assert pooled_dx([[both, lost], [lost, both]]) == pytest.approx([0.65, 0.65])  # per camera
     with pytest.raises(ValueError, match="no acquisitions"):
         pooled_dx([])
 

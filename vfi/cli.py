@@ -702,7 +702,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
         # Taught on panels as the episodes randomize them, where the approach
         # step will work; an episode whose teaching fails is skipped and
         # reported, never filled in.
-        taught, skipped[t] = [], []
+        skipped[t] = []
         for seed in range(a.seed, a.seed + a.offset_episodes):
             try:
                 e, arm_t, X_Ws_t, X0_t = _taught_hover(t, seed, drawing_pose=False)
@@ -710,12 +710,13 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
                 skipped[t].append(str(err))
                 continue
             try:
-                taught.append(measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, X0_t, a.acquisitions, cal.G))
-                episodes.append(dict(socket=t, episode=seed, dx_px=[float(v) for v in taught[-1][0]],
-                                     angle_deg=[float(v) for v in taught[-1][1]]))
+                dx_t, ang_t = measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, X0_t, a.acquisitions, cal.G)
+                episodes.append(dict(socket=t, episode=seed, dx_px=[float(v) for v in dx_t],
+                                     angle_deg=[float(v) for v in ang_t]))
             except CalibrationError as err:
                 skipped[t].append(f"episode {seed}: {err}")
             e.close()
+        taught = [r for r in episodes if r["socket"] == t]
         if not taught:
             raise CalibrationError(f"calibrate stereo: no {t} offset could be taught: {skipped[t][0]}")
         # Offsets: the mean (an episode's panel pose, lighting and port
@@ -723,9 +724,9 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
         # median, as an episode whose room light lights a side face can move
         # a plug edge by a pixel on part of the rows (RJ45's camera 2 read
         # -0.2..0.1 deg in four of seeds 0-5, 1.6-2.6 in two).
-        cal.offsets_px[t] = np.mean([o for o, _ in taught], axis=0)
-        spread[t] = np.std([o for o, _ in taught], axis=0)
-        cal.angle_offsets_deg[t] = np.median([g for _, g in taught], axis=0)
+        cal.offsets_px[t] = np.mean([r["dx_px"] for r in taught], axis=0)
+        spread[t] = np.std([r["dx_px"] for r in taught], axis=0)
+        cal.angle_offsets_deg[t] = np.median([r["angle_deg"] for r in taught], axis=0)
     path = cal.save(os.path.join(a.out, "stereo.json"))
     with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
         for dk, xk, ak in zip(d, dx, ang):

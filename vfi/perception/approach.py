@@ -491,20 +491,24 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
                            float(plug_shift), float(sock_shift), (float(rims[0]), float(rims[1])))
 
 
-def pooled_dx(views: list[ViewMeasurement]) -> float:
-    """One camera's Delta X_i from several acquisitions of the same scene
-    (seed 002 averages three): the plug's shifts averaged, the opening's from
-    each rim's mean over the acquisitions that found it. An acquisition that
-    lost one rim must not stand for the opening with the other alone: HDMI's
-    two rims show 1.1 and 1.6 px inside the drawn rims in camera 1, so either
-    one alone is ~1.4 px off the opening's centre, their mean is not."""
-    if not views:
+def pooled_dx(meas: list[list[ViewMeasurement]]) -> np.ndarray:
+    """Each camera's Delta X_i from several acquisitions of the same scene
+    (``meas[k][i]``: acquisition k, camera i; seed 002 averages three): the
+    plug's shifts averaged, the opening's from each rim's mean over the
+    acquisitions that found it. An acquisition that lost one rim must not
+    stand for the opening with the other alone: HDMI's two rims show 1.1 and
+    1.6 px inside the drawn rims in camera 1, so either one alone is ~1.4 px
+    off the opening's centre, their mean is not."""
+    if not meas:
         raise ValueError("pooled_dx: no acquisitions")
-    rims = np.array([v.rim_shifts_px for v in views], float)
-    found = [float(np.nanmean(rims[:, side])) for side in range(2) if not np.isnan(rims[:, side]).all()]
-    if not found:
-        raise ValueError("pooled_dx: no acquisition found a rim")
-    return float(np.mean([v.plug_shift_px for v in views]) - np.mean(found))
+    out = []
+    for views in zip(*meas):
+        rims = np.array([v.rim_shifts_px for v in views], float)
+        found = [float(np.nanmean(rims[:, side])) for side in range(2) if not np.isnan(rims[:, side]).all()]
+        if not found:
+            raise ValueError("pooled_dx: no acquisition found a rim")
+        out.append(np.mean([v.plug_shift_px for v in views]) - np.mean(found))
+    return np.array(out)
 
 
 def nominal_G(cams: list[MonoCamera], X_WT: np.ndarray, step: float = 1e-4) -> np.ndarray:
@@ -554,7 +558,6 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     correction is proposed.
     """
     t0 = time.perf_counter()
-    G = nominal_G(cams, X_WT) if G is None else np.asarray(G, float)
     meas, reasons = [], []
     for acq in images:
         if len(acq) != len(cams):
@@ -575,7 +578,18 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     if not meas:
         return ApproachEstimate(None, None, False, 0.0, failure=f"no edge: {reasons[0]}",
                                 time_s=time.perf_counter() - t0)
-    dx = np.array([pooled_dx(list(col)) for col in zip(*meas)])
+    return estimate_from_views(meas, cams, X_WT, spec, G, offset_px, offset_deg, t0)
+
+
+def estimate_from_views(meas: list[list[ViewMeasurement]], cams: list[MonoCamera], X_WT: np.ndarray,
+                        spec: ConnectorSpec, G: np.ndarray | None = None, offset_px: np.ndarray | None = None,
+                        offset_deg: np.ndarray | None = None, t0: float | None = None) -> ApproachEstimate:
+    """E, inclination, decision and confidence from the views already measured
+    (``meas[k][i]``: acquisition k, camera i), the second half of
+    `approach_estimate`; ``t0``: when the processing began (default now)."""
+    t0 = time.perf_counter() if t0 is None else t0
+    G = nominal_G(cams, X_WT) if G is None else np.asarray(G, float)
+    dx = pooled_dx(meas)
     if offset_px is not None:
         dx = dx - np.asarray(offset_px, float)
     ang = np.array([[m.plug_angle_deg for m in acq] for acq in meas]).mean(axis=0)
