@@ -13,18 +13,21 @@ the camera's image axis in the panel plane. The displacements start from the
 taught position (the plug lifted straight out of the seated port, so on the
 socket's axis to within the clearance): c_i is then what the camera reads at
 zero error, the bias of the drawing-referenced offset for this socket type,
-and is subtracted at run time. The plug's axis is then the socket's, so the
+and is subtracted at run time; it is taught in randomized episodes, as a
+line in the plug's yaw in each camera's view (`taught_zero`). The plug's axis is then the socket's, so the
 edges' image angles read there are likewise the zero of the inclination.
 Sees images and the robot's kinematics only.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import theilslopes
 
 from vfi.calib_io import CalibrationError, load_json, save_json
+from vfi.perception.approach import TaughtZero
 
 SCHEMA = "vfi.stereo_calibration"
 
@@ -47,6 +50,18 @@ class StereoCalibration:
     n_samples: int
     socket_type: str
     """The type whose displacements gave G."""
+    offset_slopes_px_per_deg: dict[str, np.ndarray] = field(default_factory=dict)
+    """Per socket type, the offsets' change per degree of the plug's yaw in
+    each camera's view (`view_yaw_deg`), per camera (px/deg); a type
+    without one has none (zero)."""
+
+    def zero(self, socket_type: str) -> TaughtZero | None:
+        """What was taught for ``socket_type`` (None if it was not)."""
+        if socket_type not in self.offsets_px:
+            return None
+        return TaughtZero(self.offsets_px[socket_type],
+                          self.offset_slopes_px_per_deg.get(socket_type, np.zeros(2)),
+                          self.angle_offsets_deg.get(socket_type, np.zeros(2)))
 
     @property
     def factor_m_per_px(self) -> np.ndarray:
@@ -69,6 +84,7 @@ class StereoCalibration:
             rms_px=[float(v) for v in self.rms_px],
             offsets_px={k: [float(x) for x in v] for k, v in self.offsets_px.items()},
             angle_offsets_deg={k: [float(x) for x in v] for k, v in self.angle_offsets_deg.items()},
+            offset_slopes_px_per_deg={k: [float(x) for x in v] for k, v in self.offset_slopes_px_per_deg.items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
             factor_m_per_px=[float(v) for v in self.factor_m_per_px], axis_deg=[float(v) for v in self.axis_deg]))
 
@@ -77,11 +93,13 @@ class StereoCalibration:
         d = load_json(path, SCHEMA, {"G": (float, 4), "residual_px": (float, 2), "rms_px": (float, 2),
                                      "n_samples": (int, None), "socket_type": (str, None)})
         per_type = {name: _per_type_pairs(path, d, name) for name in ("offsets_px", "angle_offsets_deg")}
+        # Files taught before the yaw term was fitted have no slopes: zero.
+        slopes = _per_type_pairs(path, d, "offset_slopes_px_per_deg") if "offset_slopes_px_per_deg" in d else {}
         G = np.array(d["G"], float).reshape(2, 2)
         if abs(np.linalg.det(G)) < 1e3:
             raise CalibrationError(f"{path!r}: G is singular (the two cameras see the same axis): {d['G']}")
         return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), per_type["offsets_px"],
-                   per_type["angle_offsets_deg"], d["n_samples"], d["socket_type"])
+                   per_type["angle_offsets_deg"], d["n_samples"], d["socket_type"], slopes)
 
 
 def _per_type_pairs(path: str, d: dict, name: str) -> dict[str, np.ndarray]:
@@ -113,6 +131,32 @@ def fit_stereo(d_W: np.ndarray, dx_px: np.ndarray, socket_type: str, angle_deg: 
     res = dx_px - A @ coef
     return StereoCalibration(coef[:2].T, np.abs(res).max(axis=0), np.sqrt((res**2).mean(axis=0)), {socket_type: coef[2]},
                              {socket_type: angle_deg.mean(axis=0)}, len(d_W), socket_type)
+
+
+MIN_YAW_SPAN_DEG = 2.0
+"""Smallest spread of the teaching episodes' view yaws over which the
+offsets' yaw slope is fitted; below it (one episode, a panel held square)
+the slope is zero."""
+
+
+def taught_zero(dx_px: np.ndarray, yaw_deg: np.ndarray, angle_deg: np.ndarray) -> TaughtZero:
+    """One socket type's zero from its teaching episodes (rows: episodes,
+    columns: cameras): each camera's offset as a Theil-Sen line in its view
+    yaw (robust to an episode whose lighting moves an edge: the median of
+    the pairwise slopes, the intercept the median of dx - slope * yaw), and the angle zero as
+    the median (RJ45's camera 2 read -0.2..0.1 deg in four of seeds 0-5 and
+    1.6-2.6 deg in two, where a room light lights a side face)."""
+    dx_px, yaw_deg, angle_deg = (np.atleast_2d(np.asarray(v, float)) for v in (dx_px, yaw_deg, angle_deg))
+    if not len(dx_px) or dx_px.shape != yaw_deg.shape or dx_px.shape != angle_deg.shape or dx_px.shape[1] != 2:
+        raise ValueError(f"taught_zero: offsets {dx_px.shape}, yaws {yaw_deg.shape} and angles {angle_deg.shape} "
+                         "must all be (episodes, 2)")
+    offset, slope = np.zeros(2), np.zeros(2)
+    for i in range(2):
+        if np.ptp(yaw_deg[:, i]) >= MIN_YAW_SPAN_DEG:
+            slope[i], offset[i] = theilslopes(dx_px[:, i], yaw_deg[:, i], method="joint")[:2]
+        else:
+            offset[i] = np.median(dx_px[:, i])
+    return TaughtZero(offset, slope, np.median(angle_deg, axis=0))
 
 
 def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarray:

@@ -14,7 +14,7 @@ from policies.base import EpisodeContext, PolicyOutcome
 from policies.bounds import insert_at
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
-from vfi.perception.approach import ApproachEstimate, MonoCamera, approach_estimate
+from vfi.perception.approach import ApproachEstimate, MonoCamera, TaughtZero, approach_estimate
 
 STEREO_FILE = "stereo.json"
 APPROACH_DZ = 0.015
@@ -28,14 +28,13 @@ def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
     return [MonoCamera(mono_K(), X) for X in mono_camera_poses(ctx.cell.panel_xyz)]
 
 
-def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
-    """G and, for the socket type when it was taught, the zero-error offset
-    (px) and plug-angle zero (deg) from ``calib_dir/stereo.json`` if there is
-    one (else the drawing's G, no offsets)."""
+def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, TaughtZero | None]:
+    """G and, for the socket type when it was taught, its zero from
+    ``calib_dir/stereo.json`` if there is one (else the drawing's G, no zero)."""
     if ctx.calib_dir and os.path.exists(os.path.join(ctx.calib_dir, STEREO_FILE)):
         cal = StereoCalibration.load(os.path.join(ctx.calib_dir, STEREO_FILE))
-        return cal.G, cal.offsets_px.get(ctx.spec.name), cal.angle_offsets_deg.get(ctx.spec.name)
-    return None, None, None
+        return cal.G, cal.zero(ctx.spec.name)
+    return None, None
 
 
 @dataclass
@@ -49,6 +48,12 @@ class ApproachResult:
     failure: str | None = None
     wall_s: float = 0.0
     """Wall-clock of the image processing (not the rendering or the motion)."""
+
+    @property
+    def measured(self) -> bool:
+        """Whether any look measured E: only then is ``X_Ws_corrected`` a
+        measurement (a first look that failed leaves the coarse pose)."""
+        return any(e.E_W is not None for e in self.estimates)
 
 
 def corrected_target(target: np.ndarray, X_hover: np.ndarray, X_WT: np.ndarray, E_W: np.ndarray) -> np.ndarray:
@@ -65,13 +70,16 @@ def corrected_target(target: np.ndarray, X_hover: np.ndarray, X_WT: np.ndarray, 
 
 
 def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera], G: np.ndarray | None,
-                  offset_px: np.ndarray | None = None, acquisitions: int = 3, max_iters: int = 3,
-                  hover_dz: float = APPROACH_DZ, offset_deg: np.ndarray | None = None) -> ApproachResult:
+                  zero: TaughtZero | None = None, acquisitions: int = 3, max_iters: int = 3,
+                  hover_dz: float = APPROACH_DZ) -> ApproachResult:
     """Hover above the coarse socket pose, measure E with both cameras, and
     correct while |E| exceeds the chamfer (seed 002, section 2), at most
     ``max_iters`` times, each time to the mean of the socket positions the
     looks so far measured; the last correction is checked by one more look.
-    A failed look (no edge) ends the step with its reason and no correction."""
+    A failed look (no edge) ends the step with its reason: with no correction
+    if it was the first, else at the mean of the looks that measured (the
+    plug already hovers there; a later look that sees no edge measures
+    nothing against them)."""
     arm, spec = ctx.arm, ctx.spec
     target = X_Ws.copy()
     res = ApproachResult(target)
@@ -86,7 +94,7 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
         shots = [[obs.cameras["mono1"].image, obs.cameras["mono2"].image]
                  for obs in (arm.observe(("mono1", "mono2")) for _ in range(acquisitions))]
         # The opening is looked for where the coarse pose puts it; the plug where the robot holds it.
-        est = approach_estimate(shots, cams, X_WT, X_Ws, spec, G, offset_px, offset_deg=offset_deg)
+        est = approach_estimate(shots, cams, X_WT, X_Ws, spec, G, zero)
         res.estimates.append(est)
         res.wall_s += est.time_s
         res.X_WT_final = X_WT
@@ -125,15 +133,16 @@ class VisionApproachPolicy:
         X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        G, offset, offset_deg = load_stereo(ctx)
-        res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, self.acquisitions, self.max_iters,
-                            offset_deg=offset_deg)
-        # A failed look corrects nothing (never a guess): insert at the coarse pose, say why.
-        target = X_Ws if res.failure else res.X_Ws_corrected
+        G, zero = load_stereo(ctx)
+        res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero, self.acquisitions, self.max_iters)
+        # A failed look corrects nothing (never a guess): insert where the
+        # looks that measured put the socket, or at the coarse pose; say why.
+        target = res.X_Ws_corrected if res.measured else X_Ws
         out = insert_at(ctx, target)
         out.t_detect_s = t_detect + res.wall_s
         E = [est.E_W for est in res.estimates if est.E_W is not None]
         out.extra = dict(extra, approach_failure=res.failure, approach_looks=len(res.estimates),
                          approach_E_mm=[[float(v) * 1e3 for v in e] for e in E],
-                         approach_X_WT=None if res.X_WT_final is None or res.failure else res.X_WT_final.tolist())
+                         approach_X_WT=None if res.X_WT_final is None or not res.measured
+                         else res.X_WT_final.tolist())
         return out

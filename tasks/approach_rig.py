@@ -12,7 +12,7 @@ import numpy as np
 from tasks.interface import CellArm
 from tasks.panel_insert import PanelInsertEnv
 from vfi.control.motion import move_linear, pre_insertion_pose
-from vfi.perception.approach import MonoCamera, approach_estimate, estimate_from_views, pooled_dx
+from vfi.perception.approach import MonoCamera, TaughtZero, approach_estimate, estimate_from_views, pooled_dx
 
 
 def work_area_offsets(n: int, half_range: float, rng: np.random.Generator) -> np.ndarray:
@@ -34,8 +34,8 @@ def plug_inclination(env: PanelInsertEnv) -> np.ndarray:
 
 
 def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.ndarray, acquisitions: int,
-                       hover_dz: float, G: np.ndarray | None, offset_px: np.ndarray | None = None,
-                       progress=None, offset_deg: np.ndarray | None = None) -> list[dict]:
+                       hover_dz: float, G: np.ndarray | None, zero: TaughtZero | None = None,
+                       progress=None) -> list[dict]:
     """Hover the plug at each offset from the correct position, take
     ``acquisitions`` image pairs, and record vision against truth."""
     arm = CellArm(env)
@@ -57,7 +57,7 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
             fr = env.render_cameras(("mono1", "mono2"))
             imgs = [fr["mono1"].image, fr["mono2"].image]
             t0 = time.perf_counter()
-            est = approach_estimate([imgs], cams, X_WT, X_Ws, env.connector, G, offset_px, offset_deg=offset_deg)
+            est = approach_estimate([imgs], cams, X_WT, X_Ws, env.connector, G, zero)
             rec["pair_ms"].append((time.perf_counter() - t0) * 1e3)
             if est.failure:
                 rec["failure"] = est.failure
@@ -70,7 +70,7 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
         if rec["failure"] is None:
             # The acquisitions together, as the approach step takes them
             # (each rim pooled over the acquisitions that found it).
-            est = estimate_from_views(meas, cams, X_WT, env.connector, G, offset_px, offset_deg)
+            est = estimate_from_views(meas, cams, X_WT, env.connector, G, zero)
             rec["dx_pooled_px"] = [float(v) for v in pooled_dx(meas)]
             rec["E_pooled_mm"] = [float(v * 1e3) for v in est.E_W]
         out.append(rec)
@@ -127,12 +127,12 @@ def capture_trial(env: PanelInsertEnv, seed: int, grasp_mm: float, acquisitions:
     from vfi.control.motion import pre_insertion_pose
 
     rec["coarse_residual_mm"] = [float(v * 1e3) for v in residual(pre_insertion_pose(X_Ws, 0.015))]
-    G, offset, offset_deg = load_stereo(ctx)
-    res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, offset, acquisitions, max_iters, offset_deg=offset_deg)
+    G, zero = load_stereo(ctx)
+    res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero, acquisitions, max_iters)
     rec["looks"] = len(res.estimates)
     rec["E_mm"] = [[float(v * 1e3) for v in e.E_W] for e in res.estimates if e.E_W is not None]
-    if res.failure or res.X_WT_final is None:
-        rec["failure"] = res.failure
+    rec["failure"] = res.failure
+    if not res.measured:
         return rec
     rr = residual(res.X_WT_final)
     rec["residual_mm"] = [float(v * 1e3) for v in rr]

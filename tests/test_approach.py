@@ -11,13 +11,16 @@ from vfi.perception.approach import (
     MonoCamera,
     Outline,
     approach_estimate,
+    check_one_plug,
     edge_slope,
     nominal_G,
     opening_side_points,
+    pair_centres,
     plug_centre_points,
     residual_inliers,
     rim_offset,
     tilt_from_angles,
+    view_yaw_deg,
 )
 from vfi.perception.edges import EdgeError
 
@@ -164,6 +167,51 @@ def test_a_plug_parts_pairs_outvote_a_silhouette_wide_pair_one_bevel_off():
     assert np.mean(pts[residual_inliers(pts, 8, 0.3), 0]) == pytest.approx(-2.0, abs=0.1)
 
 
+def test_a_narrow_pairs_shift_is_its_centre_not_one_side():
+    """HDMI to camera 2: the found edges stand 0.8 px inside the drawn
+    silhouette's width (left +0.3, right -0.5 px on every row). Trimmed as one
+    pool, the residuals keep whichever side has the median, and one lost row
+    flips the shift by the whole gap; the pairs' centres do not move."""
+    v = np.arange(250.0, 270.0)
+    shifts = []
+    for lost in (0, 1):
+        left = np.column_stack([np.full(len(v), 0.3), v, np.zeros(len(v))])
+        right = np.column_stack([np.full(len(v) - lost, -0.5), v[lost:], np.ones(len(v) - lost)])
+        pts = np.vstack([left, right])
+        c = pair_centres(pts)
+        assert len(c) == len(v) - lost and np.allclose(c[:, 0], -0.1)
+        shifts.append(np.mean(pts[residual_inliers(pts, 8, 0.3), 0]))
+    assert abs(shifts[0] - shifts[1]) > 0.7
+    # Part pairs (edges 2, 3) are centred among themselves, on their own rows.
+    part = np.column_stack([np.r_[1.0, 1.2], [250.0, 250.0], [2, 3]])
+    assert pair_centres(part).tolist() == [[1.1, 250.0, 1.0]]
+
+
+def test_a_plug_whose_pairs_split_a_part_apart_is_refused():
+    """HDMI's tilted plug to camera 2: 9 rows' pairs at 0 px, 6 rows' at
+    +5.7 px. Either could be the plug, so there is no measurement; a few
+    stray rows that far, or a second group near the first, are not a split."""
+    def centres(groups):
+        u = np.concatenate([np.full(n, off) for off, n in groups])
+        return np.column_stack([u, np.arange(len(u), dtype=float), np.zeros(len(u))])
+
+    split = centres([(0.0, 9), (5.7, 6)])
+    with pytest.raises(EdgeError, match=r"two plug edge pair groups \+5.7 px apart \(9 and 6 rows\)"):
+        check_one_plug(split, residual_inliers(split, 4, 0.3))
+    for fine in (centres([(0.0, 14), (5.6, 3)]), centres([(0.0, 9), (3.1, 6)]), centres([(0.0, 20), (-5.5, 5)])):
+        check_one_plug(fine, residual_inliers(fine, 4, 0.3))
+
+
+def test_view_yaw_is_the_plugs_yaw_against_each_camera():
+    """The yaw the taught zero is a line in: 0 for the cell's square panel in
+    both cameras (one along the plug's wide side, one across it), and the
+    panel's yaw, with its sign, when the plug turns with it."""
+    assert [view_yaw_deg(cam, X_WT) for cam in CAMS] == pytest.approx([0.0, 0.0], abs=2.0)
+    base = [view_yaw_deg(cam, X_WT) for cam in CAMS]
+    X = make_pose(rot_z(np.pi / 2 + np.radians(7.0)), X_WT[:3, 3])
+    assert np.array([view_yaw_deg(cam, X) for cam in CAMS]) - base == pytest.approx([7.0, 7.0], abs=1e-6)
+
+
 def test_plug_tilt_ignores_a_step_on_one_side():
     """One side's found edge steps 1 px on the rows near the tip (a side face
     lit on the upper rows only): a line through all points tilts by ~2 deg,
@@ -246,7 +294,7 @@ def test_approach_step_corrects_to_the_mean_of_its_looks(monkeypatch):
     X_coarse[:2, 3] += [0.8e-3, -0.6e-3]
     looks = []
 
-    def fake_estimate(shots, cams, X_WT, X_Ws, spec, G, offset_px, offset_deg=None):
+    def fake_estimate(shots, cams, X_WT, X_Ws, spec, G, zero):
         # The plug's true error plus a flip of +-0.45 mm from look to look (a
         # camera-2 pair that changes with the plug's position).
         E = X_WT[:2, 3] - pre_insertion_pose(X_true, pa.APPROACH_DZ)[:2, 3] + [0.0, 0.45e-3 * (-1) ** len(looks)]
@@ -260,3 +308,37 @@ def test_approach_step_corrects_to_the_mean_of_its_looks(monkeypatch):
     err = res.X_WT_final[:2, 3] - pre_insertion_pose(X_true, pa.APPROACH_DZ)[:2, 3]
     # Following the last look alone would leave the plug 0.45 mm off.
     assert len(looks) == 4 and np.linalg.norm(err) < 0.2e-3, err
+
+
+def test_a_later_look_that_sees_no_edge_keeps_the_earlier_measurement(monkeypatch):
+    """The first look measures the error and the plug moves; the check look
+    sees no edge. The step reports that look's reason, and the correction the
+    first look measured stands (the plug already hovers there); a first look
+    without edges leaves the coarse pose."""
+    import policies.approach as pa
+    from policies.base import EpisodeContext
+    from vfi.control.motion import pre_insertion_pose
+    from vfi.perception.approach import ApproachEstimate
+
+    spec = get_spec("hdmi")
+    X_true = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.08]))
+    X_coarse = X_true.copy()
+    X_coarse[:2, 3] += [0.8e-3, -0.6e-3]
+    for first_ok in (True, False):
+        looks = []
+
+        def fake_estimate(shots, cams, X_WT, X_Ws, spec, G, zero, looks=looks, first_ok=first_ok):
+            looks.append(X_WT)
+            if first_ok and len(looks) == 1:
+                E = X_WT[:2, 3] - pre_insertion_pose(X_true, pa.APPROACH_DZ)[:2, 3]
+                return ApproachEstimate(E, np.zeros(2), True, 1.0, None, [], 0.0)
+            return ApproachEstimate(None, None, False, 0.0, "no edge: camera 2: plug edges: two plug edge pair groups")
+
+        monkeypatch.setattr(pa, "approach_estimate", fake_estimate)
+        ctx = EpisodeContext(arm=_HoverArm(pre_insertion_pose(X_coarse, 0.03)), spec=spec, cell=CellConfig(),
+                             X_panel_s_cad=[], port_types=[])
+        res = pa.approach_step(ctx, X_coarse, CAMS, None, acquisitions=1, max_iters=3)
+        assert res.failure.startswith("approach: no edge") and len(looks) == (2 if first_ok else 1)
+        assert res.measured == first_ok
+        expect = X_true if first_ok else X_coarse
+        assert res.X_Ws_corrected[:2, 3] == pytest.approx(expect[:2, 3], abs=1e-9)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from calibration.stereo import StereoCalibration, calibration_displacements, fit_stereo
+from calibration.stereo import StereoCalibration, calibration_displacements, fit_stereo, taught_zero
 from vfi.calib_io import CalibrationError
 
 
@@ -47,6 +47,21 @@ def test_file_round_trip_and_bad_files(tmp_path):
     assert np.array_equal(back.G, cal.G) and np.array_equal(back.offsets_px["hdmi"], cal.offsets_px["hdmi"])
     assert np.array_equal(back.angle_offsets_deg["hdmi"], [1.5, 1.5])
     assert back.socket_type == "hdmi"
+    # The yaw slopes round-trip; a file taught before them has none (zero).
+    cal.offset_slopes_px_per_deg["hdmi"] = np.array([0.01, 0.07])
+    back = StereoCalibration.load(cal.save(str(tmp_path / "sloped.json")))
+    assert back.zero("hdmi").offset_at([10.0, 10.0]) == pytest.approx(cal.offsets_px["hdmi"] + [0.1, 0.7])
+    assert back.zero("usb-a") is None
+    data = json.loads(open(path).read())
+    assert "offset_slopes_px_per_deg" in data
+    del data["offset_slopes_px_per_deg"]
+    (tmp_path / "unsloped.json").write_text(json.dumps(data))
+    assert np.array_equal(StereoCalibration.load(str(tmp_path / "unsloped.json")).zero("hdmi").slope_px_per_deg,
+                          [0.0, 0.0])
+    data["offset_slopes_px_per_deg"] = {"hdmi": [0.1]}
+    (tmp_path / "badslope.json").write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match="offset_slopes_px_per_deg"):
+        StereoCalibration.load(str(tmp_path / "badslope.json"))
     with pytest.raises(CalibrationError, match="does not exist"):
         StereoCalibration.load(str(tmp_path / "missing.json"))
     (tmp_path / "torn.json").write_text(open(path).read()[:50])
@@ -71,6 +86,28 @@ def test_file_round_trip_and_bad_files(tmp_path):
     (tmp_path / "old.json").write_text(json.dumps(data))
     with pytest.raises(CalibrationError, match="angle_offsets_deg"):
         StereoCalibration.load(str(tmp_path / "old.json"))
+
+
+def test_taught_zero_follows_the_view_yaw_and_ignores_an_odd_episode():
+    """Twenty episodes on panels yawed +-10 deg: camera 2's zero moves 0.07
+    px per degree, camera 1's not; one episode's lighting moves an edge by
+    2 px. The line is recovered; a mean would keep the yaw in the spread."""
+    rng = np.random.default_rng(3)
+    yaw = np.repeat(rng.uniform(-10, 10, 20)[:, None], 2, axis=1)
+    dx = np.column_stack([0.1 + rng.normal(0, 0.05, 20), -0.3 + 0.07 * yaw[:, 1] + rng.normal(0, 0.05, 20)])
+    dx[4, 1] += 2.0
+    ang = np.column_stack([np.full(20, 0.4), np.r_[np.full(17, -0.1), np.full(3, 2.5)]])
+    z = taught_zero(dx, yaw, ang)
+    assert z.offset_px == pytest.approx([0.1, -0.3], abs=0.05)
+    assert z.slope_px_per_deg == pytest.approx([0.0, 0.07], abs=0.01)
+    assert z.angle_deg == pytest.approx([0.4, -0.1])
+    assert z.offset_at([5.0, 5.0]) == pytest.approx(z.offset_px + 5 * z.slope_px_per_deg)
+    # Panels held square (one yaw): no slope is fitted, the offset is the median.
+    flat = taught_zero(dx, np.zeros_like(yaw), ang)
+    assert np.array_equal(flat.slope_px_per_deg, [0.0, 0.0])
+    assert flat.offset_px == pytest.approx(np.median(dx, axis=0))
+    with pytest.raises(ValueError, match="episodes, 2"):
+        taught_zero(dx, yaw[:, :1], ang)
 
 
 def test_calibrate_stereo_needs_an_offset_episode():

@@ -629,12 +629,13 @@ class CalibrateStereo:
     seed: int = 0
     """Episode seed."""
     offset_episodes: int = 20
-    """Randomized episodes (seeds seed, seed + 1, ...) each type's zero offset
-    (their mean) and plug-angle zero (their median) are taught in: an
-    episode's panel pose, lighting and port neighbours put their own into the
-    offset (sd over 20 episodes: 0.24 / 0.43 px for HDMI's cameras, 0.56 /
-    0.56 px for USB-A's), so five episodes left HDMI's and USB-A's means
-    0.24-0.42 px from those of 80 other episodes."""
+    """Randomized episodes (seeds seed, seed + 1, ...) each type's zero is
+    taught in (`calibration.stereo.taught_zero`: the offsets as a line in the
+    plug's view yaw, the plug-angle zero their median): an episode's panel
+    pose, lighting and port neighbours put their own into the offset (sd
+    over 20 episodes: 0.24 / 0.43 px for HDMI's cameras, 0.56 / 0.56 px for
+    USB-A's), so five episodes left HDMI's and USB-A's means 0.24-0.42 px
+    from those of 80 other episodes."""
     half_range_mm: float = 2.0
     """Displacements on a square grid within +-this (mm)."""
     grid: int = 5
@@ -681,11 +682,11 @@ def _taught_hover(socket: str, seed: int, drawing_pose: bool = True):
 
 
 def run_calibrate_stereo(a: CalibrateStereo) -> dict:
-    from calibration.stereo import calibration_displacements, collect_stereo, fit_stereo, measure_offset
+    from calibration.stereo import calibration_displacements, collect_stereo, fit_stereo, measure_offset, taught_zero
     from vfi.calib_io import CalibrationError
     from vfi.config import parse_perturb
     from vfi.hardware import mono_camera_poses, mono_K
-    from vfi.perception.approach import MonoCamera
+    from vfi.perception.approach import MonoCamera, view_yaw_deg
 
     if a.offset_episodes < 1:
         raise ValueError(f"offset_episodes={a.offset_episodes}: at least one episode is needed")
@@ -712,21 +713,19 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
             try:
                 dx_t, ang_t = measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, X0_t, a.acquisitions, cal.G)
                 episodes.append(dict(socket=t, episode=seed, dx_px=[float(v) for v in dx_t],
-                                     angle_deg=[float(v) for v in ang_t]))
+                                     angle_deg=[float(v) for v in ang_t],
+                                     view_yaw_deg=[view_yaw_deg(cam, X0_t) for cam in cams]))
             except CalibrationError as err:
                 skipped[t].append(f"episode {seed}: {err}")
             e.close()
         taught = [r for r in episodes if r["socket"] == t]
         if not taught:
             raise CalibrationError(f"calibrate stereo: no {t} offset could be taught: {skipped[t][0]}")
-        # Offsets: the mean (an episode's panel pose, lighting and port
-        # neighbours move them both ways, sd 0.24-0.56 px). Angle zeros: the
-        # median, as an episode whose room light lights a side face can move
-        # a plug edge by a pixel on part of the rows (RJ45's camera 2 read
-        # -0.2..0.1 deg in four of seeds 0-5, 1.6-2.6 in two).
-        cal.offsets_px[t] = np.mean([r["dx_px"] for r in taught], axis=0)
-        spread[t] = np.std([r["dx_px"] for r in taught], axis=0)
-        cal.angle_offsets_deg[t] = np.median([r["angle_deg"] for r in taught], axis=0)
+        z = taught_zero(*(np.array([r[k] for r in taught]) for k in ("dx_px", "view_yaw_deg", "angle_deg")))
+        cal.offsets_px[t], cal.offset_slopes_px_per_deg[t], cal.angle_offsets_deg[t] = (
+            z.offset_px, z.slope_px_per_deg, z.angle_deg)
+        # What is left of each episode's offset once the yaw line is taken out.
+        spread[t] = np.std([np.asarray(r["dx_px"]) - z.offset_at(r["view_yaw_deg"]) for r in taught], axis=0)
     path = cal.save(os.path.join(a.out, "stereo.json"))
     with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
         for dk, xk, ak in zip(d, dx, ang):
@@ -749,6 +748,8 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
                 offsets_px={k: [round(float(x), 3) for x in v] for k, v in cal.offsets_px.items()},
                 offset_episodes_skipped=skipped,
                 offset_spread_px={k: [round(float(x), 3) for x in v] for k, v in spread.items()},
+                offset_slopes_px_per_deg={k: [round(float(x), 4) for x in v]
+                                          for k, v in cal.offset_slopes_px_per_deg.items()},
                 angle_offsets_deg={k: [round(float(x), 3) for x in v] for k, v in cal.angle_offsets_deg.items()},
                 residual_max_px=[round(float(v), 4) for v in cal.residual_px],
                 residual_rms_px=[round(float(v), 4) for v in cal.rms_px],
@@ -813,12 +814,10 @@ def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> li
     cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(env.unwrapped.cell.panel_xyz)]
     cal = StereoCalibration.load(a.calib) if a.calib else None
     G = None if cal is None else cal.G
-    offset = None if cal is None else cal.offsets_px.get(a.socket)
-    offset_deg = None if cal is None else cal.angle_offsets_deg.get(a.socket)
+    zero = None if cal is None else cal.zero(a.socket)
     offsets = work_area_offsets(n, a.half_range_mm * 1e-3, np.random.default_rng([a.seed, len(name)]))
     with tqdm(total=n, desc=name) as bar:
-        recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, APPROACH_DZ, G, offset, bar,
-                                  offset_deg=offset_deg)
+        recs = measure_at_offsets(env.unwrapped, cams, offsets, a.acquisitions, APPROACH_DZ, G, zero, bar)
     env.close()
     with open(os.path.join(a.out, f"{name}.jsonl"), "w") as f:
         for r in recs:

@@ -63,6 +63,13 @@ PART_MIN_FRAC = 0.5
 """Narrowest plug part (one box of the drawing) whose own edge pair counts, as
 a fraction of the silhouette's width at the row (HDMI's flat end beside its
 bevel, to camera 1: 0.61; USB-A's 0.35 mm walls stay out)."""
+AMBIGUOUS_GROUP_FRAC = 1 / 3
+"""A second group of plug pair centres with this fraction of the inliers'
+rows or more makes the plug's position ambiguous (see `check_one_plug`)."""
+AMBIGUOUS_GROUP_PX = 4.0
+"""How far from the inliers a second group must lie to be another pair
+rather than the same edges on a face boundary (HDMI's bevels, ~3 px; RJ45's
+camera-2 pairs 3.0-3.1 px off on a third of the rows in good looks)."""
 SYMMETRIC_MIN_WIDTH = 0.8
 """Narrowest plug edge pair, as a fraction of the drawn width, in a view
 across the plug's wide side (HDMI's lit face to camera 2: 0.86)."""
@@ -156,6 +163,37 @@ class ApproachEstimate:
     failure: str | None = None
     views: list[ViewMeasurement] = field(default_factory=list)
     time_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class TaughtZero:
+    """What `calibrate stereo` taught for one socket type: each camera's
+    Delta X_i at zero error, as a line in the plug's yaw in that camera's
+    view (`view_yaw_deg`), and the plug edges' image-angle zero. Over the
+    randomized panels (yaw +-10 deg) the zero moved with the yaw on every
+    development set (HDMI's camera-2 plug centre -1.0 px at -8 deg, +0.3
+    px at +10 deg; RJ45's camera-2 rims -0.8 to +0.4 px), more than the
+    episode-to-episode spread at one yaw."""
+
+    offset_px: np.ndarray
+    """Delta X_i at view yaw 0, per camera (px)."""
+    slope_px_per_deg: np.ndarray
+    """Its change per degree of view yaw, per camera (px/deg)."""
+    angle_deg: np.ndarray
+    """The plug edges' image angle (measured minus drawn) at zero tilt, per camera (deg)."""
+
+    def offset_at(self, yaw_deg: np.ndarray) -> np.ndarray:
+        return np.asarray(self.offset_px, float) + np.asarray(self.slope_px_per_deg, float) * np.asarray(yaw_deg, float)
+
+
+def view_yaw_deg(cam: MonoCamera, X_WT: np.ndarray) -> float:
+    """The plug's yaw as one camera sees it: the angle about world z from the
+    camera's horizontal image axis to the plug's x axis, folded into
+    [-45, 45) deg (which of the plug's sides faces the camera is fixed by
+    the cell, not by this angle)."""
+    x_C, x_T = cam.X_WC[:3, 0], X_WT[:3, 0]
+    a = np.degrees(np.arctan2(x_C[0] * x_T[1] - x_C[1] * x_T[0], x_C[0] * x_T[0] + x_C[1] * x_T[1]))
+    return float((a + 45.0) % 90.0 - 45.0)
 
 
 def _rect_corners(b: Box2) -> np.ndarray:
@@ -300,6 +338,43 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
             # drawn edge steps (the RJ45 latch's end) loses only that point.
             out += [(ij[0] - ul, vv, 0), (ij[1] - ur, vv, 1)]
     return np.array(out, float).reshape(-1, 3)
+
+
+def pair_centres(points: np.ndarray) -> np.ndarray:
+    """Each row's edge pair as one point: (mean of the pair's two residuals,
+    v, pair number), from `plug_centre_points`' per-edge points (edges 2k and
+    2k + 1 are pair k's left and right). The found edges of a plug stand
+    ~0.8 px closer together than the drawn silhouette in some views (HDMI to
+    camera 2: left +0.3, right -0.5 px on every row); trimmed as one pool,
+    the per-edge residuals kept one side or the other as the median moved
+    between them, and the shift jumped by that gap between looks of the
+    same scene. A pair's centre does not see the width."""
+    out = []
+    for k in np.unique(points[:, 2] // 2):
+        left = {v: u for u, v, e in points if e == 2 * k}
+        right = {v: u for u, v, e in points if e == 2 * k + 1}
+        out += [(0.5 * (left[v] + right[v]), v, k) for v in sorted(set(left) & set(right))]
+    return np.array(out, float).reshape(-1, 3)
+
+
+def check_one_plug(centres: np.ndarray, inliers: np.ndarray, trim_px: float = PLUG_TRIM_PX) -> None:
+    """Raise EdgeError where the pairs' centres (a view across the wide
+    side) fall into two groups a plug part apart, the second with at least
+    AMBIGUOUS_GROUP_FRAC of the inliers' rows: which one is the plug is then
+    a guess. HDMI's 3-deg tilted plug to camera 2 showed pairs 5.5 px off
+    on a third to a half of its rows; the larger group was the wrong one in
+    most such acquisitions (E 1.4-1.7 mm off). On the development set the
+    second groups that far away had under 0.3 of the inliers' rows, or
+    fewer than MIN_PLUG_ROWS rows (beside a lit face's few inliers)."""
+    rest = np.sort(centres[~inliers, 0])
+    if not len(rest):
+        return
+    counts = np.searchsorted(rest, rest + 2 * trim_px, side="right") - np.arange(len(rest))
+    k = int(np.argmax(counts))
+    n_in = int(inliers.sum())
+    off = float(np.median(rest[k:k + counts[k]]) - np.mean(centres[inliers, 0]))
+    if counts[k] >= max(MIN_PLUG_ROWS, AMBIGUOUS_GROUP_FRAC * n_in) and abs(off) > AMBIGUOUS_GROUP_PX:
+        raise EdgeError(f"two plug edge pair groups {off:+.1f} px apart ({n_in} and {int(counts[k])} rows)")
 
 
 def edge_slope(points: np.ndarray) -> float:
@@ -447,9 +522,14 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
                                       for b in spec.plug if b.angle % 90 == 0]
         for k, lit_face in enumerate(tries):
             pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX, lit_face, parts)
-            n_min = MIN_LIT_FACE_ROWS if lit_face else 2 * MIN_PLUG_ROWS
+            # In a view across the wide side the shift is the pairs' centres
+            # (`pair_centres`); along it, each edge's points count on their
+            # own, so a row whose pair is off on one side only (a bevel, the
+            # RJ45 latch's end) keeps the other side's point.
+            centres = pair_centres(pts) if symmetric and not lit_face else pts
+            n_min = MIN_LIT_FACE_ROWS if lit_face else MIN_PLUG_ROWS if symmetric else 2 * MIN_PLUG_ROWS
             try:
-                inl = residual_inliers(pts, n_min, PLUG_TRIM_PX)
+                inl = residual_inliers(centres, n_min, PLUG_TRIM_PX)
                 break
             except EdgeError:
                 if k == len(tries) - 1:
@@ -459,7 +539,9 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # paper's "centre of rotation", is mid-way up the visible plug.
         # Extrapolating a fitted line to the tip instead amplifies the slope's
         # scatter ~10x.
-        shift_p = _shift_line(pts[inl, 0])
+        if symmetric:
+            check_one_plug(centres, inl)
+        shift_p = _shift_line(centres[inl, 0])
         ang = float(np.degrees(np.arctan(edge_slope(pts))))
     except EdgeError as e:
         raise EdgeError(f"plug edges: {e}") from None
@@ -545,17 +627,16 @@ def tilt_from_angles(angles_deg: np.ndarray, cams: list[MonoCamera]) -> np.ndarr
 
 
 def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
-                      spec: ConnectorSpec, G: np.ndarray | None = None, offset_px: np.ndarray | None = None,
-                      visible_mm=PLUG_VISIBLE_MM, offset_deg: np.ndarray | None = None) -> ApproachEstimate:
+                      spec: ConnectorSpec, G: np.ndarray | None = None, zero: TaughtZero | None = None,
+                      visible_mm=PLUG_VISIBLE_MM) -> ApproachEstimate:
     """The approach step from one or more acquisitions (``images[k][i]``:
     acquisition k, camera i), averaged (seed 002 used three) over those in
     which both cameras' edges were measured.
 
     ``X_WT``: the tool (plug tip) pose from the robot's kinematics; ``X_Ws``:
-    the coarse socket pose; ``G``, ``offset_px`` and the plug-angle zero
-    ``offset_deg`` from `calibrate stereo` (default: the drawing's G, no
-    offsets). Never raises on bad images: the reason is returned and no
-    correction is proposed.
+    the coarse socket pose; ``G`` and the socket type's taught ``zero`` from
+    `calibrate stereo` (default: the drawing's G, no offsets). Never raises
+    on bad images: the reason is returned and no correction is proposed.
     """
     t0 = time.perf_counter()
     meas, reasons = [], []
@@ -578,23 +659,22 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     if not meas:
         return ApproachEstimate(None, None, False, 0.0, failure=f"no edge: {reasons[0]}",
                                 time_s=time.perf_counter() - t0)
-    return estimate_from_views(meas, cams, X_WT, spec, G, offset_px, offset_deg, t0)
+    return estimate_from_views(meas, cams, X_WT, spec, G, zero, t0)
 
 
 def estimate_from_views(meas: list[list[ViewMeasurement]], cams: list[MonoCamera], X_WT: np.ndarray,
-                        spec: ConnectorSpec, G: np.ndarray | None = None, offset_px: np.ndarray | None = None,
-                        offset_deg: np.ndarray | None = None, t0: float | None = None) -> ApproachEstimate:
+                        spec: ConnectorSpec, G: np.ndarray | None = None, zero: TaughtZero | None = None,
+                        t0: float | None = None) -> ApproachEstimate:
     """E, inclination, decision and confidence from the views already measured
     (``meas[k][i]``: acquisition k, camera i), the second half of
     `approach_estimate`; ``t0``: when the processing began (default now)."""
     t0 = time.perf_counter() if t0 is None else t0
     G = nominal_G(cams, X_WT) if G is None else np.asarray(G, float)
     dx = pooled_dx(meas)
-    if offset_px is not None:
-        dx = dx - np.asarray(offset_px, float)
     ang = np.array([[m.plug_angle_deg for m in acq] for acq in meas]).mean(axis=0)
-    if offset_deg is not None:
-        ang = ang - np.asarray(offset_deg, float)
+    if zero is not None:
+        dx = dx - zero.offset_at([view_yaw_deg(cam, X_WT) for cam in cams])
+        ang = ang - np.asarray(zero.angle_deg, float)
     E = np.linalg.solve(G, dx)
     incl = tilt_from_angles(ang, cams)
     # Edge-fit scatter -> pixel sigma of each Delta X_i -> metres.
