@@ -187,6 +187,22 @@ def test_a_narrow_pairs_shift_is_its_centre_not_one_side():
     assert pair_centres(part).tolist() == [[1.1, 250.0, 1.0]]
 
 
+def test_a_much_stronger_width_matched_pair_is_the_silhouette():
+    """HDMI's tilted plug to camera 2, its lower rows: a dark band of the
+    panel beside the plug and the plug's bevel boundary make a pair of about
+    the drawn width, 5.5 px off, nearer the drawn width than the silhouette's
+    own pair, whose edges are far stronger; that one is the plug."""
+    img = np.full((40, 120), 128, np.uint8)
+    img[:, 36:42] = 70  # dark band: edges at 35.5 and 41.5
+    img[:, 42:81] = 230  # the plug's lit face, silhouette at 41.5
+    img[:, 81:86] = 200  # its bevel: boundary at 80.5 (weak), silhouette at 85.5
+    drawn = _vertical_outline(41.2, 85.8, 2, 37)  # width 44.6: the band pair (45.0) is nearer than 44.0
+    nearest = pair_centres(plug_centre_points(img, drawn, 5, 34, 7, lit_face=False))
+    assert np.allclose(nearest[:, 0], -5.5, atol=0.1)
+    strongest = pair_centres(plug_centre_points(img, drawn, 5, 34, 7, lit_face=False, strongest=True))
+    assert len(strongest) == len(nearest) and np.allclose(strongest[:, 0], 0.0, atol=0.1)
+
+
 def test_a_plug_whose_pairs_split_a_part_apart_is_refused():
     """HDMI's tilted plug to camera 2: 9 rows' pairs at 0 px, 6 rows' at
     +5.7 px. Either could be the plug, so there is no measurement; a few

@@ -70,6 +70,10 @@ AMBIGUOUS_GROUP_PX = 4.0
 """How far from the inliers a second group must lie to be another pair
 rather than the same edges on a face boundary (HDMI's bevels, ~3 px; RJ45's
 camera-2 pairs 3.0-3.1 px off on a third of the rows in good looks)."""
+STRONGER_PAIR_RATIO = 2.0
+"""In a view across the wide side, a width-matched pair whose weaker edge is
+this many times stronger than the nearest-width pair's weaker edge is taken
+instead (see `plug_centre_points`)."""
 SYMMETRIC_MIN_WIDTH = 0.8
 """Narrowest plug edge pair, as a fraction of the drawn width, in a view
 across the plug's wide side (HDMI's lit face to camera 2: 0.86)."""
@@ -241,16 +245,16 @@ def opening_outline(cam: MonoCamera, X_Ws: np.ndarray, spec: ConnectorSpec, rim:
     return Outline(np.array(segs), np.array(side))
 
 
-def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Local maxima of |response| above MIN_SILHOUETTE_RESPONSE: (rows, subpixel
-    cols), refined by a parabola across the gradient."""
+    cols, |response|), refined by a parabola across the gradient."""
     inner = r[:, 1:-1]
     rows, c = np.nonzero((inner >= r[:, :-2]) & (inner > r[:, 2:]) & (inner >= MIN_SILHOUETTE_RESPONSE))
     c = c + 1
     left, mid, right = r[rows, c - 1], r[rows, c], r[rows, c + 1]
     den = left - 2 * mid + right
     delta = np.where(np.abs(den) > 1e-9, 0.5 * (left - right) / np.where(np.abs(den) > 1e-9, den, 1.0), 0.0)
-    return rows, c + np.clip(delta, -0.5, 0.5)
+    return rows, c + np.clip(delta, -0.5, 0.5), mid
 
 
 def _roi(img: np.ndarray, ul: np.ndarray, ur: np.ndarray, v: np.ndarray, margin: int) -> tuple[int, int, int, int]:
@@ -269,7 +273,7 @@ def _rows(v0: float, v1: float) -> np.ndarray:
 
 def _row_candidates(img: np.ndarray, outline: Outline, v0: float, v1: float, margin: int):
     """Kernel peaks row by row in the window around an outline's drawn bounds:
-    yields (row v, drawn u_left, drawn u_right, peak columns u)."""
+    yields (row v, drawn u_left, drawn u_right, peak columns u, their |response|)."""
     v = _rows(v0, v1)
     ul_all, ur_all = outline.bounds(v)
     keep = np.isfinite(ul_all) | np.isfinite(ur_all)
@@ -278,18 +282,18 @@ def _row_candidates(img: np.ndarray, outline: Outline, v0: float, v1: float, mar
     v, ul_all, ur_all = v[keep], ul_all[keep], ur_all[keep]
     win = _roi(img, ul_all, ur_all, v, margin)
     check_frame(img, win)
-    rows, cols = _row_peaks(np.abs(edge_response(img, win)))
+    rows, cols, mag = _row_peaks(np.abs(edge_response(img, win)))
     u = win[0] + cols
     drawn = {float(vv): (a, b) for vv, a, b in zip(v, ul_all, ur_all)}
     splits = np.flatnonzero(np.diff(rows)) + 1  # np.nonzero lists peaks row by row
-    for row, uu in zip(rows[np.r_[0, splits]] if len(rows) else [], np.split(u, splits)):
+    for row, uu, mm in zip(rows[np.r_[0, splits]] if len(rows) else [], np.split(u, splits), np.split(mag, splits)):
         vv = float(win[1] + row)
         if vv in drawn:
-            yield vv, *drawn[vv], uu
+            yield vv, *drawn[vv], uu, mm
 
 
 def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, margin: int,
-                       lit_face: bool, parts=()) -> np.ndarray:
+                       lit_face: bool, parts=(), strongest: bool = False) -> np.ndarray:
     """The plug's edges against the drawing, row by row: (N, 3) array of
     (u_measured - u_drawn, v, edge), both sides' points, or with ``lit_face``
     the pair's centre against the drawn centre; ``edge`` numbers the edge a
@@ -306,6 +310,13 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
     the drawn width count. Fingers and overmold edges beside the plug give
     pairs wider than the drawing and are refused.
 
+    ``strongest`` (a view across the wide side): a width-matched pair whose
+    weaker edge is STRONGER_PAIR_RATIO times the nearest-width pair's is
+    taken instead. On the lower rows of HDMI's 3-deg tilted plug to camera
+    2, a dark band of the panel beside the plug and the plug's bevel
+    boundary (responses ~55 and ~50) are a pair of the drawn width 5.5 px
+    off the silhouette (~130 and ~148), and at times nearer the drawn width.
+
     ``parts``: outlines of single boxes of the plug whose own pairs count too,
     against their own drawn edges (HDMI's flat end, 2.7 of its 4.45 mm, is
     lit where its bevel merges with the panel; a dark panel feature beside
@@ -316,7 +327,7 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
     out = []
     vg = _rows(v0, v1)
     part_bounds = [dict(zip(vg, zip(*o.bounds(vg)))) for o in parts]
-    for vv, ul, ur, uu in _row_candidates(img, outline, v0, v1, margin + inset):
+    for vv, ul, ur, uu, mm in _row_candidates(img, outline, v0, v1, margin + inset):
         w = ur - ul
         for k, pb in enumerate(part_bounds):
             bl, br = pb.get(vv, (np.nan, np.nan))
@@ -326,9 +337,10 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
                                          wb, wb - WIDTH_TOL_PX)
                 if ij is not None:
                     out += [(ij[0] - bl, vv, 2 + 2 * k), (ij[1] - br, vv, 3 + 2 * k)]
-        ij = _width_matched_pair(uu[(uu >= ul - margin) & (uu <= ul + margin + inset)],
-                                 uu[(uu <= ur + margin) & (uu >= ur - margin - inset)],
-                                 w, SYMMETRIC_MIN_WIDTH * w if lit_face else w - WIDTH_TOL_PX)
+        il = (uu >= ul - margin) & (uu <= ul + margin + inset)
+        ir = (uu <= ur + margin) & (uu >= ur - margin - inset)
+        ij = _width_matched_pair(uu[il], uu[ir], w, SYMMETRIC_MIN_WIDTH * w if lit_face else w - WIDTH_TOL_PX,
+                                 (mm[il], mm[ir]) if strongest else None)
         if ij is None:
             continue
         if lit_face:
@@ -361,9 +373,10 @@ def check_one_plug(centres: np.ndarray, inliers: np.ndarray, trim_px: float = PL
     """Raise EdgeError where the pairs' centres (a view across the wide
     side) fall into two groups a plug part apart, the second with at least
     AMBIGUOUS_GROUP_FRAC of the inliers' rows: which one is the plug is then
-    a guess. HDMI's 3-deg tilted plug to camera 2 showed pairs 5.5 px off
-    on a third to a half of its rows; the larger group was the wrong one in
-    most such acquisitions (E 1.4-1.7 mm off). On the development set the
+    a guess. Before the ``strongest`` rule of `plug_centre_points`, HDMI's
+    3-deg tilted plug to camera 2 showed pairs 5.5 px off on a third to a
+    half of its rows, and the larger group was the wrong one in most such
+    acquisitions (E 1.4-1.7 mm off). On the development set the
     second groups that far away had under 0.3 of the inliers' rows, or
     fewer than MIN_PLUG_ROWS rows (beside a lit face's few inliers)."""
     rest = np.sort(centres[~inliers, 0])
@@ -397,16 +410,23 @@ def edge_slope(points: np.ndarray) -> float:
     return float(np.median(s))
 
 
-def _width_matched_pair(cl: np.ndarray, cr: np.ndarray, w: float, w_min: float) -> tuple[float, float] | None:
+def _width_matched_pair(cl: np.ndarray, cr: np.ndarray, w: float, w_min: float,
+                        mag: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float] | None:
     """The (left, right) peaks whose separation is nearest ``w``, between
-    ``w_min`` and w + WIDTH_TOL_PX; None if there is none."""
+    ``w_min`` and w + WIDTH_TOL_PX, or with their responses ``mag`` the pair
+    whose weaker edge is strongest; None if there is none."""
     if not len(cl) or not len(cr):
         return None
     sep = cr[None, :] - cl[:, None]
-    err = np.where((sep >= w_min) & (sep <= w + WIDTH_TOL_PX), np.abs(sep - w), np.inf)
-    if not np.isfinite(err).any():
+    ok = (sep >= w_min) & (sep <= w + WIDTH_TOL_PX)
+    if not ok.any():
         return None
-    i, j = np.unravel_index(np.argmin(err), err.shape)
+    i, j = np.unravel_index(np.argmax(np.where(ok, -np.abs(sep - w), -np.inf)), sep.shape)
+    if mag is not None:
+        weaker = np.where(ok, np.minimum(mag[0][:, None], mag[1][None, :]), -np.inf)
+        k, m = np.unravel_index(np.argmax(weaker), sep.shape)
+        if weaker[k, m] >= STRONGER_PAIR_RATIO * weaker[i, j]:
+            i, j = k, m
     return float(cl[i]), float(cr[j])
 
 
@@ -420,7 +440,7 @@ def opening_side_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
     the shell ring's outer edge lies outside and gives a pair too wide. Where
     only one side has peaks, its outermost is that side's rim."""
     pl, pr = [], []
-    for vv, ul, ur, uu in _row_candidates(img, outline, v0, v1, margin):
+    for vv, ul, ur, uu, _ in _row_candidates(img, outline, v0, v1, margin):
         cl, cr = uu[np.abs(uu - ul) <= margin], uu[np.abs(uu - ur) <= margin]
         if len(cl) and len(cr):
             sep = cr[None, :] - cl[:, None]
@@ -521,7 +541,8 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         parts = [] if symmetric else [plug_outline(cam, X_WT, spec, visible_mm, [b])
                                       for b in spec.plug if b.angle % 90 == 0]
         for k, lit_face in enumerate(tries):
-            pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX, lit_face, parts)
+            pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX, lit_face, parts,
+                                     strongest=symmetric)
             # In a view across the wide side the shift is the pairs' centres
             # (`pair_centres`); along it, each edge's points count on their
             # own, so a row whose pair is off on one side only (a bevel, the
