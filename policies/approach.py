@@ -143,6 +143,5 @@ class VisionApproachPolicy:
         E = [est.E_W for est in res.estimates if est.E_W is not None]
         out.extra = dict(extra, approach_failure=res.failure, approach_looks=len(res.estimates),
                          approach_E_mm=[[float(v) * 1e3 for v in e] for e in E],
-                         approach_X_WT=None if res.X_WT_final is None or not res.measured
-                         else res.X_WT_final.tolist())
+                         approach_X_WT=res.X_WT_final.tolist() if res.measured else None)
         return out

@@ -379,15 +379,13 @@ def check_one_plug(centres: np.ndarray, inliers: np.ndarray, trim_px: float = PL
     acquisitions (E 1.4-1.7 mm off). On the development set the
     second groups that far away had under 0.3 of the inliers' rows, or
     fewer than MIN_PLUG_ROWS rows (beside a lit face's few inliers)."""
-    rest = np.sort(centres[~inliers, 0])
-    if not len(rest):
+    if inliers.all():
         return
-    counts = np.searchsorted(rest, rest + 2 * trim_px, side="right") - np.arange(len(rest))
-    k = int(np.argmax(counts))
+    rest, k, n2 = _densest_window(centres[~inliers, 0], trim_px)
     n_in = int(inliers.sum())
-    off = float(np.median(rest[k:k + counts[k]]) - np.mean(centres[inliers, 0]))
-    if counts[k] >= max(MIN_PLUG_ROWS, AMBIGUOUS_GROUP_FRAC * n_in) and abs(off) > AMBIGUOUS_GROUP_PX:
-        raise EdgeError(f"two plug edge pair groups {off:+.1f} px apart ({n_in} and {int(counts[k])} rows)")
+    off = float(np.median(rest[k:k + n2]) - np.mean(centres[inliers, 0]))
+    if n2 >= max(MIN_PLUG_ROWS, AMBIGUOUS_GROUP_FRAC * n_in) and abs(off) > AMBIGUOUS_GROUP_PX:
+        raise EdgeError(f"two plug edge pair groups {off:+.1f} px apart ({n_in} and {n2} rows)")
 
 
 def edge_slope(points: np.ndarray) -> float:
@@ -491,6 +489,15 @@ def _shift_line(d: np.ndarray) -> Line:
     return Line(0.0, float(np.mean(d)), float(np.std(d)), len(d))
 
 
+def _densest_window(d: np.ndarray, trim_px: float) -> tuple[np.ndarray, int, int]:
+    """``d`` sorted, and the start and count of its values in the window of
+    width 2 * ``trim_px`` that holds the most of them (from a value)."""
+    ds = np.sort(d)
+    counts = np.searchsorted(ds, ds + 2 * trim_px, side="right") - np.arange(len(ds))
+    start = int(np.argmax(counts))
+    return ds, start, int(counts[start])
+
+
 def residual_inliers(points: np.ndarray, min_points: int, trim_px: float) -> np.ndarray:
     """Mask of the residuals within ``trim_px`` of their median, or of their
     densest group where the median falls between two groups."""
@@ -502,9 +509,7 @@ def residual_inliers(points: np.ndarray, min_points: int, trim_px: float) -> np.
         # Where the drawing's outline steps (near and far box corners) and the
         # image does not, the residuals split into two groups and the median
         # falls between them: take the densest group instead.
-        ds = np.sort(d)
-        counts = np.searchsorted(ds, ds + 2 * trim_px, side="right") - np.arange(len(ds))
-        start = int(np.argmax(counts))
+        ds, start, _ = _densest_window(d, trim_px)
         keep = np.abs(d - (ds[start] + trim_px)) <= trim_px
     if keep.sum() < min_points:
         raise EdgeError(f"too few edge inliers ({int(keep.sum())} < {min_points})")
