@@ -21,7 +21,7 @@ Sees images and the robot's kinematics only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import theilslopes
@@ -41,27 +41,17 @@ class StereoCalibration:
     """Largest distance of a sample from the fitted plane, per camera (px)."""
     rms_px: np.ndarray
     """RMS residual per camera (px)."""
-    offsets_px: dict[str, np.ndarray]
-    """Per socket type, Delta X_i at its taught position (zero error), per camera (px)."""
-    angle_offsets_deg: dict[str, np.ndarray]
-    """Per socket type, the plug edges' image angle (measured minus drawn) at
-    the taught position, where the plug's axis is the socket's: the zero of
-    the inclination, per camera (deg)."""
+    zeros: dict[str, TaughtZero]
+    """Per socket type, what was taught at its zero error (`TaughtZero`):
+    each camera's Delta X_i as a line in the view yaw, and the plug edges'
+    image-angle zero (the inclination's)."""
     n_samples: int
     socket_type: str
     """The type whose displacements gave G."""
-    offset_slopes_px_per_deg: dict[str, np.ndarray] = field(default_factory=dict)
-    """Per socket type, the offsets' change per degree of the plug's yaw in
-    each camera's view (`view_yaw_deg`), per camera (px/deg); a type
-    without one has none (zero)."""
 
     def zero(self, socket_type: str) -> TaughtZero | None:
         """What was taught for ``socket_type`` (None if it was not)."""
-        if socket_type not in self.offsets_px:
-            return None
-        return TaughtZero(self.offsets_px[socket_type],
-                          self.offset_slopes_px_per_deg.get(socket_type, np.zeros(2)),
-                          self.angle_offsets_deg.get(socket_type, np.zeros(2)))
+        return self.zeros.get(socket_type)
 
     @property
     def factor_m_per_px(self) -> np.ndarray:
@@ -82,9 +72,10 @@ class StereoCalibration:
         return save_json(path, SCHEMA, dict(
             G=[float(v) for v in self.G.ravel()], residual_px=[float(v) for v in self.residual_px],
             rms_px=[float(v) for v in self.rms_px],
-            offsets_px={k: [float(x) for x in v] for k, v in self.offsets_px.items()},
-            angle_offsets_deg={k: [float(x) for x in v] for k, v in self.angle_offsets_deg.items()},
-            offset_slopes_px_per_deg={k: [float(x) for x in v] for k, v in self.offset_slopes_px_per_deg.items()},
+            # The file keeps one field per quantity (socket type -> per camera).
+            offsets_px={k: [float(x) for x in z.offset_px] for k, z in self.zeros.items()},
+            angle_offsets_deg={k: [float(x) for x in z.angle_deg] for k, z in self.zeros.items()},
+            offset_slopes_px_per_deg={k: [float(x) for x in z.slope_px_per_deg] for k, z in self.zeros.items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
             factor_m_per_px=[float(v) for v in self.factor_m_per_px], axis_deg=[float(v) for v in self.axis_deg]))
 
@@ -92,14 +83,14 @@ class StereoCalibration:
     def load(cls, path: str) -> StereoCalibration:
         d = load_json(path, SCHEMA, {"G": (float, 4), "residual_px": (float, 2), "rms_px": (float, 2),
                                      "n_samples": (int, None), "socket_type": (str, None)})
-        per_type = {name: _per_type_pairs(path, d, name) for name in ("offsets_px", "angle_offsets_deg")}
+        offsets, angles = (_per_type_pairs(path, d, name) for name in ("offsets_px", "angle_offsets_deg"))
         # Files taught before the yaw term was fitted have no slopes: zero.
         slopes = _per_type_pairs(path, d, "offset_slopes_px_per_deg") if "offset_slopes_px_per_deg" in d else {}
         G = np.array(d["G"], float).reshape(2, 2)
         if abs(np.linalg.det(G)) < 1e3:
             raise CalibrationError(f"{path!r}: G is singular (the two cameras see the same axis): {d['G']}")
-        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), per_type["offsets_px"],
-                   per_type["angle_offsets_deg"], d["n_samples"], d["socket_type"], slopes)
+        zeros = {t: TaughtZero(v, slopes.get(t, np.zeros(2)), angles.get(t, np.zeros(2))) for t, v in offsets.items()}
+        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), zeros, d["n_samples"], d["socket_type"])
 
 
 def _per_type_pairs(path: str, d: dict, name: str) -> dict[str, np.ndarray]:
@@ -129,8 +120,9 @@ def fit_stereo(d_W: np.ndarray, dx_px: np.ndarray, socket_type: str, angle_deg: 
     A = np.column_stack([d_W, np.ones(len(d_W))])
     coef, *_ = np.linalg.lstsq(A, dx_px, rcond=None)
     res = dx_px - A @ coef
-    return StereoCalibration(coef[:2].T, np.abs(res).max(axis=0), np.sqrt((res**2).mean(axis=0)), {socket_type: coef[2]},
-                             {socket_type: angle_deg.mean(axis=0)}, len(d_W), socket_type)
+    zero = TaughtZero(coef[2], np.zeros(2), angle_deg.mean(axis=0))
+    return StereoCalibration(coef[:2].T, np.abs(res).max(axis=0), np.sqrt((res**2).mean(axis=0)), {socket_type: zero},
+                             len(d_W), socket_type)
 
 
 MIN_YAW_SPAN_DEG = 2.0

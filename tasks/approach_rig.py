@@ -12,7 +12,7 @@ import numpy as np
 from tasks.interface import CellArm
 from tasks.panel_insert import PanelInsertEnv
 from vfi.control.motion import move_linear, pre_insertion_pose
-from vfi.perception.approach import MonoCamera, TaughtZero, approach_estimate, estimate_from_views, pooled_dx
+from vfi.perception.approach import MonoCamera, TaughtZero, approach_estimate, estimate_from_views
 
 
 def work_area_offsets(n: int, half_range: float, rng: np.random.Generator) -> np.ndarray:
@@ -71,7 +71,7 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
             # The acquisitions together, as the approach step takes them
             # (each rim pooled over the acquisitions that found it).
             est = estimate_from_views(meas, cams, X_WT, env.connector, G, zero)
-            rec["dx_pooled_px"] = [float(v) for v in pooled_dx(meas)]
+            rec["dx_pooled_px"] = [float(v) for v in est.dx_px]
             rec["E_pooled_mm"] = [float(v * 1e3) for v in est.E_W]
         out.append(rec)
         if progress is not None:

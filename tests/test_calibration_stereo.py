@@ -7,6 +7,7 @@ import pytest
 
 from calibration.stereo import StereoCalibration, calibration_displacements, fit_stereo, taught_zero
 from vfi.calib_io import CalibrationError
+from vfi.perception.approach import TaughtZero
 
 
 def synthetic(noise_px=0.02, seed=0):
@@ -23,8 +24,8 @@ def test_fit_recovers_factor_direction_and_offset():
     cal = fit_stereo(d, dx, "rj45", ang)
     assert cal.G == pytest.approx(G, abs=10.0)  # 0.3 % of the diagonal
     assert cal.factor_m_per_px == pytest.approx(1 / np.linalg.norm(G, axis=1), rel=3e-3)
-    assert cal.offsets_px["rj45"] == pytest.approx([0.4, -0.2], abs=0.02)
-    assert cal.angle_offsets_deg["rj45"] == pytest.approx([0.3, -2.9], abs=0.06)
+    assert cal.zero("rj45").offset_px == pytest.approx([0.4, -0.2], abs=0.02)
+    assert cal.zero("rj45").angle_deg == pytest.approx([0.3, -2.9], abs=0.06)
     assert np.all(cal.residual_px < 0.1) and np.all(cal.rms_px < 0.04)
     assert cal.axis_deg[1] == pytest.approx(np.degrees(np.arctan2(3180, -55)), abs=0.1)
 
@@ -44,13 +45,14 @@ def test_file_round_trip_and_bad_files(tmp_path):
     cal = fit_stereo(d, dx, "hdmi", np.full(dx.shape, 1.5))
     path = cal.save(str(tmp_path / "stereo.json"))
     back = StereoCalibration.load(path)
-    assert np.array_equal(back.G, cal.G) and np.array_equal(back.offsets_px["hdmi"], cal.offsets_px["hdmi"])
-    assert np.array_equal(back.angle_offsets_deg["hdmi"], [1.5, 1.5])
+    assert np.array_equal(back.G, cal.G) and np.array_equal(back.zero("hdmi").offset_px, cal.zero("hdmi").offset_px)
+    assert np.array_equal(back.zero("hdmi").angle_deg, [1.5, 1.5])
     assert back.socket_type == "hdmi"
     # The yaw slopes round-trip; a file taught before them has none (zero).
-    cal.offset_slopes_px_per_deg["hdmi"] = np.array([0.01, 0.07])
+    z = cal.zero("hdmi")
+    cal.zeros["hdmi"] = TaughtZero(z.offset_px, np.array([0.01, 0.07]), z.angle_deg)
     back = StereoCalibration.load(cal.save(str(tmp_path / "sloped.json")))
-    assert back.zero("hdmi").offset_at([10.0, 10.0]) == pytest.approx(cal.offsets_px["hdmi"] + [0.1, 0.7])
+    assert back.zero("hdmi").offset_at([10.0, 10.0]) == pytest.approx(z.offset_px + [0.1, 0.7])
     assert back.zero("usb-a") is None
     data = json.loads(open(path).read())
     assert "offset_slopes_px_per_deg" in data

@@ -167,6 +167,9 @@ class ApproachEstimate:
     failure: str | None = None
     views: list[ViewMeasurement] = field(default_factory=list)
     time_s: float = 0.0
+    dx_px: np.ndarray | None = None
+    """Each camera's Delta X_i pooled over the acquisitions (`pooled_dx`),
+    before the taught zero is taken off (px)."""
 
 
 @dataclass(frozen=True)
@@ -696,7 +699,8 @@ def estimate_from_views(meas: list[list[ViewMeasurement]], cams: list[MonoCamera
     `approach_estimate`; ``t0``: when the processing began (default now)."""
     t0 = time.perf_counter() if t0 is None else t0
     G = nominal_G(cams, X_WT) if G is None else np.asarray(G, float)
-    dx = pooled_dx(meas)
+    dx_pooled = pooled_dx(meas)
+    dx = dx_pooled
     ang = np.array([[m.plug_angle_deg for m in acq] for acq in meas]).mean(axis=0)
     if zero is not None:
         dx = dx - zero.offset_at([view_yaw_deg(cam, X_WT) for cam in cams])
@@ -711,7 +715,7 @@ def estimate_from_views(meas: list[list[ViewMeasurement]], cams: list[MonoCamera
     conf = float(np.clip(1.0 - 3 * sig_E / cap, 0.0, 1.0))
     # The plug is a plain box (no chamfer of its own): the sum is the socket's.
     return ApproachEstimate(E, incl, bool(np.linalg.norm(E) > spec.chamfer), conf, None,
-                            [m for acq in meas for m in acq], time.perf_counter() - t0)
+                            [m for acq in meas for m in acq], time.perf_counter() - t0, dx_pooled)
 
 
 def socket_frame_error(E_W: np.ndarray, X_Ws: np.ndarray) -> np.ndarray:
