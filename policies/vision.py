@@ -27,7 +27,7 @@ from vfi.control.motion import camera_above_pose, move_linear, rectangular_searc
 from vfi.control.robot_model import PandaModel
 from vfi.geometry import inv
 from vfi.hardware import WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
-from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, opening_centre_in_socket, outline_type, world_pose
+from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, outline_type, world_pose
 
 DETECT_HEIGHT = 0.30
 """Camera height above the nominal panel face at the detection pose (m)."""
@@ -130,7 +130,7 @@ class VisionOnlyPolicy:
         X_WH = self._model.frame_pose(q, "panda_hand")
         # The expected socket x (the drawing's panel x) in C: the <180 deg prior.
         x_ref_C = (inv(X_WH @ X_HC)[:3, :3] @ ctx.cell.X_W_panel_nominal()[:3, 0])
-        centre_s = opening_centre_in_socket(ctx.spec)
+        centre_s = np.array(ctx.spec.opening_centre)
         typed_by_outline = [CONNECTORS[t] for t in OUTLINE_TYPES] if ctx.spec.name in OUTLINE_TYPES else None
         failure, stages = "no_detection", dict(detector=t_det)
         for det in dets:

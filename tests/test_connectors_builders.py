@@ -21,6 +21,11 @@ def test_standard_dimensions_and_clearance():
     assert hdmi.clearance == pytest.approx((0.05e-3, 0.05e-3))
     assert get_spec("usb-a").plug_body_wh == pytest.approx((12.0e-3, 4.5e-3))
     assert get_spec("rj45").body_w == pytest.approx(0.470 * 25.4e-3, abs=0.01e-3)  # rounded to 0.01 mm
+    # The whole opening's rectangle: RJ45's latch slot widens it on one side only.
+    rj45 = get_spec("rj45")
+    assert rj45.opening_wh[1] > rj45.body_h and rj45.opening_centre[1] == pytest.approx(rj45.opening_wh[1] / 2
+                                                                                       - rj45.body_h / 2)
+    assert hdmi.opening_centre == pytest.approx((0.0, 0.0)) and hdmi.opening_wh == pytest.approx((14e-3, 4.55e-3))
 
 
 def test_unknown_type_is_a_clear_error():

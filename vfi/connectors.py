@@ -104,6 +104,14 @@ class ConnectorSpec:
         return w * MM, h * MM
 
     @property
+    def opening_centre(self) -> tuple[float, float]:
+        """Centre (x, y) of that rectangle in the socket frame (m; the RJ45
+        latch slot included): where the centre of the opening's minimum-area
+        rectangle lies."""
+        x0, y0, x1, y1 = _bounds(self.opening)
+        return (x0 + x1) / 2 * MM, (y0 + y1) / 2 * MM
+
+    @property
     def clearance(self) -> tuple[float, float]:
         """Nominal clearance per side (x, y) of the main body, metres."""
         pw, ph = self.plug_body_wh
@@ -117,13 +125,17 @@ class ConnectorSpec:
         return (self.chamfer + cx, self.chamfer + cy)
 
 
+def _bounds(boxes) -> tuple[float, float, float, float]:
+    """(x_min, y_min, x_max, y_max) (mm) of the bounding box of axis-aligned boxes."""
+    xs = [v for b in boxes for v in (b.cx - b.w / 2, b.cx + b.w / 2)]
+    ys = [v for b in boxes for v in (b.cy - b.h / 2, b.cy + b.h / 2)]
+    return min(xs), min(ys), max(xs), max(ys)
+
+
 def _extent(boxes) -> tuple[float, float]:
     """Width and height (mm) of the bounding box of axis-aligned boxes."""
-    xs, ys = [], []
-    for b in boxes:
-        xs += [b.cx - b.w / 2, b.cx + b.w / 2]
-        ys += [b.cy - b.h / 2, b.cy + b.h / 2]
-    return max(xs) - min(xs), max(ys) - min(ys)
+    x0, y0, x1, y1 = _bounds(boxes)
+    return x1 - x0, y1 - y0
 
 
 def _hdmi() -> ConnectorSpec:

@@ -86,7 +86,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
     from vfi.config import CellConfig
     from vfi.connectors import get_spec
     from vfi.control.motion import move_linear
-    from vfi.perception.socket_pose import estimate_socket_pose, opening_centre_in_socket, world_pose
+    from vfi.perception.socket_pose import estimate_socket_pose, world_pose
     from vfi.perception.superres import load_espcn
 
     if a.boxes not in ("detector", "truth"):
@@ -155,7 +155,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
                 t0 = time.perf_counter()
                 est = estimate_socket_pose(fr.image, fr.depth, K, box, options=po, sr_model=sr,
                                            x_ref_C=_x_ref(u.cell, obs.q, X_HC), rng=np.random.default_rng(n),
-                                           opening_centre_s=opening_centre_in_socket(u.connector))
+                                           opening_centre_s=np.array(u.connector.opening_centre))
                 X_Ws = None if est.X_Cs is None else world_pose(_fk(obs.q), X_HC, est.X_Cs)
                 rec["variants"][name] = _score(u, X_Ws, est.failure, time.perf_counter() - t0, est.stage_s, X_Ws_true)
             f.write(json.dumps(rec) + "\n")

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from vfi.connectors import ConnectorSpec
 from vfi.geometry import R_to_euler_xyz, backproject, make_pose, rot_x, rot_z
 from vfi.perception.superres import upscale
 
@@ -90,15 +89,6 @@ class PoseEstimate:
     @property
     def t_s(self) -> float:
         return float(sum(self.stage_s.values()))
-
-
-def opening_centre_in_socket(spec: ConnectorSpec) -> np.ndarray:
-    """Centre (x, y) of the bounding rectangle of the whole opening (the RJ45
-    latch slot included) in the socket frame (m): where the centre of the
-    opening's minimum-area rectangle lies (from the drawing)."""
-    xs = [v for b in spec.opening for v in (b.cx - b.w / 2, b.cx + b.w / 2)]
-    ys = [v for b in spec.opening for v in (b.cy - b.h / 2, b.cy + b.h / 2)]
-    return np.array([(min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2]) * 1e-3
 
 
 def _check_box(box, shape) -> tuple[int, int, int, int]:
@@ -294,7 +284,7 @@ def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box,
     (u0, v0, u1, v1), a box centred on the socket (the detector's boxes are
     the shell outline, symmetric about the socket origin); ``opening_centre_s``
     the centre of the opening's rectangle in the socket frame
-    (:func:`opening_centre_in_socket`); ``x_ref_C`` the expected
+    (`ConnectorSpec.opening_centre`); ``x_ref_C`` the expected
     direction of the socket x axis in C (the <180 deg prior). Never raises on
     bad data: a failure reason is returned instead."""
     rng = np.random.default_rng(0) if rng is None else rng
