@@ -30,6 +30,9 @@ from vfi.calib_io import CalibrationError, load_json, save_json
 from vfi.perception.approach import TaughtZero
 
 SCHEMA = "vfi.stereo_calibration"
+ZERO_FIELDS = {"offsets_px": "offset_px", "angle_offsets_deg": "angle_deg",
+               "offset_slopes_px_per_deg": "slope_px_per_deg"}
+"""The file's per-type fields and the `TaughtZero` attribute each holds."""
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,10 @@ class StereoCalibration:
         """What was taught for ``socket_type`` (None if it was not)."""
         return self.zeros.get(socket_type)
 
+    def zero_fields(self) -> dict[str, dict[str, np.ndarray]]:
+        """The zeros as the file lays them out: field -> socket type -> per camera."""
+        return {f: {t: np.asarray(getattr(z, a), float) for t, z in self.zeros.items()} for f, a in ZERO_FIELDS.items()}
+
     @property
     def factor_m_per_px(self) -> np.ndarray:
         """Seed 002's conversion factor per camera (m/px)."""
@@ -72,10 +79,7 @@ class StereoCalibration:
         return save_json(path, SCHEMA, dict(
             G=[float(v) for v in self.G.ravel()], residual_px=[float(v) for v in self.residual_px],
             rms_px=[float(v) for v in self.rms_px],
-            # The file keeps one field per quantity (socket type -> per camera).
-            offsets_px={k: [float(x) for x in z.offset_px] for k, z in self.zeros.items()},
-            angle_offsets_deg={k: [float(x) for x in z.angle_deg] for k, z in self.zeros.items()},
-            offset_slopes_px_per_deg={k: [float(x) for x in z.slope_px_per_deg] for k, z in self.zeros.items()},
+            **{f: {t: [float(x) for x in v] for t, v in per_type.items()} for f, per_type in self.zero_fields().items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
             factor_m_per_px=[float(v) for v in self.factor_m_per_px], axis_deg=[float(v) for v in self.axis_deg]))
 

@@ -722,8 +722,8 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
         taught = [r for r in episodes if r["socket"] == t]
         if not taught:
             raise CalibrationError(f"calibrate stereo: no {t} offset could be taught: {skipped[t][0]}")
-        z = cal.zeros[t] = taught_zero(*(np.array([r[k] for r in taught]) for k in ("dx_px", "view_yaw_deg",
-                                                                                       "angle_deg")))
+        z = cal.zeros[t] = taught_zero(*(np.array([r[k] for r in taught])
+                                         for k in ("dx_px", "view_yaw_deg", "angle_deg")))
         # What is left of each episode's offset once the yaw line is taken out.
         spread[t] = np.std([np.asarray(r["dx_px"]) - z.offset_at(r["view_yaw_deg"]) for r in taught], axis=0)
     path = cal.save(os.path.join(a.out, "stereo.json"))
@@ -739,18 +739,19 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
             for why in whys:
                 f.write(json.dumps(dict(socket=t, failure=why)) + "\n")
     f_true = 1.0 / np.linalg.norm(G_true, axis=1)
+    zf = cal.zero_fields()
     return dict(command="calibrate stereo", file=path, samples=cal.n_samples, failed=len(failed),
                 factor_um_per_px=[round(float(v) * 1e6, 3) for v in cal.factor_m_per_px],
                 factor_true_um_per_px=[round(float(v) * 1e6, 3) for v in f_true],
                 factor_err_pct=[round(float(v), 3) for v in (cal.factor_m_per_px / f_true - 1) * 100],
                 axis_deg=[round(float(v), 2) for v in cal.axis_deg],
                 axis_true_deg=[round(float(v), 2) for v in np.degrees(np.arctan2(G_true[:, 1], G_true[:, 0]))],
-                offsets_px={k: [round(float(x), 3) for x in z.offset_px] for k, z in cal.zeros.items()},
+                offsets_px={k: [round(float(x), 3) for x in v] for k, v in zf["offsets_px"].items()},
                 offset_episodes_skipped=skipped,
                 offset_spread_px={k: [round(float(x), 3) for x in v] for k, v in spread.items()},
-                offset_slopes_px_per_deg={k: [round(float(x), 4) for x in z.slope_px_per_deg]
-                                          for k, z in cal.zeros.items()},
-                angle_offsets_deg={k: [round(float(x), 3) for x in z.angle_deg] for k, z in cal.zeros.items()},
+                offset_slopes_px_per_deg={k: [round(float(x), 4) for x in v]
+                                          for k, v in zf["offset_slopes_px_per_deg"].items()},
+                angle_offsets_deg={k: [round(float(x), 3) for x in v] for k, v in zf["angle_offsets_deg"].items()},
                 residual_max_px=[round(float(v), 4) for v in cal.residual_px],
                 residual_rms_px=[round(float(v), 4) for v in cal.rms_px],
                 accuracy_um=[round(float(v) * 1e6, 1) for v in cal.accuracy_m])
