@@ -83,6 +83,9 @@ MONO_SUPERSAMPLE = 8
 """Samples per pixel side in the mono cameras' tool window: a CCD pixel
 integrates light over its area; SAPIEN's rasteriser samples pixel centres, so
 an edge would move in whole-pixel steps (0.32 mm) without this."""
+OPENCV_TO_RENDERER_K = np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
+"""Renderer K minus OpenCV K: SAPIEN's pixel i spans [i, i + 1] (its principal
+point is in pixel-edge coordinates; tests/test_sim.py), OpenCV's is centred on i."""
 MONO_WINDOW_PX = 112
 """Side of the mono cameras' supersampled window around the tool (px, ~35 mm)."""
 MONO_PSF_SIGMA_PX = 0.6
@@ -130,7 +133,7 @@ def _hardware(cell: CellConfig) -> dict:
     Kw[1, 1] *= 1 + rng.uniform(-e, e)
     Kw[0, 2] += rng.uniform(-2, 2)
     Kw[1, 2] += rng.uniform(-2, 2)
-    Km = [mono_K(MONO_F_NOMINAL * (1 + rng.uniform(-e, e))) for _ in MONO_VIEW_AZIMUTHS_DEG]
+    Km = [mono_K(MONO_F_NOMINAL * (1 + rng.uniform(-e, e))) + OPENCV_TO_RENDERER_K for _ in MONO_VIEW_AZIMUTHS_DEG]
     return dict(X_HC=X_HC, K_wrist=Kw, K_mono=Km, ft_seed=int(rng.integers(2**31)))
 
 
@@ -609,7 +612,7 @@ class PanelInsertEnv(BaseEnv):
         """True K in OpenCV's pixel convention (pixel centres at integers, as
         image-measured coordinates are): the renderer's pixel i spans [i, i+1]
         (tests/test_sim.py), so cx and cy are 0.5 px smaller."""
-        return self.true_intrinsics(name) - np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
+        return self.true_intrinsics(name) - OPENCV_TO_RENDERER_K
 
 
 GRIP_STIFFNESS = (2.0e4, 100.0)

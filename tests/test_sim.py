@@ -11,6 +11,7 @@ from vfi.config import CellConfig
 from vfi.connectors import CONNECTORS
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.geometry import inv, project, sapien_cam_to_cv
+from vfi.hardware import mono_K
 
 pytestmark = pytest.mark.sim
 
@@ -100,6 +101,24 @@ def test_wrist_pixels_reproject_with_K_and_extrinsics(hdmi_env):
     uv = project(u.true_intrinsics("wrist"), inv(X_WC), p_W)
     assert np.allclose(uv, np.column_stack([us.ravel(), vs.ravel()]) + 0.5, atol=0.05)
     assert np.allclose(X_WC, u.true_camera_pose("wrist"), atol=1e-6)
+
+
+def test_mono_pixels_reproject_with_the_nominal_K_convention(hdmi_env):
+    """The mono cameras' nominal K (what perception draws with) is in the
+    image's own pixel convention: a rendered point projects with the true K
+    in OpenCV's convention onto its pixel centre, and that K's principal point
+    is the nominal one (a half-pixel slip here shifts every drawn outline)."""
+    u = hdmi_env.unwrapped
+    hdmi_env.reset(seed=2)
+    u.render_cameras(("mono2",))
+    cam = u.scene.sensors["mono2"].camera._render_cameras[0]
+    pos, model = cam.get_picture("Position"), cam.get_model_matrix()
+    vs, us = np.mgrid[250:330:20, 300:460:40]
+    p_W = pos[vs, us, :3].reshape(-1, 3) @ model[:3, :3].T + model[:3, 3]
+    K = u.true_intrinsics_opencv("mono2")
+    uv = project(K, inv(u.true_camera_pose("mono2")), p_W)
+    assert np.allclose(uv, np.column_stack([us.ravel(), vs.ravel()]), atol=0.05)
+    assert np.allclose(K[:2, 2], mono_K()[:2, 2])
 
 
 @pytest.mark.parametrize("name", list(CONNECTORS))

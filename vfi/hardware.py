@@ -83,7 +83,10 @@ HAND_TCP_Z = 0.1034
 
 
 def mono_K(f: float = MONO_F_NOMINAL) -> np.ndarray:
-    return np.array([[f, 0, MONO_W / 2], [0, f, MONO_H / 2], [0, 0, 1]])
+    """Nominal intrinsics of a monochrome camera in OpenCV's pixel convention
+    (pixel centres at integers, as the edge positions measured in its images
+    are): the optical axis meets the sensor's centre, ((W - 1) / 2, (H - 1) / 2)."""
+    return np.array([[f, 0, (MONO_W - 1) / 2], [0, f, (MONO_H - 1) / 2], [0, 0, 1]])
 
 
 def mono_camera_poses(panel_xyz) -> list[np.ndarray]:
