@@ -699,10 +699,10 @@ def estimate_from_views(meas: list[list[ViewMeasurement]], cams: list[MonoCamera
     `approach_estimate`; ``t0``: when the processing began (default now)."""
     t0 = time.perf_counter() if t0 is None else t0
     G = nominal_G(cams, X_WT) if G is None else np.asarray(G, float)
-    dx_pooled = pooled_dx(meas)
-    dx = dx_pooled if zero is None else dx_pooled - zero.offset_at([view_yaw_deg(cam, X_WT) for cam in cams])
+    dx = dx_pooled = pooled_dx(meas)
     ang = np.array([[m.plug_angle_deg for m in acq] for acq in meas]).mean(axis=0)
     if zero is not None:
+        dx = dx_pooled - zero.offset_at([view_yaw_deg(cam, X_WT) for cam in cams])
         ang = ang - np.asarray(zero.angle_deg, float)
     E = np.linalg.solve(G, dx)
     incl = tilt_from_angles(ang, cams)
