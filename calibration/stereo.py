@@ -13,8 +13,9 @@ the camera's image axis in the panel plane. The displacements start from the
 taught position (the plug lifted straight out of the seated port, so on the
 socket's axis to within the clearance): c_i is then what the camera reads at
 zero error, the bias of the drawing-referenced offset for this socket type,
-and is subtracted at run time; it is taught in randomized episodes, as a
-line in the plug's yaw in each camera's view (`taught_zero`). The plug's axis is then the socket's, so the
+and is subtracted at run time; it is taught in randomized episodes, per
+rim of the opening, as a line in the plug's yaw in each camera's view
+(`taught_zero`). The plug's axis is then the socket's, so the
 edges' image angles read there are likewise the zero of the inclination.
 Sees images and the robot's kinematics only.
 """
@@ -46,8 +47,8 @@ class StereoCalibration:
     """RMS residual per camera (px)."""
     zeros: dict[str, TaughtZero]
     """Per socket type, what was taught at its zero error (`TaughtZero`):
-    each camera's Delta X_i as a line in the view yaw, and the plug edges'
-    image-angle zero (the inclination's)."""
+    each camera's and rim's Delta X_i as a line in the view yaw, and the
+    plug edges' image-angle zero (the inclination's)."""
     n_samples: int
     socket_type: str
     """The type whose displacements gave G."""
@@ -79,7 +80,7 @@ class StereoCalibration:
         return save_json(path, SCHEMA, dict(
             G=[float(v) for v in self.G.ravel()], residual_px=[float(v) for v in self.residual_px],
             rms_px=[float(v) for v in self.rms_px],
-            **{f: {t: [float(x) for x in v] for t, v in per_type.items()} for f, per_type in self.zero_fields().items()},
+            **{f: {t: v.tolist() for t, v in per_type.items()} for f, per_type in self.zero_fields().items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
             factor_m_per_px=[float(v) for v in self.factor_m_per_px], axis_deg=[float(v) for v in self.axis_deg]))
 
@@ -87,9 +88,11 @@ class StereoCalibration:
     def load(cls, path: str) -> StereoCalibration:
         d = load_json(path, SCHEMA, {"G": (float, 4), "residual_px": (float, 2), "rms_px": (float, 2),
                                      "n_samples": (int, None), "socket_type": (str, None)})
-        offsets, angles = (_per_type_pairs(path, d, name) for name in ("offsets_px", "angle_offsets_deg"))
+        offsets = _per_type_pairs(path, d, "offsets_px", per_rim=True)
+        angles = _per_type_pairs(path, d, "angle_offsets_deg")
         # Files taught before the yaw term was fitted have no slopes: zero.
-        slopes = _per_type_pairs(path, d, "offset_slopes_px_per_deg") if "offset_slopes_px_per_deg" in d else {}
+        slopes = (_per_type_pairs(path, d, "offset_slopes_px_per_deg", per_rim=True)
+                  if "offset_slopes_px_per_deg" in d else {})
         G = np.array(d["G"], float).reshape(2, 2)
         if abs(np.linalg.det(G)) < 1e3:
             raise CalibrationError(f"{path!r}: G is singular (the two cameras see the same axis): {d['G']}")
@@ -97,14 +100,22 @@ class StereoCalibration:
         return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), zeros, d["n_samples"], d["socket_type"])
 
 
-def _per_type_pairs(path: str, d: dict, name: str) -> dict[str, np.ndarray]:
-    """Field ``name`` of a calibration file: socket type -> 2 finite numbers."""
+def _per_type_pairs(path: str, d: dict, name: str, per_rim: bool = False) -> dict[str, np.ndarray]:
+    """Field ``name`` of a calibration file: socket type -> 2 finite numbers,
+    one per camera; with ``per_rim``, also 2 x 2 (camera, rim), as files
+    taught with the rims' own zeros hold (older files: one per camera)."""
+    def number(c):
+        return isinstance(c, (int, float)) and not isinstance(c, bool) and np.isfinite(c)
+
+    def pair(x):
+        return isinstance(x, list) and len(x) == 2 and all(number(c) for c in x)
+
     v = d.get(name)
     if not isinstance(v, dict) or not all(
-            isinstance(k, str) and isinstance(x, list) and len(x) == 2
-            and all(isinstance(c, (int, float)) and not isinstance(c, bool) and np.isfinite(c) for c in x)
+            isinstance(k, str) and (pair(x) or per_rim and isinstance(x, list) and len(x) == 2 and all(map(pair, x)))
             for k, x in v.items()):
-        raise CalibrationError(f"{path!r}: field {name!r} must map socket types to 2 finite numbers, got {v!r}")
+        want = "2 finite numbers (or 2 x 2, camera and rim)" if per_rim else "2 finite numbers"
+        raise CalibrationError(f"{path!r}: field {name!r} must map socket types to {want}, got {v!r}")
     return {k: np.array(x, float) for k, x in v.items()}
 
 
@@ -136,22 +147,37 @@ the slope is zero."""
 
 
 def taught_zero(dx_px: np.ndarray, yaw_deg: np.ndarray, angle_deg: np.ndarray) -> TaughtZero:
-    """One socket type's zero from its teaching episodes (rows: episodes,
-    columns: cameras): each camera's offset as a Theil-Sen line in its view
+    """One socket type's zero from its teaching episodes: ``dx_px``
+    (episodes, camera, rim), each rim's Delta X_i (`rim_dx`; NaN where an
+    episode did not find the rim), ``yaw_deg`` and ``angle_deg`` (episodes,
+    camera). Each camera's and rim's offset is a Theil-Sen line in the view
     yaw (robust to an episode whose lighting moves an edge: the median of
-    the pairwise slopes, the intercept the median of dx - slope * yaw), and the angle zero as
-    the median (RJ45's camera 2 read -0.2..0.1 deg in four of seeds 0-5 and
-    1.6-2.6 deg in two, where a room light lights a side face)."""
-    dx_px, yaw_deg, angle_deg = (np.atleast_2d(np.asarray(v, float)) for v in (dx_px, yaw_deg, angle_deg))
-    if not len(dx_px) or dx_px.shape != yaw_deg.shape or dx_px.shape != angle_deg.shape or dx_px.shape[1] != 2:
-        raise ValueError(f"taught_zero: offsets {dx_px.shape}, yaws {yaw_deg.shape} and angles {angle_deg.shape} "
-                         "must all be (episodes, 2)")
-    offset, slope = np.zeros(2), np.zeros(2)
+    the pairwise slopes, the intercept the median of dx - slope * yaw); a
+    rim no episode found takes its camera's other rim's zero. The angle
+    zero is the median (RJ45's camera 2 read -0.2..0.1 deg in four of seeds
+    0-5 and 1.6-2.6 deg in two, where a room light lights a side face)."""
+    dx_px = np.asarray(dx_px, float)
+    yaw_deg, angle_deg = (np.atleast_2d(np.asarray(v, float)) for v in (yaw_deg, angle_deg))
+    if dx_px.ndim == 2:
+        dx_px = dx_px[None]
+    n = len(dx_px)
+    if not n or dx_px.shape != (n, 2, 2) or yaw_deg.shape != (n, 2) or angle_deg.shape != (n, 2):
+        raise ValueError(f"taught_zero: offsets {dx_px.shape} must be (episodes, 2, 2), yaws {yaw_deg.shape} and "
+                         f"angles {angle_deg.shape} (episodes, 2)")
+    offset, slope = np.full((2, 2), np.nan), np.zeros((2, 2))
     for i in range(2):
-        if np.ptp(yaw_deg[:, i]) >= MIN_YAW_SPAN_DEG:
-            slope[i], offset[i] = theilslopes(dx_px[:, i], yaw_deg[:, i], method="joint")[:2]
-        else:
-            offset[i] = np.median(dx_px[:, i])
+        for k in range(2):
+            ok = np.isfinite(dx_px[:, i, k])
+            if not ok.any():
+                continue
+            if np.ptp(yaw_deg[ok, i]) >= MIN_YAW_SPAN_DEG and ok.sum() >= 2:
+                slope[i, k], offset[i, k] = theilslopes(dx_px[ok, i, k], yaw_deg[ok, i], method="joint")[:2]
+            else:
+                offset[i, k] = np.median(dx_px[ok, i, k])
+        lost = np.isnan(offset[i])
+        if lost.all():
+            raise ValueError(f"taught_zero: camera {i + 1} found neither rim in any episode")
+        offset[i, lost], slope[i, lost] = offset[i, ~lost][0], slope[i, ~lost][0]
     return TaughtZero(offset, slope, np.median(angle_deg, axis=0))
 
 
@@ -163,31 +189,32 @@ def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarr
 
 def measure_offset(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, acquisitions: int = 3,
                    G: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Delta X_i and the plug's image angles with the plug at the taught hover
-    pose (zero error), mean of ``acquisitions`` looks: the zero of this socket
-    type's reference lines and of its inclination. ``X0``: the taught hover
-    (tool pose). With the fitted ``G``, the micrometres by which the robot
-    stopped short of it (its kinematics) are taken out."""
-    d, dx, ang, failures = collect_stereo(arm, cams, spec, X_Ws, X0, np.zeros((1, 2)), acquisitions, min_ok=1)
-    if not len(dx):
+    """Each rim's Delta X_i ((camera, rim), `rim_dx`) and the plug's image
+    angles with the plug at the taught hover pose (zero error), over
+    ``acquisitions`` looks: the zero of this socket type's reference lines
+    and of its inclination. ``X0``: the taught hover (tool pose). With the
+    fitted ``G``, the micrometres by which the robot stopped short of it
+    (its kinematics) are taken out."""
+    d, _, rims, ang, failures = collect_stereo(arm, cams, spec, X_Ws, X0, np.zeros((1, 2)), acquisitions, min_ok=1)
+    if not len(rims):
         raise CalibrationError(f"stereo calibration: no offset for {spec.name}: {failures[0]}")
-    return (dx[0] if G is None else dx[0] - np.asarray(G, float) @ d[0]), ang[0]
+    return (rims[0] if G is None else rims[0] - (np.asarray(G, float) @ d[0])[:, None]), ang[0]
 
 
 def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displacements: np.ndarray,
                    acquisitions: int = 3, settle_steps: int = 10,
-                   min_ok: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+                   min_ok: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """Move the plug by each known displacement from the taught hover pose
     ``X0`` (tool pose) and measure both cameras' Delta X_i against the
-    drawing's socket pose ``X_Ws`` (mean of ``acquisitions`` images). Returns
-    the displacements the robot reached (its own kinematics), the offsets,
-    the plug edges' image angles, and the reasons of the displacements that
-    could not be measured."""
+    drawing's socket pose ``X_Ws`` (over ``acquisitions`` images). Returns
+    the displacements the robot reached (its own kinematics), the offsets
+    (`pooled_dx`), each rim's (`rim_dx`), the plug edges' image angles, and
+    the reasons of the displacements that could not be measured."""
     from vfi.control.motion import move_linear
-    from vfi.perception.approach import measure_view, pooled_dx
+    from vfi.perception.approach import measure_view, pooled_dx, rim_dx
     from vfi.perception.edges import EdgeError
 
-    d_out, dx_out, ang_out, failures = [], [], [], []
+    d_out, dx_out, rim_out, ang_out, failures = [], [], [], [], []
     for d in displacements:
         X = X0.copy()
         X[:2, 3] += d
@@ -208,6 +235,7 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
         if vals:
             d_out.append(X_WT[:2, 3] - X0[:2, 3])
             dx_out.append(pooled_dx(vals))
+            rim_out.append(rim_dx(vals))
             ang_out.append(np.mean([[v.plug_angle_deg for v in m] for m in vals], axis=0))
         else:
             failures.append(why)
@@ -215,7 +243,7 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
         raise CalibrationError(f"stereo calibration: only {len(d_out)} of {len(displacements)} displacements measured; "
                                f"first failure: {failures[0] if failures else None}")
     move_linear(arm, X0, speed=0.02)
-    return np.array(d_out), np.array(dx_out), np.array(ang_out), failures
+    return np.array(d_out), np.array(dx_out), np.array(rim_out), np.array(ang_out), failures
 
 
 def _visible():

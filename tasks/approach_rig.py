@@ -50,8 +50,8 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
             arm.step(X)
         X_WT = arm.tool_pose()
         rec = dict(offset_mm=[float(v * 1e3) for v in o], true_E_mm=[float(v * 1e3) for v in plug_tip_error(env)],
-                   true_incl_deg=[float(np.degrees(v)) for v in plug_inclination(env)], dx_px=[], angle_deg=[],
-                   E_mm=[], incl_deg=[], pair_ms=[], failure=None)
+                   true_incl_deg=[float(np.degrees(v)) for v in plug_inclination(env)], dx_px=[], plug_px=[],
+                   angle_deg=[], E_mm=[], incl_deg=[], pair_ms=[], failure=None)
         meas = []
         for _ in range(acquisitions):
             fr = env.render_cameras(("mono1", "mono2"))
@@ -64,6 +64,7 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
                 break
             meas.append(est.views)
             rec["dx_px"].append([v.dx_px for v in est.views])
+            rec["plug_px"].append([v.plug_shift_px for v in est.views])
             rec["angle_deg"].append([v.plug_angle_deg for v in est.views])
             rec["E_mm"].append([float(v * 1e3) for v in est.E_W])
             rec["incl_deg"].append([float(np.degrees(v)) for v in est.inclination_W])

@@ -274,6 +274,12 @@ def test_acquisitions_pool_each_rim_so_a_lost_rim_does_not_move_the_opening():
     assert pooled_dx([[both, lost], [lost, both]]) == pytest.approx([0.65, 0.65])  # per camera
     with pytest.raises(ValueError, match="no acquisitions"):
         pooled_dx([])
+    # With each rim's taught zero (the Delta X_i read through it at zero
+    # error), the one rim found stands for the opening as both do.
+    zero = np.array([[0.4 - 1.1, 0.4 + 1.6]])
+    assert pooled_dx([[both]], zero) == pytest.approx([0.0])
+    assert pooled_dx([[lost]], zero) == pytest.approx([0.0])
+    assert pooled_dx([[lost]], zero) != pytest.approx(pooled_dx([[lost]]) - zero.mean())  # one zero per camera
 
 
 class _HoverArm:

@@ -24,7 +24,7 @@ def test_fit_recovers_factor_direction_and_offset():
     cal = fit_stereo(d, dx, "rj45", ang)
     assert cal.G == pytest.approx(G, abs=10.0)  # 0.3 % of the diagonal
     assert cal.factor_m_per_px == pytest.approx(1 / np.linalg.norm(G, axis=1), rel=3e-3)
-    assert cal.zero("rj45").offset_px == pytest.approx([0.4, -0.2], abs=0.02)
+    assert cal.zero("rj45").offset_px == pytest.approx(np.array([[0.4, 0.4], [-0.2, -0.2]]), abs=0.02)  # both rims
     assert cal.zero("rj45").angle_deg == pytest.approx([0.3, -2.9], abs=0.06)
     assert np.all(cal.residual_px < 0.1) and np.all(cal.rms_px < 0.04)
     assert cal.axis_deg[1] == pytest.approx(np.degrees(np.arctan2(3180, -55)), abs=0.1)
@@ -50,16 +50,18 @@ def test_file_round_trip_and_bad_files(tmp_path):
     assert back.socket_type == "hdmi"
     # The yaw slopes round-trip; a file taught before them has none (zero).
     z = cal.zero("hdmi")
-    cal.zeros["hdmi"] = TaughtZero(z.offset_px, np.array([0.01, 0.07]), z.angle_deg)
+    cal.zeros["hdmi"] = TaughtZero(z.offset_px + [[0.0, 1.2], [-0.3, 0.0]], np.array([[0.01, 0.02], [0.07, 0.05]]),
+                                   z.angle_deg)
     back = StereoCalibration.load(cal.save(str(tmp_path / "sloped.json")))
-    assert back.zero("hdmi").offset_at([10.0, 10.0]) == pytest.approx(z.offset_px + [0.1, 0.7])
+    assert back.zero("hdmi").offset_at([10.0, -10.0]) == pytest.approx(
+        z.offset_px + np.array([[0.1, 1.4], [-1.0, -0.5]]))
     assert back.zero("usb-a") is None
     data = json.loads(open(path).read())
     assert "offset_slopes_px_per_deg" in data
     del data["offset_slopes_px_per_deg"]
     (tmp_path / "unsloped.json").write_text(json.dumps(data))
     assert np.array_equal(StereoCalibration.load(str(tmp_path / "unsloped.json")).zero("hdmi").slope_px_per_deg,
-                          [0.0, 0.0])
+                          np.zeros((2, 2)))
     data["offset_slopes_px_per_deg"] = {"hdmi": [0.1]}
     (tmp_path / "badslope.json").write_text(json.dumps(data))
     with pytest.raises(CalibrationError, match="offset_slopes_px_per_deg"):
@@ -83,6 +85,15 @@ def test_file_round_trip_and_bad_files(tmp_path):
     (tmp_path / "nan.json").write_text(json.dumps(data).replace("NaN", "null"))
     with pytest.raises(CalibrationError, match="offsets_px"):
         StereoCalibration.load(str(tmp_path / "nan.json"))
+    data["offsets_px"] = {"hdmi": [[0.1, 0.2, 0.3], [0.1, 0.2, 0.3]]}
+    (tmp_path / "threerims.json").write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match="offsets_px"):
+        StereoCalibration.load(str(tmp_path / "threerims.json"))
+    # A file taught before the rims had their own zeros: one per camera, for both rims.
+    data["offsets_px"] = {"hdmi": [0.1, -0.3]}
+    (tmp_path / "percamera.json").write_text(json.dumps(data))
+    assert StereoCalibration.load(str(tmp_path / "percamera.json")).zero("hdmi").offset_px == pytest.approx(
+        np.array([[0.1, 0.1], [-0.3, -0.3]]))
     data = json.loads(open(path).read())
     del data["angle_offsets_deg"]
     (tmp_path / "old.json").write_text(json.dumps(data))
@@ -93,23 +104,33 @@ def test_file_round_trip_and_bad_files(tmp_path):
 def test_taught_zero_follows_the_view_yaw_and_ignores_an_odd_episode():
     """Twenty episodes on panels yawed +-10 deg: camera 2's zero moves 0.07
     px per degree, camera 1's not; one episode's lighting moves an edge by
-    2 px. The line is recovered; a mean would keep the yaw in the spread."""
+    2 px. The line is recovered; a mean would keep the yaw in the spread.
+    The rims have their own zeros (camera 1's 0.5 px apart), and an episode
+    that lost a rim still teaches the other."""
     rng = np.random.default_rng(3)
     yaw = np.repeat(rng.uniform(-10, 10, 20)[:, None], 2, axis=1)
-    dx = np.column_stack([0.1 + rng.normal(0, 0.05, 20), -0.3 + 0.07 * yaw[:, 1] + rng.normal(0, 0.05, 20)])
+    cam = np.column_stack([0.1 + rng.normal(0, 0.05, 20), -0.3 + 0.07 * yaw[:, 1] + rng.normal(0, 0.05, 20)])
+    dx = cam[:, :, None] + np.array([[-0.25, 0.25], [0.0, 0.0]]) + rng.normal(0, 0.02, (20, 2, 2))
     dx[4, 1] += 2.0
+    dx[[2, 9], 0, 1] = np.nan
     ang = np.column_stack([np.full(20, 0.4), np.r_[np.full(17, -0.1), np.full(3, 2.5)]])
     z = taught_zero(dx, yaw, ang)
-    assert z.offset_px == pytest.approx([0.1, -0.3], abs=0.05)
-    assert z.slope_px_per_deg == pytest.approx([0.0, 0.07], abs=0.01)
+    assert z.offset_px == pytest.approx(np.array([[-0.15, 0.35], [-0.3, -0.3]]), abs=0.05)
+    assert z.slope_px_per_deg == pytest.approx(np.array([[0.0, 0.0], [0.07, 0.07]]), abs=0.01)
     assert z.angle_deg == pytest.approx([0.4, -0.1])
     assert z.offset_at([5.0, 5.0]) == pytest.approx(z.offset_px + 5 * z.slope_px_per_deg)
     # Panels held square (one yaw): no slope is fitted, the offset is the median.
     flat = taught_zero(dx, np.zeros_like(yaw), ang)
-    assert np.array_equal(flat.slope_px_per_deg, [0.0, 0.0])
-    assert flat.offset_px == pytest.approx(np.median(dx, axis=0))
-    with pytest.raises(ValueError, match="episodes, 2"):
-        taught_zero(dx, yaw[:, :1], ang)
+    assert np.array_equal(flat.slope_px_per_deg, np.zeros((2, 2)))
+    assert flat.offset_px == pytest.approx(np.nanmedian(dx, axis=0))
+    # A rim no episode found takes its camera's other rim's zero.
+    dx[:, 1, 0] = np.nan
+    assert taught_zero(dx, yaw, ang).offset_px[1] == pytest.approx([z.offset_px[1, 1]] * 2, abs=0.02)
+    dx[:, 1, 1] = np.nan
+    with pytest.raises(ValueError, match="camera 2 found neither rim"):
+        taught_zero(dx, yaw, ang)
+    with pytest.raises(ValueError, match="episodes, 2, 2"):
+        taught_zero(dx[:, :, 0], yaw, ang)
 
 
 def test_calibrate_stereo_needs_an_offset_episode():

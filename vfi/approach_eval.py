@@ -13,34 +13,48 @@ def _ok(records: list[dict]) -> list[dict]:
     return [r for r in records if r["failure"] is None and r["dx_px"]]
 
 
+def _line_figures(E_true: np.ndarray, per_point: list[np.ndarray], pooled: np.ndarray, n_acq: int) -> dict:
+    """One camera's linear fit of pixels (``pooled``, one per position) on the
+    true 2-D offset (m): its factor and axis, the accuracy (max distance of
+    a sample from the fit, in um) with all and with the first acquisition
+    (``per_point[k]``: position k's acquisitions), the rms, and the
+    repeatability (pooled std over single acquisitions, px)."""
+    A = np.column_stack([E_true, np.ones(len(E_true))])
+    coef, *_ = np.linalg.lstsq(A, pooled, rcond=None)
+    factor = 1.0 / np.linalg.norm(coef[:2])
+    res = pooled - A @ coef
+    res_first = np.array([d[0] for d in per_point]) - A @ coef
+    rep = np.sqrt(np.mean([np.var(d, ddof=1) for d in per_point if len(d) > 1])) if n_acq > 1 else None
+    return dict(factor_um_per_px=round(factor * 1e6, 3), axis_deg=round(float(np.degrees(np.arctan2(coef[1], coef[0]))), 2),
+                accuracy_um=round(float(np.abs(res).max() * factor * 1e6), 1),
+                accuracy_single_um=round(float(np.abs(res_first).max() * factor * 1e6), 1),
+                rms_um=round(float(np.sqrt(np.mean(res**2)) * factor * 1e6), 1),
+                repeatability_px=None if rep is None else round(float(rep), 4))
+
+
 def position_summary(records: list[dict]) -> dict:
     """Per camera: the linear fit of Delta X_i (all acquisitions, as the
     approach step pools them: ``dx_pooled_px``; older records, their mean) on
-    the true 2-D offset, its factor, the accuracy (max distance of a sample
-    from the fit, converted to mm) with one and with all acquisitions, the
-    repeatability (pooled std over single acquisitions, px); and the error of
-    E (pooled)."""
+    the true 2-D offset (`_line_figures`); and the error of E (pooled).
+    ``plug_only``: the same figures of the plug's reference line alone, as
+    seed 002 measured them ("during tests the peg error has been considered
+    only", section 4: the hole is still, and its own line is a second,
+    separate measurement), where the records hold it (``plug_px``)."""
     ok = _ok(records)
     if len(ok) < 4:
         return dict(n=len(records), n_ok=len(ok), failures=[r["failure"] for r in records if r["failure"]][:5])
     E_true = np.array([r["true_E_mm"] for r in ok]) * 1e-3
     dx_all = [np.array(r["dx_px"]) for r in ok]
     dx_mean = np.array([r.get("dx_pooled_px", d.mean(axis=0)) for r, d in zip(ok, dx_all)])
-    dx_first = np.array([d[0] for d in dx_all])
-    A = np.column_stack([E_true, np.ones(len(ok))])
-    out = dict(n=len(records), n_ok=len(ok), acquisitions=int(min(len(d) for d in dx_all)))
+    n_acq = int(min(len(d) for d in dx_all))
+    out = dict(n=len(records), n_ok=len(ok), acquisitions=n_acq)
     for i in range(2):
-        coef, *_ = np.linalg.lstsq(A, dx_mean[:, i], rcond=None)
-        factor = 1.0 / np.linalg.norm(coef[:2])
-        res_mean = dx_mean[:, i] - A @ coef
-        res_first = dx_first[:, i] - A @ coef
-        rep = np.sqrt(np.mean([np.var(d[:, i], ddof=1) for d in dx_all if len(d) > 1])) if out["acquisitions"] > 1 else None
-        out[f"camera{i + 1}"] = dict(
-            factor_um_per_px=round(factor * 1e6, 3), axis_deg=round(float(np.degrees(np.arctan2(coef[1], coef[0]))), 2),
-            accuracy_um=round(float(np.abs(res_mean).max() * factor * 1e6), 1),
-            accuracy_single_um=round(float(np.abs(res_first).max() * factor * 1e6), 1),
-            rms_um=round(float(np.sqrt(np.mean(res_mean**2)) * factor * 1e6), 1),
-            repeatability_px=None if rep is None else round(float(rep), 4))
+        out[f"camera{i + 1}"] = _line_figures(E_true, [d[:, i] for d in dx_all], dx_mean[:, i], n_acq)
+    if all(r.get("plug_px") for r in ok):
+        plug = [np.array(r["plug_px"]) for r in ok]
+        out["plug_only"] = {f"camera{i + 1}": _line_figures(E_true, [p[:, i] for p in plug],
+                                                             np.array([p[:, i].mean() for p in plug]), n_acq)
+                            for i in range(2)}
     E_est = np.array([r.get("E_pooled_mm", np.mean(r["E_mm"], axis=0)) for r in ok]) * 1e-3
     err = E_est - E_true
     out["E_error_um"] = dict(mean=[round(float(v), 1) for v in err.mean(axis=0) * 1e6],

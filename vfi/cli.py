@@ -693,8 +693,8 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
     env, arm, X_Ws, X0 = _taught_hover(a.socket, a.seed)
     u = env.unwrapped
-    d, dx, ang, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0,
-                                        calibration_displacements(a.half_range_mm * 1e-3, a.grid), a.acquisitions)
+    d, dx, _, ang, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0,
+                                           calibration_displacements(a.half_range_mm * 1e-3, a.grid), a.acquisitions)
     cal = fit_stereo(d, dx, a.socket, ang)
     G_true = u.true_mono_G()
     env.close()
@@ -712,7 +712,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
                 continue
             try:
                 dx_t, ang_t = measure_offset(arm_t, cams, e.unwrapped.connector, X_Ws_t, X0_t, a.acquisitions, cal.G)
-                episodes.append(dict(socket=t, episode=seed, dx_px=[float(v) for v in dx_t],
+                episodes.append(dict(socket=t, episode=seed, dx_px=np.where(np.isnan(dx_t), None, dx_t).tolist(),
                                      angle_deg=[float(v) for v in ang_t],
                                      view_yaw_deg=[view_yaw_deg(cam, X0_t) for cam in cams]))
             except CalibrationError as err:
@@ -722,10 +722,11 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
         taught = [r for r in episodes if r["socket"] == t]
         if not taught:
             raise CalibrationError(f"calibrate stereo: no {t} offset could be taught: {skipped[t][0]}")
-        z = cal.zeros[t] = taught_zero(*(np.array([r[k] for r in taught])
+        z = cal.zeros[t] = taught_zero(*(np.array([r[k] for r in taught], float)
                                          for k in ("dx_px", "view_yaw_deg", "angle_deg")))
-        # What is left of each episode's offset once the yaw line is taken out.
-        spread[t] = np.std([np.asarray(r["dx_px"]) - z.offset_at(r["view_yaw_deg"]) for r in taught], axis=0)
+        # What is left of each episode's offset, per camera and rim, once the yaw line is taken out.
+        spread[t] = np.nanstd([np.array(r["dx_px"], float) - z.offset_at(np.array(r["view_yaw_deg"]))
+                               for r in taught], axis=0)
     path = cal.save(os.path.join(a.out, "stereo.json"))
     with open(os.path.join(a.out, "stereo_samples.jsonl"), "w") as f:
         for dk, xk, ak in zip(d, dx, ang):
@@ -746,11 +747,10 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
                 factor_err_pct=[round(float(v), 3) for v in (cal.factor_m_per_px / f_true - 1) * 100],
                 axis_deg=[round(float(v), 2) for v in cal.axis_deg],
                 axis_true_deg=[round(float(v), 2) for v in np.degrees(np.arctan2(G_true[:, 1], G_true[:, 0]))],
-                offsets_px={k: [round(float(x), 3) for x in v] for k, v in zf["offsets_px"].items()},
+                offsets_px={k: np.round(v, 3).tolist() for k, v in zf["offsets_px"].items()},
                 offset_episodes_skipped=skipped,
-                offset_spread_px={k: [round(float(x), 3) for x in v] for k, v in spread.items()},
-                offset_slopes_px_per_deg={k: [round(float(x), 4) for x in v]
-                                          for k, v in zf["offset_slopes_px_per_deg"].items()},
+                offset_spread_px={k: np.round(v, 3).tolist() for k, v in spread.items()},
+                offset_slopes_px_per_deg={k: np.round(v, 4).tolist() for k, v in zf["offset_slopes_px_per_deg"].items()},
                 angle_offsets_deg={k: [round(float(x), 3) for x in v] for k, v in zf["angle_offsets_deg"].items()},
                 residual_max_px=[round(float(v), 4) for v in cal.residual_px],
                 residual_rms_px=[round(float(v), 4) for v in cal.rms_px],

@@ -175,22 +175,40 @@ class ApproachEstimate:
 @dataclass(frozen=True)
 class TaughtZero:
     """What `calibrate stereo` taught for one socket type: each camera's
-    Delta X_i at zero error, as a line in the plug's yaw in that camera's
-    view (`view_yaw_deg`), and the plug edges' image-angle zero. Over the
+    Delta X_i at zero error through each rim of the opening (image left,
+    right), as a line in the plug's yaw in that camera's view
+    (`view_yaw_deg`), and the plug edges' image-angle zero. Over the
     randomized panels (yaw +-10 deg) the zero moved with the yaw on every
     development set (HDMI's camera-2 plug centre -1.0 px at -8 deg, +0.3
     px at +10 deg; RJ45's camera-2 rims -0.8 to +0.4 px), more than the
-    episode-to-episode spread at one yaw."""
+    episode-to-episode spread at one yaw. Each rim has its own zero because
+    the rims' found edges stand at different depths of their chamfers
+    (HDMI's camera 1: 1.1 and 1.6 px inside the drawn rims), so a look that
+    finds one rim only is not off by half their difference; on the
+    development sets the per-rim zero also took the spread of the other
+    looks down (HDMI camera 1 0.306 -> 0.279 px robust sd, 73 -> 75 of 80
+    episodes inside the capture range; USB-A 79 -> 80)."""
 
     offset_px: np.ndarray
-    """Delta X_i at view yaw 0, per camera (px)."""
+    """Delta X_i at view yaw 0, per camera and rim ((2, 2) px; a (2,) value,
+    one per camera as older files hold, stands for both rims)."""
     slope_px_per_deg: np.ndarray
-    """Its change per degree of view yaw, per camera (px/deg)."""
+    """Its change per degree of view yaw, per camera and rim ((2, 2) px/deg; (2,) as above)."""
     angle_deg: np.ndarray
     """The plug edges' image angle (measured minus drawn) at zero tilt, per camera (deg)."""
 
+    def __post_init__(self):
+        for name in ("offset_px", "slope_px_per_deg"):
+            v = np.asarray(getattr(self, name), float)
+            if v.shape == (2,):
+                v = np.repeat(v[:, None], 2, axis=1)
+            if v.shape != (2, 2):
+                raise ValueError(f"TaughtZero.{name} must be (2, 2) (camera, rim) or (2,), got {v.shape}")
+            object.__setattr__(self, name, v)
+
     def offset_at(self, yaw_deg: np.ndarray) -> np.ndarray:
-        return np.asarray(self.offset_px, float) + np.asarray(self.slope_px_per_deg, float) * np.asarray(yaw_deg, float)
+        """The zero at each camera's view yaw: (camera, rim) px."""
+        return self.offset_px + self.slope_px_per_deg * np.asarray(yaw_deg, float)[:, None]
 
 
 def view_yaw_deg(cam: MonoCamera, X_WT: np.ndarray) -> float:
@@ -602,24 +620,36 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
                            float(plug_shift), float(sock_shift), (float(rims[0]), float(rims[1])))
 
 
-def pooled_dx(meas: list[list[ViewMeasurement]]) -> np.ndarray:
-    """Each camera's Delta X_i from several acquisitions of the same scene
-    (``meas[k][i]``: acquisition k, camera i; seed 002 averages three): the
-    plug's shifts averaged, the opening's from each rim's mean over the
-    acquisitions that found it. An acquisition that lost one rim must not
-    stand for the opening with the other alone: HDMI's two rims show 1.1 and
-    1.6 px inside the drawn rims in camera 1, so either one alone is ~1.4 px
-    off the opening's centre, their mean is not."""
+def rim_dx(meas: list[list[ViewMeasurement]]) -> np.ndarray:
+    """Each camera's Delta X_i through each rim from several acquisitions of
+    the same scene (``meas[k][i]``: acquisition k, camera i; seed 002
+    averages three): the plug's shifts averaged, minus each rim's mean over
+    the acquisitions that found it; (camera, rim) px, NaN for a rim none
+    found."""
     if not meas:
-        raise ValueError("pooled_dx: no acquisitions")
+        raise ValueError("rim_dx: no acquisitions")
     out = []
     for views in zip(*meas):
         rims = np.array([v.rim_shifts_px for v in views], float)
-        found = [float(np.nanmean(rims[:, side])) for side in range(2) if not np.isnan(rims[:, side]).all()]
-        if not found:
-            raise ValueError("pooled_dx: no acquisition found a rim")
-        out.append(np.mean([v.plug_shift_px for v in views]) - np.mean(found))
+        found = ~np.isnan(rims).all(axis=0)
+        rim_mean = np.full(2, np.nan)
+        rim_mean[found] = np.nanmean(rims[:, found], axis=0)
+        out.append(np.mean([v.plug_shift_px for v in views]) - rim_mean)
     return np.array(out)
+
+
+def pooled_dx(meas: list[list[ViewMeasurement]], zero_px: np.ndarray | None = None) -> np.ndarray:
+    """Each camera's Delta X_i from several acquisitions (`rim_dx`): the mean
+    over the rims found of each rim's Delta X_i, less its taught zero
+    ``zero_px`` ((camera, rim) px; none: 0). An acquisition that lost one
+    rim must not stand for the opening with the other alone: HDMI's two
+    rims show 1.1 and 1.6 px inside the drawn rims in camera 1, so without
+    the rims' own zeros either one alone is ~1.4 px off the opening's
+    centre, their mean is not."""
+    d = rim_dx(meas) - (0.0 if zero_px is None else np.asarray(zero_px, float))
+    if np.isnan(d).all(axis=1).any():
+        raise ValueError("pooled_dx: no acquisition found a rim")
+    return np.nanmean(d, axis=1)
 
 
 def nominal_G(cams: list[MonoCamera], X_WT: np.ndarray, step: float = 1e-4) -> np.ndarray:
@@ -702,7 +732,7 @@ def estimate_from_views(meas: list[list[ViewMeasurement]], cams: list[MonoCamera
     dx = dx_pooled = pooled_dx(meas)
     ang = np.array([[m.plug_angle_deg for m in acq] for acq in meas]).mean(axis=0)
     if zero is not None:
-        dx = dx_pooled - zero.offset_at([view_yaw_deg(cam, X_WT) for cam in cams])
+        dx = pooled_dx(meas, zero.offset_at(np.array([view_yaw_deg(cam, X_WT) for cam in cams])))
         ang = ang - np.asarray(zero.angle_deg, float)
     E = np.linalg.solve(G, dx)
     incl = tilt_from_angles(ang, cams)
