@@ -158,8 +158,6 @@ def taught_zero(dx_px: np.ndarray, yaw_deg: np.ndarray, angle_deg: np.ndarray) -
     0-5 and 1.6-2.6 deg in two, where a room light lights a side face)."""
     dx_px = np.asarray(dx_px, float)
     yaw_deg, angle_deg = (np.atleast_2d(np.asarray(v, float)) for v in (yaw_deg, angle_deg))
-    if dx_px.ndim == 2:
-        dx_px = dx_px[None]
     n = len(dx_px)
     if not n or dx_px.shape != (n, 2, 2) or yaw_deg.shape != (n, 2) or angle_deg.shape != (n, 2):
         raise ValueError(f"taught_zero: offsets {dx_px.shape} must be (episodes, 2, 2), yaws {yaw_deg.shape} and "
@@ -170,7 +168,7 @@ def taught_zero(dx_px: np.ndarray, yaw_deg: np.ndarray, angle_deg: np.ndarray) -
             ok = np.isfinite(dx_px[:, i, k])
             if not ok.any():
                 continue
-            if np.ptp(yaw_deg[ok, i]) >= MIN_YAW_SPAN_DEG and ok.sum() >= 2:
+            if np.ptp(yaw_deg[ok, i]) >= MIN_YAW_SPAN_DEG:
                 slope[i, k], offset[i, k] = theilslopes(dx_px[ok, i, k], yaw_deg[ok, i], method="joint")[:2]
             else:
                 offset[i, k] = np.median(dx_px[ok, i, k])

@@ -187,7 +187,8 @@ class TaughtZero:
     finds one rim only is not off by half their difference; on the
     development sets the per-rim zero also took the spread of the other
     looks down (HDMI camera 1 0.306 -> 0.279 px robust sd, 73 -> 75 of 80
-    episodes inside the capture range; USB-A 79 -> 80)."""
+    episodes inside the capture range; USB-A 79 -> 80); the capture tests
+    came out the same (HDMI 96, USB-A 99, RJ45 100 of 100)."""
 
     offset_px: np.ndarray
     """Delta X_i at view yaw 0, per camera and rim ((2, 2) px; a (2,) value,
