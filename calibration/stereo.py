@@ -1,4 +1,4 @@
-"""Seed 002 "vision system calibration" with the robot as the measuring system.
+"""The two-camera paper "vision system calibration" with the robot as the measuring system.
 
 The weak-perspective problem is linear (section 6, items 1 and 6): each
 camera's offset Delta X_i (pixels) is a linear function of the plug's
@@ -63,7 +63,7 @@ class StereoCalibration:
 
     @property
     def factor_m_per_px(self) -> np.ndarray:
-        """Seed 002's conversion factor per camera (m/px)."""
+        """The two-camera paper's conversion factor per camera (m/px)."""
         return 1.0 / np.linalg.norm(self.G, axis=1)
 
     @property

@@ -1,6 +1,6 @@
 """Wrist-camera calibration: intrinsics from chessboard views, hand-eye X_HC.
 
-Seed 000 (eq. 5) chains forward kinematics, the hand-eye transform and the
+Zhang et al. (eq. 5) chains forward kinematics, the hand-eye transform and the
 camera-frame pose; this module measures the two camera terms the way an
 integrator does. The robot shows the camera a chessboard (``vfi.hardware.
 CALIB_BOARD``) from many poses; OpenCV finds the corners, calibrates K and

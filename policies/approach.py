@@ -1,5 +1,5 @@
-"""Seed 002's approach phase as a step any policy can call, and the
-``vision-approach`` policy (seed 000 coarse pose + seed 002 correction, no
+"""The two-camera paper's approach phase as a step any policy can call, and the
+``vision-approach`` policy (Zhang et al. coarse pose + the two-camera paper correction, no
 force), so the step's contribution is measured on the same episodes."""
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ class ApproachResult:
 
 
 def corrected_target(target: np.ndarray, X_hover: np.ndarray, X_WT: np.ndarray, E_W: np.ndarray) -> np.ndarray:
-    """The socket pose to hover above next (seed 002, section 2: move by -E).
+    """The socket pose to hover above next (the two-camera paper, section 2: move by -E).
 
     ``E_W`` is the plug's error where the images saw it, at the tool pose the
     kinematics measured (``X_WT``); move_linear stops within its 50 um
@@ -73,7 +73,7 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
                   zero: TaughtZero | None = None, acquisitions: int = 3, max_iters: int = 3,
                   hover_dz: float = APPROACH_DZ) -> ApproachResult:
     """Hover above the coarse socket pose, measure E with both cameras, and
-    correct while |E| exceeds the chamfer (seed 002, section 2), at most
+    correct while |E| exceeds the chamfer (the two-camera paper, section 2), at most
     ``max_iters`` times, each time to the mean of the socket positions the
     looks so far measured; the last correction is checked by one more look.
     A failed look (no edge) ends the step with its reason: with no correction
@@ -101,7 +101,7 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
         if est.failure is not None:
             res.failure = f"approach: {est.failure}"
             break
-        # Seed 002's rule: inside the chamfer the insertion takes over.
+        # The two-camera paper's rule: inside the chamfer the insertion takes over.
         if not est.correct or it == max_iters:
             break
         # Every look measures the same socket: the next hover is over the mean
@@ -116,7 +116,7 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
 
 
 class VisionApproachPolicy:
-    """Seed 000's coarse pose (wrist RGB-D), then seed 002's approach
+    """Zhang et al.'s coarse pose (wrist RGB-D), then the two-camera paper's approach
     correction from the two fixed cameras, then the same compliant insertion;
     no force correction."""
 

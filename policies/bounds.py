@@ -1,6 +1,6 @@
 """The two policies that bound every result: oracle (true pose) and blind
 (nominal pose). Both move to the pre-insertion pose (0, 0, dz) in the socket
-frame and insert compliantly with no search (seed 000, III-C)."""
+frame and insert compliantly with no search (Zhang et al., III-C)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from policies.base import EpisodeContext, PolicyOutcome
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
 
 PRE_INSERTION_DZ = 0.01
-"""Delta z_0 of seed 000's pre-insertion pose (m)."""
+"""Delta z_0 of Zhang et al.'s pre-insertion pose (m)."""
 INSERT_SPEED = 0.01
 """Insertion speed along the socket axis (m/s)."""
 MAX_REPRESS = 2

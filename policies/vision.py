@@ -1,8 +1,8 @@
-"""Seed 000's vision-only policy: detect at the known detection pose, estimate
+"""Zhang et al.'s vision-only policy: detect at the known detection pose, estimate
 the target socket's 6-D pose from one wrist RGB-D frame, go to the
 pre-insertion pose and insert with impedance control, no search (III, IV-A).
 
-If no socket of the target type is detected, the camera follows seed 000's
+If no socket of the target type is detected, the camera follows Zhang et al.'s
 rectangular search trajectory above the panel, re-detecting at each corner.
 
 Each candidate's pose is checked before it is taken: it must be one of the
@@ -32,7 +32,7 @@ from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, outlin
 DETECT_HEIGHT = 0.30
 """Camera height above the nominal panel face at the detection pose (m)."""
 SEARCH_W, SEARCH_H, SEARCH_ROWS = 0.08, 0.06, 3
-"""Rectangular search trajectory (seed 000, III-A) around the detection pose."""
+"""Rectangular search trajectory (Zhang et al., III-A) around the detection pose."""
 
 
 def wrist_camera(calib_dir: str | None):
@@ -58,7 +58,7 @@ def detection_pose(ctx: EpisodeContext, X_HC: np.ndarray) -> np.ndarray:
 
 def candidates(detections, socket_type: str) -> list:
     """Detections in the order they are tried for the target: those of the
-    type left to right (seed 000's target is the leftmost port of the type;
+    type left to right (Zhang et al.'s target is the leftmost port of the type;
     the port order runs along the camera's x at the detection pose), then
     the others left to right that the outline's size can re-type
     (:data:`OUTLINE_TYPES`, :func:`outline_type`)."""
@@ -99,7 +99,7 @@ def off_fixture(X_Ws: np.ndarray, cell, X_panel_s_cad: list[np.ndarray]) -> str 
 
 
 class VisionOnlyPolicy:
-    """Seed 000: detector -> 6-D pose -> pre-insertion pose -> compliant insertion."""
+    """Zhang et al.: detector -> 6-D pose -> pre-insertion pose -> compliant insertion."""
 
     name = "vision-only"
     uses_truth = False
@@ -155,7 +155,7 @@ class VisionOnlyPolicy:
         return None, failure, time.perf_counter() - t0, stages
 
     def locate(self, ctx: EpisodeContext) -> tuple[np.ndarray | None, float, str | None, dict]:
-        """Detection pose, detect (seed 000's rectangular search while no
+        """Detection pose, detect (Zhang et al.'s rectangular search while no
         target-type socket is seen), 6-D pose: (X_Ws or None, T_detect,
         failure, extra)."""
         self._load()

@@ -1,4 +1,4 @@
-"""Seed 002's accuracy tests (section 5): the rig that places the plug at
+"""The two-camera paper's accuracy tests (section 5): the rig that places the plug at
 known offsets from the correct insertion position and measures the truth, as
 the paper's X-Y table and CMM did. Reads simulator truth, so it lives in
 ``tasks/``; the vision it evaluates sees only images and the drawing."""

@@ -5,7 +5,7 @@ lists (pose, half-size, colour) so the same description drives collision and
 visuals and can be checked without a simulator.
 
 Why boxes only: PhysX convex hulls at millimetre scale lost corners and gave
-wrong-side normals (ejected plugs, 1e5 N spikes; NOTES-sim.md). Why the grid
+wrong-side normals (ejected plugs, 1e5 N spikes; docs/cell.md). Why the grid
 decomposition keeps seams off the faces a plug slides along: every face of the
 opening that the plug slides over is a single box face; box joints run parallel
 to the insertion axis.

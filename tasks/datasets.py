@@ -1,6 +1,6 @@
 """Detector data set from the cell: wrist RGB renders with per-socket boxes.
 
-The stand-in for seed 000's hand labelling (III-A). Each socket's box is the
+The stand-in for Zhang et al.'s hand labelling (III-A). Each socket's box is the
 projection (true camera pose and intrinsics) of its shell outline on the face,
 ``builders.shell_ring``: the rectangle a person would draw around the opening
 and shell. Segmentation decides visibility: the fraction of that outline's
@@ -135,7 +135,7 @@ def render_dataset(out: str, n: int, seed: int, jitter: ViewJitter = ViewJitter(
     """Render ``n`` labelled wrist images with episode seeds ``seed .. seed+n-1``
     (target type cycling through the library) into ``out``; write labels.json.
     The first ``round(0.72 n)`` are train, the next ``round(0.18 n)`` val, the
-    rest test (seed 000: 72/18/10 of 100)."""
+    rest test (Zhang et al.: 72/18/10 of 100)."""
     import gymnasium as gym
 
     import tasks  # noqa: F401

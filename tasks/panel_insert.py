@@ -62,7 +62,7 @@ from vfi.sensors import DepthNoiseModel, FTSensorModel, ImageNoiseModel, to_mono
 
 # PhysX's tolerance length scales contact margins: the default (0.1 m) gives
 # ~0.5 mm margins, ten times the HDMI clearance, and plugs stop on a ghost rim
-# (NOTES-sim.md). The engine must exist before the first scene, so it is made
+# (docs/cell.md). The engine must exist before the first scene, so it is made
 # at import, before any gym.make, and kept alive here.
 PHYSX_TOLERANCE_LENGTH = 1e-4
 _ENGINE = physx.PhysxEngine(PHYSX_TOLERANCE_LENGTH, 0.2)
@@ -77,7 +77,7 @@ SIM_FREQ = 500
 CONTROL_FREQ = 50
 CONTACT_OFFSET = 1e-4
 """Per-shape contact offset (m): 10 mm brought lead-in jams back, 0.02 mm
-detected contacts too late (NOTES-sim.md)."""
+detected contacts too late (docs/cell.md)."""
 
 MONO_SUPERSAMPLE = 8
 """Samples per pixel side in the mono cameras' tool window: a CCD pixel
@@ -95,7 +95,7 @@ MONO_STROBE_RGB = (1.2, 1.2, 1.15)
 only during that camera's exposure, as strobed machine-vision lights are)."""
 MONO_ROOM_LIGHT = 0.2
 """Share of the room light a mono exposure collects: its shutter is open for
-the strobe pulse only, so the lamp dominates (seed 002, section 7)."""
+the strobe pulse only, so the lamp dominates (the two-camera paper, section 7)."""
 FT_LINK = "panda_hand"
 FLANGE_LINK = "panda_link8"
 
@@ -307,7 +307,7 @@ class PanelInsertEnv(BaseEnv):
         # The plug: a free rigid body held by a stiff 6-DoF drive to the hand.
         # Why a drive: it transmits contact forces and moments to the hand (the
         # F/T sensor feels them), has a grasp-like compliance centred at the
-        # plug tip (NOTES-sim.md: the compliance centre belongs at the tip),
+        # plug tip (docs/cell.md: the compliance centre belongs at the tip),
         # and sets the in-hand error exactly; finger-friction grasps slipped
         # 6-8 mm under insertion loads and made results depend on finger
         # contact chatter rather than on the connector.

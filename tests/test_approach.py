@@ -1,4 +1,4 @@
-"""Seed 002 approach-phase measurement (vfi.perception.approach)."""
+"""The two-camera paper approach-phase measurement (vfi.perception.approach)."""
 
 import numpy as np
 import pytest

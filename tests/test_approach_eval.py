@@ -1,4 +1,4 @@
-"""Seed 002's position-test figures from the rig's records (pure functions)."""
+"""The two-camera paper's position-test figures from the rig's records (pure functions)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Seed 002 vision calibration: the linear fit, its file, bad files."""
+"""The two-camera paper vision calibration: the linear fit, its file, bad files."""
 
 import json
 

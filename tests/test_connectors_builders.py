@@ -61,7 +61,7 @@ def test_socket_geometry(name):
 @pytest.mark.parametrize("name", list(CONNECTORS))
 def test_single_mirror_axis(name):
     """Each opening is symmetric under x -> -x but not under y -> -y (or a
-    180 deg turn), the asymmetry seed 000 relies on."""
+    180 deg turn), the asymmetry Zhang et al. relies on."""
     s = CONNECTORS[name]
     prims = socket_prims(s, *s.cell_mm, s.insertion_depth_mm + 2)
     xs = np.linspace(-s.body_w / 2 - 1e-3, s.body_w / 2 + 1e-3, 41)

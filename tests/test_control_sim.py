@@ -122,6 +122,6 @@ def test_bench_reports_sane_orders_of_magnitude(tmp_path):
     assert 0.001 < r["step_s_median"] < 0.2
     for cam in ("wrist", "mono1", "mono2"):
         assert 0.01 < r[f"render_{cam}_s_median"] < 5.0  # mono ~0.35-0.5 s (supersampled tool window)
-    # Seed 002 processing of one image pair (both cameras to E): ~10 ms here.
+    # The two-camera paper processing of one image pair (both cameras to E): ~10 ms here.
     assert 0.5 < r["approach_pair_ms_median"] < 100.0
     assert json.load(open(tmp_path / "bench.json")) == r

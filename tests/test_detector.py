@@ -1,4 +1,4 @@
-"""Socket detector (seed 000 III-A): data set schema, checkpoint I/O, scoring,
+"""Socket detector (Zhang et al. III-A): data set schema, checkpoint I/O, scoring,
 and the shipped checkpoint on fresh renders of the cell."""
 
 import json

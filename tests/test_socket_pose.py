@@ -1,4 +1,4 @@
-"""Seed 000's socket pose pipeline: stages on synthetic frames with known
+"""Zhang et al.'s socket pose pipeline: stages on synthetic frames with known
 truth, the ESPCN checkpoint contract, and one rendered cell frame."""
 
 import cv2
@@ -266,7 +266,7 @@ def test_pose_report_tables_and_figures(tmp_path):
     assert "| beta \\ alpha, gamma |" in md and md.count("\n| 5 |") + md.count("\n| -5 |") == 2
     for k in ("heatmap", "fig5"):
         assert (tmp_path / out[k].split("/")[-1]).stat().st_size > 5000
-    assert "beside seed 000" not in md  # not the paper's grid
+    assert "beside Zhang et al." not in md  # not the paper's grid
 
 
 def test_pose_report_sets_the_paper_table_beside_ours(tmp_path):
@@ -276,7 +276,7 @@ def test_pose_report_sets_the_paper_table_beside_ours(tmp_path):
     recs = [dict(kind="grid", socket="hdmi", abg_deg=[a, b, g], variants=dict(espcn=dict(
         failure=None, t_s=0.05, stage_s={}, eps_pos_mm=0.3, eps_ori_deg=0.5))) for a in A for b in A for g in A]
     md = open(write_pose_report(recs, str(tmp_path), A)["markdown"]).read()
-    # Seed 000's HDMI cell alpha 10, beta 10, gamma 10 is 1.75 deg; its mean 1.60.
+    # Zhang et al.'s HDMI cell alpha 10, beta 10, gamma 10 is 1.75 deg; its mean 1.60.
     assert "means 0.50 / 1.60" in md and "| 10 | 0.50 / 1.75 |" in md
 
 

@@ -1,4 +1,4 @@
-"""Figures of seed 002's tests (section 6) from the rig's records: accuracy as
+"""Figures of the two-camera paper's tests (section 6) from the rig's records: accuracy as
 the largest distance of samples from the least-squares line, repeatability
 over the repeated acquisitions at one position, inclination error, and the
 paper's Fig. 6 (pixels against millimetres) as a PNG. Pure functions of the
@@ -37,7 +37,7 @@ def position_summary(records: list[dict]) -> dict:
     approach step pools them: ``dx_pooled_px``; older records, their mean) on
     the true 2-D offset (`_line_figures`); and the error of E (pooled).
     ``plug_only``: the same figures of the plug's reference line alone, as
-    seed 002 measured them ("during tests the peg error has been considered
+    the two-camera paper measured them ("during tests the peg error has been considered
     only", section 4: the hole is still, and its own line is a second,
     separate measurement), where the records hold it (``plug_px``)."""
     ok = _ok(records)
@@ -68,7 +68,7 @@ def position_summary(records: list[dict]) -> dict:
 def inclination_summary(records: list[dict]) -> dict:
     """Mean error (norm of estimated minus true tilt, mean of acquisitions)
     and repeatability (pooled std of the tilt over acquisitions), degrees;
-    both from both views (seed 002 used one view: ~12 deg mean, 2-3 deg)."""
+    both from both views (the two-camera paper used one view: ~12 deg mean, 2-3 deg)."""
     ok = _ok(records)
     if not ok:
         return dict(n=len(records), n_ok=0)
@@ -84,7 +84,7 @@ def inclination_summary(records: list[dict]) -> dict:
 
 
 def plot_fig6(records: list[dict], path: str) -> str:
-    """Seed 002 Fig. 6: each camera's Delta X_i (px) against the true X_w and
+    """The two-camera paper Fig. 6: each camera's Delta X_i (px) against the true X_w and
     Y_w offsets (mm) of the samples, with the fitted line."""
     import matplotlib
 
@@ -106,7 +106,7 @@ def plot_fig6(records: list[dict], path: str) -> str:
         ax.set_ylabel("plug offset (mm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"Seed 002 Fig. 6 in the cell: {len(ok)} positions, +-2 mm work area")
+    fig.suptitle(f"The two-camera paper Fig. 6 in the cell: {len(ok)} positions, +-2 mm work area")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

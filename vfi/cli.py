@@ -1,4 +1,4 @@
-"""The ``vfi`` command (DESIGN.md). Subcommands are typed dataclasses parsed
+"""The ``vfi`` command (docs/architecture.md). Subcommands are typed dataclasses parsed
 by tyro; each prints one JSON object with its headline figures as its last line."""
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def run_demo(a: Demo) -> dict:
 
 
 def _bench_approach(u, repeats: int) -> list[float]:
-    """Seed 002's processing of one image pair (both cameras, kernel to E) on
+    """The two-camera paper's processing of one image pair (both cameras, kernel to E) on
     one core, the plug hovering above the target socket."""
     from policies.approach import APPROACH_DZ
     from tasks.interface import CellArm
@@ -195,7 +195,7 @@ def run_bench(a: Bench) -> dict:
 
 
 def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
-    """Per-stage wall-clock of seed 000's pipeline on one core (torch and
+    """Per-stage wall-clock of Zhang et al.'s pipeline on one core (torch and
     OpenCV at one thread) on wrist frames at the detection pose: detector,
     position (eq. 1-2), plane fit, super-resolution, warp + contour (yaw),
     and T_detect (detector + pose, rendering excluded), wall clock and CPU
@@ -473,12 +473,12 @@ def run_eval_pose_cmd(a) -> dict:
 
     return run_eval_pose(a)
 class DatasetDetector:
-    """Render the detector's data set from the cell (seed 000 III-A): wrist RGB
+    """Render the detector's data set from the cell (Zhang et al. III-A): wrist RGB
     images across the randomization and viewpoints around the detection pose,
     one box + type per socket in view; PNGs + labels.json in DIR."""
 
     n: int = 100
-    """Images (seed 000: 100, split 72 train / 18 val / 10 test)."""
+    """Images (Zhang et al.: 100, split 72 train / 18 val / 10 test)."""
     seed: int = 0
     """First episode seed; image i uses episode seed + i."""
     out: str = "out/detector_data"
@@ -614,7 +614,7 @@ def _trial_cls():
 
 @dataclass
 class CalibrateStereo:
-    """Seed 002's vision calibration with the robot as the measuring system:
+    """The two-camera paper's vision calibration with the robot as the measuring system:
     the robot is taught one port (plug seated, lifted straight out to the
     hover height), moves the plug by known displacements, and each camera's
     linear pixel->mm factor and image-axis direction are fitted; then each
@@ -759,7 +759,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
 
 @dataclass
 class EvalApproach:
-    """Seed 002's tests (section 5-6) in the cell: the position test (plug at
+    """The two-camera paper's tests (section 5-6) in the cell: the position test (plug at
     positions over a +-2 mm work area around the insertion position, finer
     near the centre, several acquisitions each; Fig. 6 as a PNG, accuracy,
     repeatability) and the inclination test (positions at constant plug

@@ -5,11 +5,11 @@ spec to :data:`CONNECTORS`. Geometry is given in the socket frame ``s`` (origin
 at the centre of the opening on the face, z out of the face, x along the long
 side) in millimetres and converted to SI by the accessors. Cross-sections are
 unions of 2-D boxes so that the simulator builds them from box primitives only
-(convex hulls produced wrong-side normals at these scales, NOTES-sim.md).
+(convex hulls produced wrong-side normals at these scales, docs/cell.md).
 
 Every opening keeps the one feature that leaves it a single mirror axis (the
 y axis of ``s``): HDMI's bevelled lower corners, the RJ45 latch slot, the USB
-tongue. Seed 000 relies on that asymmetry to resolve yaw.
+tongue. Zhang et al. relies on that asymmetry to resolve yaw.
 
 This module is nominal (data-sheet) data and may be read by any layer.
 """
@@ -120,7 +120,7 @@ class ConnectorSpec:
     @property
     def capture_range(self) -> tuple[float, float]:
         """Lateral offset (x, y) a compliant plug can still recover from: the
-        chamfer plus the clearance (seed 002, section 2)."""
+        chamfer plus the clearance (the two-camera paper, section 2)."""
         cx, cy = self.clearance
         return (self.chamfer + cx, self.chamfer + cy)
 

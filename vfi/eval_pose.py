@@ -1,4 +1,4 @@
-"""Seed 000's pose experiments (IV-D-1): the Table I orientation grid, the
+"""Zhang et al.'s pose experiments (IV-D-1): the Table I orientation grid, the
 position test, and the ablations on the same frames. Estimate only, no
 insertion: the arm is put at the detection pose directly.
 
@@ -216,7 +216,7 @@ def _stats(v: list) -> dict:
 
 PAPER_TABLE_I = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "pose",
                              "paper_table_I.json")
-"""Seed 000's Table I (mean eps_ori per cell, transcribed), shown beside ours."""
+"""Zhang et al.'s Table I (mean eps_ori per cell, transcribed), shown beside ours."""
 
 GROSS_MM, GROSS_DEG = 5.0, 10.0
 """An estimate this far off is a gross error (a wrong port or a lost box), not accuracy."""
@@ -236,7 +236,7 @@ def _beside_paper(sock: str, variant: str, M: np.ndarray, A: list[float], label:
     if paper is None:
         return []
     P = np.array(paper, float)
-    lines = [f"## {sock}, {label[variant]} beside seed 000's Table I: ours / paper (deg); "
+    lines = [f"## {sock}, {label[variant]} beside Zhang et al.'s Table I: ours / paper (deg); "
              f"means {np.nanmean(M):.2f} / {P.mean():.2f}", "",
              "| beta \\ alpha, gamma | " + " | ".join(f"a{al:g} g{g:g}" for al, g in itertools.product(A, A)) + " |",
              "|---" * (1 + len(A) ** 2) + "|"]
@@ -255,7 +255,7 @@ def write_pose_report(recs: list[dict], out: str, angles: list[float]) -> dict:
 
     socks = sorted({r["socket"] for r in recs})
     A = sorted(angles, reverse=True)
-    lines, heat, summary = ["# Seed 000 pose experiments", ""], {}, {}
+    lines, heat, summary = ["# Zhang et al. pose experiments", ""], {}, {}
     shown = [v for v in ("espcn", "truth_box") if any(v in r["variants"] for r in recs)]
     label = dict(espcn="detector boxes", truth_box="true boxes (the pose stages alone)")
     for s in socks:

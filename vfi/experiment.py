@@ -139,7 +139,7 @@ def score_episode(env, outcome) -> dict:
 
 
 def _approach_score(env, outcome) -> dict:
-    """Where the plug hung when the approach step (seed 002) handed over:
+    """Where the plug hung when the approach step (the two-camera paper) handed over:
     its tip against the target opening, in the socket's x, y, and whether
     that is inside the chamfer + clearance capture range."""
     X_WT = (outcome.extra or {}).get("approach_X_WT")

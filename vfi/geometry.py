@@ -83,7 +83,7 @@ def rot_z(a: float) -> np.ndarray:
 
 
 def euler_xyz_to_R(alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """Roll alpha about x, pitch beta about y, yaw gamma about z (seed 000's
+    """Roll alpha about x, pitch beta about y, yaw gamma about z (Zhang et al.'s
     alpha, beta, gamma), composed as R = Rz(gamma) Ry(beta) Rx(alpha)."""
     return rot_z(gamma) @ rot_y(beta) @ rot_x(alpha)
 
@@ -117,7 +117,7 @@ def R_to_rotvec(R: np.ndarray) -> np.ndarray:
 
 
 def pose_error(X_est: np.ndarray, X_true: np.ndarray) -> tuple[float, float]:
-    """Seed 000 eq. 8: (eps_pos [m], eps_ori [rad]).
+    """Zhang et al. eq. 8: (eps_pos [m], eps_ori [rad]).
 
     eps_pos is the Euclidean distance of the positions (8a); eps_ori the angle of
     the relative rotation R_est^T R_true (8b: arccos((tr - 1) / 2)).
@@ -147,7 +147,7 @@ def project(K: np.ndarray, X_CW: np.ndarray, p_Wq: np.ndarray) -> np.ndarray:
 
 
 def backproject(K: np.ndarray, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Seed 000 eq. 2: p_C = z K^-1 [u, v, 1]^T for pixels (N,2) at depths (N,)."""
+    """Zhang et al. eq. 2: p_C = z K^-1 [u, v, 1]^T for pixels (N,2) at depths (N,)."""
     uv1 = np.column_stack([np.atleast_2d(uv), np.ones(len(np.atleast_2d(uv)))])
     return (uv1 @ np.linalg.inv(K).T) * np.asarray(z, dtype=float).reshape(-1, 1)
 

@@ -32,7 +32,7 @@ axes, both outside the arm's workspace."""
 MONO_TILTS_DEG = (30.0, 20.0)
 """Depression of each optical axis below the horizontal. Camera 2 looks along
 the hand's long axis; at 30 deg the near end of the hand hides the plug, at
-20 deg the plug and the opening are both in view (seed 002, section 3)."""
+20 deg the plug and the opening are both in view (the two-camera paper, section 3)."""
 
 
 @dataclass(frozen=True)

@@ -115,7 +115,7 @@ def make_ft_filter(dt: float, process_sigma: float = 50.0, meas_sigma: float = 0
 
     ``process_sigma`` (units/s^0.5) sets how fast the filtered wrench may move;
     ``meas_sigma`` is the reading noise. At 500 Hz the defaults behave like a
-    ~10 ms low-pass, which cuts solver chatter (NOTES-sim.md) without lagging
+    ~10 ms low-pass, which cuts solver chatter (docs/cell.md) without lagging
     contact onsets.
     """
     kf = KalmanFilter(dim_x=6, dim_z=6)

@@ -4,7 +4,7 @@ Thin: each simulation substep reads q, dq from the articulation, evaluates
 :func:`vfi.control.impedance.cartesian_impedance_torque` with pinocchio terms and
 writes joint torques (drives of the arm joints have zero stiffness and damping).
 Runs at the simulation rate (500 Hz): the law is stable at 500 Hz and 1 kHz,
-marginal at 250 Hz (NOTES-sim.md). CPU simulation only (one environment).
+marginal at 250 Hz (docs/cell.md). CPU simulation only (one environment).
 """
 
 from __future__ import annotations

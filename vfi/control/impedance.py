@@ -1,4 +1,4 @@
-"""Cartesian impedance control law (seed 000, eq. 7), as a pure function.
+"""Cartesian impedance control law (Zhang et al., eq. 7), as a pure function.
 
 The closed loop is meant to behave as
     Lambda(q) dv + Gamma(q, dq) v = K (x_d - x) - D v + F_ext           (eq. 7)
@@ -9,7 +9,7 @@ Robotics, ch. 9, "impedance control"). The orientation error is the rotation
 vector of R_d R^T, the singularity-free form of eq. 7's Euler-angle error with
 A(phi) absorbed. Damping is scaled by the task-space inertia
 Lambda = (J M^-1 J^T)^-1 (D = Lambda^1/2 2 zeta K^1/2 + transpose, halved):
-a plain D = 2 sqrt(K) diverged in rotation (NOTES-sim.md).
+a plain D = 2 sqrt(K) diverged in rotation (docs/cell.md).
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ def slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
 
 
 def interpolate_poses(X0: np.ndarray, X1: np.ndarray, n: int) -> list[np.ndarray]:
-    """Seed 000 (IV-A): linear interpolation of position, slerp of rotation;
+    """Zhang et al. (IV-A): linear interpolation of position, slerp of rotation;
     ``n`` waypoints ending exactly at X1."""
     q0, q1 = R_to_quat_wxyz(X0[:3, :3]), R_to_quat_wxyz(X1[:3, :3])
     out = []
@@ -73,12 +73,12 @@ def interpolate_poses(X0: np.ndarray, X1: np.ndarray, n: int) -> list[np.ndarray
 
 
 def pre_insertion_pose(X_Ws: np.ndarray, dz: float) -> np.ndarray:
-    """Seed 000 (III-C): (0, 0, dz) in the socket frame, plug axes = socket axes."""
+    """Zhang et al. (III-C): (0, 0, dz) in the socket frame, plug axes = socket axes."""
     return X_Ws @ make_pose(p=np.array([0.0, 0.0, dz]))
 
 
 def rectangular_search_path(X_center: np.ndarray, width: float, height: float, rows: int) -> list[np.ndarray]:
-    """Seed 000 (III-A): a boustrophedon over a width x height rectangle in the
+    """Zhang et al. (III-A): a boustrophedon over a width x height rectangle in the
     plane of X_center's x/y axes, visited when no socket is detected."""
     pts = []
     for r in range(rows):
@@ -169,7 +169,7 @@ def insert_compliant(arm: Arm, X_Ws: np.ndarray, start_dz: float, depth: float, 
     """Compliant insertion along the socket's -z from (0, 0, start_dz) to
     ``depth`` (+ ``overshoot``, pressing against the back stop with the
     impedance stiffness). The plug stays axis-aligned with the estimated
-    socket; the impedance absorbs the residual lateral error (seed 000, III-C).
+    socket; the impedance absorbs the residual lateral error (Zhang et al., III-C).
 
     With ``max_repress`` > 0 a plug that stalls short of depth (the commanded
     depth runs ``stall_gap`` ahead of the encoder-measured one) is lifted by
@@ -212,7 +212,7 @@ def camera_above_pose(p_W_target: np.ndarray, height: float, R_WH: np.ndarray, X
                       X_HT: np.ndarray) -> np.ndarray:
     """Tool pose X_WT that puts the camera C (mounted at X_HC on the hand H)
     ``height`` above ``p_W_target`` with its optical axis down and the hand
-    orientation R_WH kept (seed 000, IV-A: the known detection pose)."""
+    orientation R_WH kept (Zhang et al., IV-A: the known detection pose)."""
     R_WC = R_WH @ X_HC[:3, :3]
     p_WC = np.asarray(p_W_target, float) + np.array([0.0, 0.0, height])
     return make_pose(R_WC, p_WC) @ np.linalg.inv(X_HC) @ X_HT

@@ -2,7 +2,7 @@
 
 Loads the same URDF the simulator uses (ManiSkill's ``panda_v2``); pinocchio's
 link poses, gravity and mass matrix match SAPIEN's to 1e-6 m / 1e-5
-(NOTES-sim.md). The model can carry a payload (the grasped plug) so gravity
+(docs/cell.md). The model can carry a payload (the grasped plug) so gravity
 compensation does not leave a static error comparable to the clearance.
 """
 

@@ -1,4 +1,4 @@
-"""Seed 002's approach phase on the cell's two fixed monochrome cameras.
+"""The two-camera paper's approach phase on the cell's two fixed monochrome cameras.
 
 Per camera (section 4, Fig. 4): windows predicted from the drawing (the plug's
 CAD outline at the robot's tool pose, the opening's outline at the coarse
@@ -138,7 +138,7 @@ class ViewMeasurement:
     """One camera's result (pixels)."""
 
     dx_px: float
-    """Plug shift minus opening shift across the image (seed 002, Delta X_i)."""
+    """Plug shift minus opening shift across the image (the two-camera paper, Delta X_i)."""
     plug_angle_deg: float
     """Measured minus predicted angle of the plug's edges in the image."""
     n_points: int
@@ -161,7 +161,7 @@ class ApproachEstimate:
     inclination_W: np.ndarray | None
     """Plug axis tilt about world x and y (rad, (2,))."""
     correct: bool
-    """Seed 002 section 2: correct only if |E| exceeds the chamfer sum."""
+    """The two-camera paper section 2: correct only if |E| exceeds the chamfer sum."""
     confidence: float
     """1 - (edge-fit scatter propagated to |E|) / capture range, clipped to [0, 1]."""
     failure: str | None = None
@@ -540,7 +540,7 @@ def residual_inliers(points: np.ndarray, min_points: int, trim_px: float) -> np.
 
 def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.ndarray, spec: ConnectorSpec,
                  visible_mm: float) -> ViewMeasurement:
-    """Seed 002, Fig. 4 for one image: Delta X_i between plug and opening.
+    """The two-camera paper, Fig. 4 for one image: Delta X_i between plug and opening.
     Raises EdgeError (with the reason) when an edge cannot be measured."""
     t0 = time.perf_counter()
     img = np.asarray(img)
@@ -583,7 +583,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
                 if k == len(tries) - 1:
                     raise
         # The shift: the mean of the inlying centre residuals over the visible
-        # plug (seed 002's interpolation, 1/sqrt(N)); its reference point, the
+        # plug (the two-camera paper's interpolation, 1/sqrt(N)); its reference point, the
         # paper's "centre of rotation", is mid-way up the visible plug.
         # Extrapolating a fitted line to the tip instead amplifies the slope's
         # scatter ~10x.
@@ -597,7 +597,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
     s_v0, s_v1 = max(opening.v_top, plug.v_bottom + ROW_GAP_PX), opening.v_bottom - 1
     try:
         # Each rim's trimmed mean; the opening's shift is their mean (one rim
-        # alone where the other shows no contrast: seed 002's single reference
+        # alone where the other shows no contrast: the two-camera paper's single reference
         # line, section 4).
         sides, rims = [], [float("nan"), float("nan")]
         for side, pts_s in enumerate(opening_side_points(img, opening, s_v0, s_v1, OPENING_MARGIN_PX)):
@@ -623,7 +623,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
 
 def rim_dx(meas: list[list[ViewMeasurement]]) -> np.ndarray:
     """Each camera's Delta X_i through each rim from several acquisitions of
-    the same scene (``meas[k][i]``: acquisition k, camera i; seed 002
+    the same scene (``meas[k][i]``: acquisition k, camera i; the two-camera paper
     averages three): the plug's shifts averaged, minus each rim's mean over
     the acquisitions that found it; (camera, rim) px, NaN for a rim none
     found."""
@@ -690,7 +690,7 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
                       spec: ConnectorSpec, G: np.ndarray | None = None, zero: TaughtZero | None = None,
                       visible_mm=PLUG_VISIBLE_MM) -> ApproachEstimate:
     """The approach step from one or more acquisitions (``images[k][i]``:
-    acquisition k, camera i), averaged (seed 002 used three) over those in
+    acquisition k, camera i), averaged (the two-camera paper used three) over those in
     which both cameras' edges were measured.
 
     ``X_WT``: the tool (plug tip) pose from the robot's kinematics; ``X_Ws``:

@@ -1,4 +1,4 @@
-"""Socket detector f_d(O_rgb, theta) of seed 000 (III-A): boxes and types of all
+"""Socket detector f_d(O_rgb, theta) of Zhang et al. (III-A): boxes and types of all
 sockets in a wrist RGB image.
 
 No pretrained weights can be downloaded, so the network is a compact
@@ -156,7 +156,7 @@ class SocketDetector:
             return self._infer(x)
 
     def detect(self, rgb: np.ndarray, score_threshold: float = 0.3) -> list[Detection]:
-        """All sockets in view (seed 000 f_d): boxes in pixels, type, score;
+        """All sockets in view (Zhang et al. f_d): boxes in pixels, type, score;
         one detection per socket (NMS across types), best first."""
         return decode(self.raw(rgb), self.types, score_threshold, image_wh=(rgb.shape[1], rgb.shape[0]))
 

@@ -1,4 +1,4 @@
-"""Training and scoring of the socket detector (seed 000 III-A) on a data set
+"""Training and scoring of the socket detector (Zhang et al. III-A) on a data set
 written by ``vfi dataset detector``.
 
 Training: CenterNet losses (penalty-reduced focal loss on per-type Gaussian

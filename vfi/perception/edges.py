@@ -1,4 +1,4 @@
-"""Seed 002 (section 4, Fig. 4): vertical-edge kernel, windowing, subpixel edge
+"""The two-camera paper (section 4, Fig. 4): vertical-edge kernel, windowing, subpixel edge
 points and robust least-squares line fits, weak-perspective offsets.
 
 Everything here is a pure function of a monochrome image (uint8 or float) and
@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 VERT_EDGE = np.array([[1.0, 0.0, -1.0], [1.0, 0.0, -1.0], [1.0, 0.0, -1.0]], np.float32)
-"""The 3x3 vertical-edge kernel of seed 002, section 4."""
+"""The 3x3 vertical-edge kernel of the two-camera paper, section 4."""
 
 
 class EdgeError(ValueError):
@@ -40,7 +40,7 @@ class Line:
 
 def edge_response(img: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
     """Convolution with the vertical-edge kernel inside ``window``
-    (u0, v0, u1, v1), computed on the window only (seed 002's windowing for
+    (u0, v0, u1, v1), computed on the window only (the two-camera paper's windowing for
     speed). Positive where intensity falls from left to right."""
     u0, v0, u1, v1 = window
     h, w = img.shape[:2]
@@ -84,7 +84,7 @@ def _lsq_line(v: np.ndarray, u: np.ndarray) -> tuple[float, float]:
 def fit_line(points: np.ndarray, min_points: int = 8, inlier_px: float = 0.6, iters: int = 4) -> Line:
     """Least-squares line u = a v + b, robust to outliers by iterative
     trimming (refit on the points within ``inlier_px`` of the previous fit,
-    starting from a median-anchored fit): the 1/sqrt(N) benefit of seed 002's
+    starting from a median-anchored fit): the 1/sqrt(N) benefit of the two-camera paper's
     interpolation without letting a stray edge pull the line. Numpy only: a
     whole edge (kernel, points, fit) takes ~1 ms here, ~8 ms with sklearn RANSAC."""
     pts = np.asarray(points, float)
@@ -130,7 +130,7 @@ def pair_centre(left: Line, right: Line, v: float) -> float:
 
 
 def fit_linear_factor(dx_px: np.ndarray, dx_m: np.ndarray) -> tuple[float, float, float]:
-    """Seed 002, 'vision system calibration': the conversion parameter that
+    """The two-camera paper, 'vision system calibration': the conversion parameter that
     best interpolates (pixels -> metres). Returns (factor m/px, offset m,
     accuracy = max distance of samples from the fitted line, m)."""
     dx_px, dx_m = np.asarray(dx_px, float), np.asarray(dx_m, float)

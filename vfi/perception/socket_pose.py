@@ -1,4 +1,4 @@
-"""Seed 000 (III-A, III-B, Algorithm 1): the 6-D pose of a detected socket
+"""Zhang et al. (III-A, III-B, Algorithm 1): the 6-D pose of a detected socket
 from one wrist RGB-D frame.
 
 Stages, each a pure function of arrays (timed, with a failure reason when the
@@ -103,7 +103,7 @@ def _check_box(box, shape) -> tuple[int, int, int, int]:
 
 
 def fill_depth_holes(depth: np.ndarray, holes: np.ndarray) -> np.ndarray:
-    """Hole-filling filter f_hf (seed 000, III-A): inpaint the pixels of
+    """Hole-filling filter f_hf (Zhang et al., III-A): inpaint the pixels of
     ``holes`` (invalid depth and the socket's own opening) from the valid
     depth around them (OpenCV Navier-Stokes inpainting; Telea returns garbage
     on float depth in OpenCV 5.1)."""
@@ -164,7 +164,7 @@ def face_normal(depth: np.ndarray, K: np.ndarray, box, rng: np.random.Generator,
     # The points are finite by construction: skip sklearn's input checks (half its run time here).
     with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
         if ransac:
-            # The plane function z = a x + b y + c; RANSAC keeps the face (seed 000, III-B-1).
+            # The plane function z = a x + b y + c; RANSAC keeps the face (Zhang et al., III-B-1).
             r = RANSACRegressor(LinearRegression(), residual_threshold=threshold, max_trials=60,
                                 random_state=int(rng.integers(2**31)))
             try:
@@ -215,7 +215,7 @@ def rect_yaw(front_grey: np.ndarray, res: float, gamma_ref: float = 0.0, min_fea
     its minimum-area rectangle. Returns (gamma in (gamma_ref - 90,
     gamma_ref + 90] deg, in rad, y up), the rectangle centre (px) and the
     rectangle. The long side is the socket x axis; of its two directions the
-    one within 90 deg of ``gamma_ref`` is taken (seed 000: orientation
+    one within 90 deg of ``gamma_ref`` is taken (Zhang et al.: orientation
     uncertainty below 180 deg).
 
     The binary image is inverted about the face: a pixel is 'not face' when it
@@ -280,7 +280,7 @@ def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box,
                          options: PoseOptions | None = None, sr_model=None, x_ref_C=(1.0, 0.0, 0.0),
                          opening_centre_s=(0.0, 0.0),
                          rng: np.random.Generator | None = None) -> PoseEstimate:
-    """Algorithm 1 of seed 000 on one frame: X_Cs of the socket in ``box``
+    """Algorithm 1 of Zhang et al. on one frame: X_Cs of the socket in ``box``
     (u0, v0, u1, v1), a box centred on the socket (the detector's boxes are
     the shell outline, symmetric about the socket origin); ``opening_centre_s``
     the centre of the opening's rectangle in the socket frame
@@ -355,5 +355,5 @@ def outline_type(wh_m: tuple[float, float], specs) -> str:
 
 def world_pose(X_WH: np.ndarray, X_HC: np.ndarray, X_Cs: np.ndarray) -> np.ndarray:
     """Eq. 5: ^W T^s = ^W T^G(q) ^G T^C ^C T^s, with X_WH from forward
-    kinematics of the joint positions (the hand frame is seed 000's G)."""
+    kinematics of the joint positions (the hand frame is Zhang et al.'s G)."""
     return X_WH @ X_HC @ X_Cs

@@ -1,5 +1,5 @@
-"""ESPCN x4 super-resolution (Shi et al. 2016, seed 000 ref. [20]) for the
-socket crop of the yaw step (seed 000, Algorithm 1, line 6).
+"""ESPCN x4 super-resolution (Shi et al. 2016, Zhang et al. ref. [20]) for the
+socket crop of the yaw step (Zhang et al., Algorithm 1, line 6).
 
 Layers as in the paper: conv 5x5 (64) -> conv 3x3 (32) -> conv 3x3 (r^2 C),
 tanh activations, sub-pixel convolution (pixel shuffle). The network predicts
