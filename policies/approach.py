@@ -12,6 +12,7 @@ import numpy as np
 from calibration.stereo import StereoCalibration
 from policies.base import EpisodeContext, PolicyOutcome
 from policies.bounds import insert_at
+from policies.vision import CHECKPOINTS, WRIST_FILE
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
 from vfi.perception.approach import ApproachEstimate, MonoCamera, TaughtZero, approach_estimate
@@ -30,11 +31,12 @@ def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
 
 def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, TaughtZero | None]:
     """G and, for the socket type when it was taught, its zero from
-    ``calib_dir/stereo.json`` if there is one (else the drawing's G, no zero)."""
-    if ctx.calib_dir and os.path.exists(os.path.join(ctx.calib_dir, STEREO_FILE)):
-        cal = StereoCalibration.load(os.path.join(ctx.calib_dir, STEREO_FILE))
-        return cal.G, cal.zero(ctx.spec.name)
-    return None, None
+    ``calib_dir/stereo.json`` (a missing or corrupt file is an error), or with
+    ``calib_dir`` None the drawing's G and no zero (the ablation)."""
+    if ctx.calib_dir is None:
+        return None, None
+    cal = StereoCalibration.load(os.path.join(ctx.calib_dir, STEREO_FILE))
+    return cal.G, cal.zero(ctx.spec.name)
 
 
 @dataclass
@@ -122,6 +124,8 @@ class VisionApproachPolicy:
 
     name = "vision-approach"
     uses_truth = False
+    calib_files = (WRIST_FILE, STEREO_FILE)
+    checkpoints = CHECKPOINTS
 
     def __init__(self, acquisitions: int = 3, max_iters: int = 3):
         from policies.vision import VisionOnlyPolicy

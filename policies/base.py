@@ -1,7 +1,9 @@
 """The policy interface: what an episode-level strategy sees and returns.
 
-A policy gets an :class:`EpisodeContext` (the arm, nominal data, calibration
-directory) and never the simulator's truth. The one sanctioned exception is
+A policy gets an :class:`EpisodeContext` (the narrow arm, the nominal cell, the
+board drawing, the calibration directory) and never the simulator's truth:
+nothing reachable from it by attribute is a simulator object or a truth-named
+member (``tests/test_boundary.py`` walks it). The one sanctioned exception is
 ``oracle_X_Ws``, filled in by the runner only for the ``oracle`` policy and
 marked as such in the results.
 """
@@ -13,24 +15,26 @@ from typing import Protocol
 
 import numpy as np
 
-from vfi.config import CellConfig
+from vfi.config import NominalCell
 from vfi.connectors import ConnectorSpec
 
 
 @dataclass
 class EpisodeContext:
     arm: object
-    """A :class:`vfi.control.motion.Arm` with ``observe()`` and ``t``."""
+    """A :class:`vfi.control.motion.Arm` with ``observe()`` and ``t`` (the
+    cell's ``tasks.interface.CellArm``, or a test double)."""
     spec: ConnectorSpec
     """Nominal data of the plug/socket type."""
-    cell: CellConfig
-    """The cell's nominal configuration (nominal panel position)."""
+    cell: NominalCell
+    """The cell as its drawings give it (nominal panel pose, fixture tolerances)."""
     X_panel_s_cad: list[np.ndarray]
     """CAD pose of every port in the panel frame (the board drawing)."""
     port_types: list[str]
     """CAD port types, left to right (the board drawing)."""
     calib_dir: str | None = None
-    """Directory with calibration files, if any."""
+    """Directory of the calibration files the runner checked (provenance, cell,
+    schema) before the episode; None asks for the data-sheet ablation."""
     force_limit: float = 40.0
     """Wrench bound that stops a motion (N)."""
     oracle_X_Ws: np.ndarray | None = None

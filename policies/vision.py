@@ -28,7 +28,12 @@ from vfi.control.robot_model import PandaModel
 from vfi.geometry import inv
 from vfi.hardware import WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
 from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, outline_type, world_pose
+from vfi.provenance import ROOT
 
+CHECKPOINTS = tuple(os.path.join(ROOT, "checkpoints", n) for n in ("detector.pt", "espcn_x4.pt"))
+"""The shipped detector and super-resolution weights the policy loads."""
+WRIST_FILE = "wrist.json"
+"""The wrist camera's calibration (K, distortion, X_HC) in the calibration directory."""
 DETECT_HEIGHT = 0.30
 """Camera height above the nominal panel face at the detection pose (m)."""
 SEARCH_W, SEARCH_H, SEARCH_ROWS = 0.08, 0.06, 3
@@ -36,15 +41,14 @@ SEARCH_W, SEARCH_H, SEARCH_ROWS = 0.08, 0.06, 3
 
 
 def wrist_camera(calib_dir: str | None):
-    """(K, X_HC, source): the calibration file ``calib_dir``/wrist.json when
-    there is one (schema-checked; a corrupt file is an error), else the
-    data-sheet intrinsics and the CAD mount."""
-    path = os.path.join(calib_dir, "wrist.json") if calib_dir else None
-    if path is None or not os.path.exists(path):
+    """(K, X_HC, source): ``calib_dir``/wrist.json (schema-checked; a missing
+    or corrupt file is an error), or with ``calib_dir`` None the data-sheet
+    intrinsics and the CAD mount (the ablation, asked for explicitly)."""
+    if calib_dir is None:
         return WRIST_K_NOMINAL.copy(), X_HC_CAD.copy(), "nominal"
     from calibration.wrist import load_wrist_calibration
 
-    cal = load_wrist_calibration(path)
+    cal = load_wrist_calibration(os.path.join(calib_dir, WRIST_FILE))
     return cal.K, cal.X_HC, cal.method
 
 
@@ -103,6 +107,8 @@ class VisionOnlyPolicy:
 
     name = "vision-only"
     uses_truth = False
+    calib_files = (WRIST_FILE,)
+    checkpoints = CHECKPOINTS
 
     def __init__(self, options: PoseOptions | None = None, detector=None, sr_model=None):
         self.options = options or PoseOptions()

@@ -1,60 +1,98 @@
-"""The cell as a policy sees it: an :class:`vfi.control.motion.Arm` plus
-observations. Nothing here hands out simulator truth."""
+"""The narrow arm a policy drives: step, tool pose, stiffness, observe, time.
+
+A :class:`CellArm` holds no simulator object. It carries an integer handle;
+the environment and its ManiSkill controller sit in this module's private
+table, reachable only by code that imports ``tasks`` (which policies may not:
+``tests/test_boundary.py`` checks both the imports and, by walking every
+attribute reachable from an ``EpisodeContext``, what a policy is handed).
+"""
 
 from __future__ import annotations
 
+import itertools
+import weakref
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 
+from tasks.controller import CartesianImpedanceController
 from tasks.panel_insert import CONTROL_FREQ, FLANGE_LINK, PanelInsertEnv
-from vfi.control.controller import CartesianImpedanceController
 from vfi.hardware import nominal_grasp, plug_com_from_tip
 from vfi.observation import Observation
 
 GRIPPER_CMD = 0.004
 
 
-class CellArm:
-    """Impedance-controlled arm with the plug tip (nominal grasp) as tool."""
+@dataclass
+class _Link:
+    env: PanelInsertEnv
+    ctrl: CartesianImpedanceController
+    on_step: Callable[[int], None] | None = None
 
+
+_LINKS: dict[int, _Link] = {}
+_HANDLES = itertools.count()
+
+
+class CellArm:
+    """Impedance-controlled arm with the plug tip (nominal grasp) as tool.
+
+    ``X_HT`` is the nominal grasp (the gripper drawing), ``steps`` the control
+    steps taken since the arm was made, ``dt`` the control period."""
+
+    __slots__ = ("_handle", "X_HT", "steps", "__weakref__")
     dt = 1.0 / CONTROL_FREQ
 
     def __init__(self, env: PanelInsertEnv):
-        self._env = env  # private: policies hold a CellArm and must not reach the simulator
-        self.ctrl: CartesianImpedanceController = env.agent.controller.controllers["arm"]
+        ctrl = env.agent.controller.controllers["arm"]
+        self._handle = next(_HANDLES)
+        _LINKS[self._handle] = _Link(env, ctrl)
+        weakref.finalize(self, _LINKS.pop, self._handle, None)
         spec = env.connector
         self.X_HT = nominal_grasp(spec)
-        self.ctrl.set_tool(self.X_HT)
+        ctrl.set_tool(self.X_HT)
         # Payload from the data sheet: plug mass at the overmold centre.
         p_Pcom = np.array([0.0, 0.0, plug_com_from_tip(spec)])
-        self.ctrl.set_payload(spec.plug_mass_kg, (self.X_HT @ np.r_[p_Pcom, 1.0])[:3])
-        self.ctrl.hold_current()
+        ctrl.set_payload(spec.plug_mass_kg, (self.X_HT @ np.r_[p_Pcom, 1.0])[:3])
+        ctrl.hold_current()
         self.steps = 0
-        self.on_step = None
-        """Optional callback after every control step (video capture)."""
 
     def step(self, X_WD: np.ndarray) -> np.ndarray:
+        """Command the tool target for one control period; returns the raw F/T
+        readings taken during it, (n, 6), in the sensor frame."""
+        link = _LINKS[self._handle]
         a = np.concatenate([CartesianImpedanceController.action_from_pose(X_WD), [GRIPPER_CMD]])
-        self._env.step(a)
+        link.env.step(a)
         self.steps += 1
-        if self.on_step is not None:
-            self.on_step()
-        return self._env.drain_ft()
+        if link.on_step is not None:
+            link.on_step(self.steps)
+        return link.env.drain_ft()
 
     def tool_pose(self) -> np.ndarray:
-        return self.ctrl.tool_pose()
+        """Tool pose from the joint encoders and the software's kinematic model."""
+        return _LINKS[self._handle].ctrl.tool_pose()
 
     def tool_R_WF(self) -> np.ndarray:
-        q = self._env.agent.robot._objs[0].get_qpos()
-        return self.ctrl.model.frame_pose(q, FLANGE_LINK)[:3, :3]
+        """Rotation of the F/T sensor frame in the world (kinematic model)."""
+        link = _LINKS[self._handle]
+        return link.ctrl.model.frame_pose(link.ctrl.joint_positions(), FLANGE_LINK)[:3, :3]
 
-    def set_stiffness(self, K, R_Wk=None):
-        self.ctrl.set_stiffness(K, R_Wk)
+    def set_stiffness(self, K, R_Wk=None) -> None:
+        """Diagonal impedance stiffness (6) in frame k (default world)."""
+        _LINKS[self._handle].ctrl.set_stiffness(K, R_Wk)
 
     @property
     def t(self) -> float:
+        """Time since the arm was made (simulated s)."""
         return self.steps * self.dt
 
     def observe(self, cameras=()) -> Observation:
-        return self._env.observe(cameras)
+        """Joint state, F/T reading and the named cameras' frames."""
+        return _LINKS[self._handle].env.observe(cameras)
 
 
+def on_arm_step(arm: CellArm, hook: Callable[[int], None] | None) -> None:
+    """Call ``hook(steps)`` after every control step of ``arm`` (the runner's
+    video capture); kept on the task side so a policy never holds it."""
+    _LINKS[arm._handle].on_step = hook

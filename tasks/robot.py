@@ -12,7 +12,7 @@ from mani_skill.agents.controllers import PDJointPosMimicControllerConfig
 from mani_skill.agents.registration import register_agent
 from mani_skill.agents.robots.panda import Panda
 
-from vfi.control.controller import CartesianImpedanceControllerConfig
+from tasks.controller import CartesianImpedanceControllerConfig
 from vfi.control.robot_model import HOME_Q
 
 ROBOT_COLLISION_BIT = 29

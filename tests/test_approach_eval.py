@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vfi.approach_eval import position_summary
+from vfi.eval.approach import position_summary
 
 G = np.array([[3100.0, -20.0], [60.0, 3150.0]])  # px per metre, rows: cameras
 

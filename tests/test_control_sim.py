@@ -15,7 +15,7 @@ import tasks  # noqa: F401
 from tasks.interface import CellArm
 from tasks.scripted import measure_stiffness, measure_tracking
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
-from vfi.experiment import WALL_CLOCK_FIELDS, TrialConfig, read_results, run_trial
+from vfi.eval.trial import WALL_CLOCK_FIELDS, TrialConfig, read_results, run_trial
 from vfi.geometry import make_pose
 
 pytestmark = pytest.mark.sim

@@ -6,7 +6,7 @@ import pathlib
 import pytest
 
 from policies import POLICIES, make_policy
-from vfi.experiment import check_resumable, read_results, summarize, wilson_interval
+from vfi.eval.trial import check_resumable, read_results, summarize, wilson_interval
 from vfi.observation import CameraFrame, Observation
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -82,7 +82,7 @@ def test_observation_carries_sensor_data_only():
 
 
 def test_report_writes_markdown_and_plot(tmp_path):
-    from vfi.report import write_report
+    from vfi.eval.report import write_report
 
     cfg = dict(policy="oracle", socket="hdmi")
     p = tmp_path / "r.jsonl"
@@ -96,7 +96,7 @@ def test_report_writes_markdown_and_plot(tmp_path):
 
 
 def test_video_paths():
-    from vfi.experiment import video_path
+    from vfi.eval.trial import video_path
 
     assert video_path("out/v.mp4", 3, 1) == "out/v.mp4"
     assert video_path("out/v.mp4", 3, 2) == "out/v_ep3.mp4"

@@ -235,7 +235,7 @@ def test_vision_only_episode_estimates_and_inserts(tmp_path):
     ESPCN and calibration: the estimate is within 1 mm / 1 deg of the true
     socket (eq. 8) and the plug lands laterally within the capture range."""
     from vfi.connectors import get_spec
-    from vfi.experiment import TrialConfig, read_results, run_trial
+    from vfi.eval.trial import TrialConfig, read_results, run_trial
 
     out = tmp_path / "v.jsonl"
     run_trial(TrialConfig(policy="vision-only", socket="rj45", episodes=1, seed=3, out=str(out),
@@ -248,7 +248,7 @@ def test_vision_only_episode_estimates_and_inserts(tmp_path):
 
 
 def test_pose_report_tables_and_figures(tmp_path):
-    from vfi.eval_pose import write_pose_report
+    from vfi.eval.pose import write_pose_report
 
     rng = np.random.default_rng(0)
     recs = []
@@ -270,7 +270,7 @@ def test_pose_report_tables_and_figures(tmp_path):
 
 
 def test_pose_report_sets_the_paper_table_beside_ours(tmp_path):
-    from vfi.eval_pose import write_pose_report
+    from vfi.eval.pose import write_pose_report
 
     A = [10.0, 5.0, 0.0, -5.0, -10.0]
     recs = [dict(kind="grid", socket="hdmi", abg_deg=[a, b, g], variants=dict(espcn=dict(

@@ -103,7 +103,7 @@ def run_demo(a: Demo) -> dict:
     path = os.path.join(a.out, "views.png")
     cv2.imwrite(path, cv2.cvtColor(_montage(frames), cv2.COLOR_RGB2BGR))
     env.close()
-    from vfi.experiment import TrialConfig, read_results, run_trial, summarize, summary_table
+    from vfi.eval.trial import TrialConfig, read_results, run_trial, summarize, summary_table
 
     records = []
     for name in CONNECTORS:
@@ -391,7 +391,7 @@ def run_calibrate_hand_eye(a: CalibrateHandEye) -> dict:
 
 
 def run_trial_cmd(a) -> dict:
-    from vfi.experiment import run_trial, summary_table
+    from vfi.eval.trial import run_trial, summary_table
 
     summary = run_trial(a)
     print(summary_table(summary))
@@ -411,7 +411,7 @@ class Report:
 
 
 def run_report(a: Report) -> dict:
-    from vfi.report import write_report
+    from vfi.eval.report import write_report
 
     return dict(command="report", **write_report(a.files, a.out))
 
@@ -463,13 +463,13 @@ def run_train_superres(a: TrainSuperres) -> dict:
 
 
 def _eval_pose_cls():
-    from vfi.eval_pose import EvalPose
+    from vfi.eval.pose import EvalPose
 
     return EvalPose
 
 
 def run_eval_pose_cmd(a) -> dict:
-    from vfi.eval_pose import run_eval_pose
+    from vfi.eval.pose import run_eval_pose
 
     return run_eval_pose(a)
 class DatasetDetector:
@@ -607,7 +607,7 @@ def run_eval_detector(a: EvalDetector) -> dict:
 
 
 def _trial_cls():
-    from vfi.experiment import TrialConfig
+    from vfi.eval.trial import TrialConfig
 
     return TrialConfig
 
@@ -827,7 +827,7 @@ def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> li
 
 
 def run_eval_approach(a: EvalApproach) -> dict:
-    from vfi.approach_eval import inclination_summary, plot_fig6, position_summary
+    from vfi.eval.approach import inclination_summary, plot_fig6, position_summary
 
     os.makedirs(a.out, exist_ok=True)
     res = dict(command="eval approach", socket=a.socket, position_calib=a.calib)
@@ -850,7 +850,7 @@ def _run_capture(a: EvalApproach) -> dict:
     from tqdm import tqdm
 
     from tasks.approach_rig import capture_trial
-    from vfi.experiment import wilson_interval
+    from vfi.eval.trial import wilson_interval
 
     path = os.path.join(a.out, "capture.jsonl")
     done = {}

@@ -7,11 +7,41 @@ recorded in every result line. Units are SI unless the name says otherwise.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from vfi.geometry import make_pose, rot_z
+
+
+def panel_pose_nominal(panel_xyz) -> np.ndarray:
+    """Nominal pose of the panel frame in the world (the fixture drawing):
+    face centre at ``panel_xyz``, panel x along world y (ports left to right
+    seen from the robot), z up."""
+    return make_pose(rot_z(np.pi / 2), np.asarray(panel_xyz, float))
+
+
+@dataclass(frozen=True)
+class NominalCell:
+    """The cell as its integrator's drawings and data sheets give it: the
+    fixture's nominal panel position and its placement tolerances. No hardware
+    seed and no true error: this is all of the cell a policy is handed."""
+
+    panel_xyz: tuple[float, float, float]
+    """Nominal position of the panel face centre in the world (m)."""
+    panel_pos_range: float
+    """Fixture tolerance of the panel position along world x and y (m)."""
+    panel_z_range: float
+    """Fixture tolerance of the panel height (m)."""
+    panel_rot_range_deg: float
+    """Fixture tolerance of the panel roll, pitch and yaw (degrees)."""
+    n_ports: int
+    """Ports on the panel (the board drawing)."""
+
+    def X_W_panel_nominal(self) -> np.ndarray:
+        """Nominal pose of the panel frame in the world (the fixture drawing)."""
+        return panel_pose_nominal(self.panel_xyz)
 
 
 @dataclass(frozen=True)
@@ -54,33 +84,56 @@ class CellConfig:
     """Nominal position of the panel face centre in the world (m)."""
 
     def validate(self) -> CellConfig:
-        """Raise ValueError on settings no cell can have."""
-        if self.n_ports < 3 or self.n_ports > 8:
-            raise ValueError(f"n_ports={self.n_ports}: the panel holds 3 to 8 ports")
-        if not 0 <= self.panel_pos_range <= 0.08:
-            raise ValueError(f"panel_pos_range={self.panel_pos_range} m: must be within [0, 0.08] (camera coverage)")
-        if not 0 <= self.panel_z_range <= 0.03:
-            raise ValueError(f"panel_z_range={self.panel_z_range} m: must be within [0, 0.03]")
-        if not 0 <= self.panel_rot_range_deg <= 20:
-            raise ValueError(f"panel_rot_range_deg={self.panel_rot_range_deg}: must be within [0, 20] degrees")
-        for name in ("grasp_pos_err", "grasp_rot_err_deg", "depth_noise_scale", "image_noise_scale",
-                     "ft_noise_scale", "camera_mount_err", "camera_mount_rot_err_deg", "intrinsics_err"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name}={getattr(self, name)}: must be >= 0")
-        if self.grasp_pos_err > 0.003:
-            raise ValueError(f"grasp_pos_err={self.grasp_pos_err} m: more than 3 mm is not a grasp")
-        if not 0 <= self.n_distractors <= 20:
-            raise ValueError(f"n_distractors={self.n_distractors}: must be within [0, 20]")
+        """Raise ValueError, naming the key, the value and the allowed range, on
+        settings no cell can have (NaN and infinities included)."""
+        for f in dataclasses.fields(self):
+            val = getattr(self, f.name)
+            lo, hi, unit = LIMITS[f.name]
+            for v in val if isinstance(val, tuple) else (val,):
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise ValueError(f"--perturb {f.name}={val}: must be a finite number")
+            if f.name == "panel_xyz":
+                for axis, v, a, b in zip("xyz", val, lo, hi):
+                    if not a <= v <= b:
+                        raise ValueError(f"--perturb panel_xyz={','.join(map(str, val))}: {axis} must be within "
+                                         f"[{a}, {b}] {unit} (the arm's workspace and the fixed cameras' view)")
+            elif not isinstance(val, bool) and not lo <= val <= hi:
+                raise ValueError(f"--perturb {f.name}={val}: must be within [{lo}, {hi}] {unit}".rstrip())
         return self
 
     def X_W_panel_nominal(self) -> np.ndarray:
-        """Nominal pose of the panel frame in the world (the fixture drawing):
-        face centre at ``panel_xyz``, panel x along world y (ports left to
-        right seen from the robot), z up."""
-        return make_pose(rot_z(np.pi / 2), np.asarray(self.panel_xyz, float))
+        """Nominal pose of the panel frame in the world (the fixture drawing)."""
+        return panel_pose_nominal(self.panel_xyz)
+
+    def nominal(self) -> NominalCell:
+        """What the cell's drawings say: the part a policy may know."""
+        return NominalCell(panel_xyz=self.panel_xyz, panel_pos_range=self.panel_pos_range,
+                           panel_z_range=self.panel_z_range, panel_rot_range_deg=self.panel_rot_range_deg,
+                           n_ports=self.n_ports)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+LIMITS: dict[str, tuple] = {
+    "n_ports": (3, 8, "ports"),
+    "panel_pos_range": (0.0, 0.08, "m (the fixed cameras' coverage)"),
+    "panel_z_range": (0.0, 0.03, "m"),
+    "panel_rot_range_deg": (0.0, 20.0, "degrees"),
+    "grasp_pos_err": (0.0, 0.003, "m (more is not a grasp)"),
+    "grasp_rot_err_deg": (0.0, 5.0, "degrees"),
+    "depth_noise_scale": (0.0, 10.0, ""),
+    "image_noise_scale": (0.0, 10.0, ""),
+    "ft_noise_scale": (0.0, 10.0, ""),
+    "camera_mount_err": (0.0, 0.005, "m"),
+    "camera_mount_rot_err_deg": (0.0, 5.0, "degrees"),
+    "intrinsics_err": (0.0, 0.05, "(relative)"),
+    "n_distractors": (0, 20, "objects"),
+    "randomize_lighting": (False, True, ""),
+    "hardware_seed": (0, 2**31 - 1, ""),
+    "panel_xyz": ((0.45, -0.15, 0.0), (0.65, 0.15, 0.15), "m"),
+}
+"""Allowed range of every CellConfig field: (low, high, unit)."""
 
 
 def parse_perturb(items: list[str], base: CellConfig | None = None) -> CellConfig:
@@ -95,6 +148,8 @@ def parse_perturb(items: list[str], base: CellConfig | None = None) -> CellConfi
         key = key.strip()
         if key not in fields:
             raise ValueError(f"--perturb {key!r}: unknown key; known: {', '.join(sorted(fields))}")
+        if key in changes:
+            raise ValueError(f"--perturb {key}: given more than once")
         default = getattr(CellConfig(), key)
         try:
             if isinstance(default, bool):

@@ -65,6 +65,9 @@ class CartesianImpedanceController(BaseController):
     def tool_pose(self) -> np.ndarray:
         return self.model.tool_pose(self._px.get_qpos())
 
+    def joint_positions(self) -> np.ndarray:
+        return self._px.get_qpos()
+
     def reset(self):
         self.X_WD = None
         self.v_d = np.zeros(6)

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from vfi.experiment import read_results, summarize, summary_table
+from vfi.eval.trial import read_results, summarize, summary_table
 
 
 def write_report(files: list[str], out: str) -> dict:

@@ -1,0 +1,1 @@
+"""Experiments: the only package that imports both ``tasks/`` (truth, scoring) and ``policies/``."""

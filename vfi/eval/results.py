@@ -1,0 +1,135 @@
+"""The one results module: per-record JSON Lines that survive a crash.
+
+Every command that writes records goes through here. A resumable file holds
+records of one configuration (each record carries it under ``config``); each
+record is appended, flushed and fsynced as soon as it is complete, so a killed
+run loses at most the record it was writing. Reading never writes: a torn last
+line (a crash mid-write) is skipped by every reader and cut only by the writer
+that resumes the file, before it appends. A bad line anywhere else is an error
+naming the file and the line, and the file is left as it is.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+
+
+class ResultsError(ValueError):
+    """A results file is unreadable, foreign, or of another configuration."""
+
+
+def normalise(obj):
+    """``obj`` as a JSON round trip gives it back (tuples become lists), so a
+    configuration compares equal to what a file holds."""
+    return json.loads(json.dumps(obj))
+
+
+def check_output_path(path: str, option: str = "--out") -> None:
+    """A clear error, before anything is built, when ``path`` cannot be a
+    results file: a directory, or a parent that is a file."""
+    if os.path.isdir(path):
+        raise ResultsError(f"{option} {path!r} is a directory; give a file path")
+    parent = os.path.dirname(os.path.abspath(path))
+    while parent and not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if parent and not os.path.isdir(parent):
+        raise ResultsError(f"{option} {path!r}: {parent!r} is a file, not a directory")
+
+
+def _split(raw: bytes) -> tuple[bytes, bytes]:
+    """(complete lines, torn tail)."""
+    if raw.endswith(b"\n") or not raw:
+        return raw, b""
+    cut = raw.rfind(b"\n") + 1
+    return raw[:cut], raw[cut:]
+
+
+def read_records(path: str, required: Iterable[str] = ("config",)) -> list[dict]:
+    """The complete records of ``path`` (none if it does not exist), read only."""
+    if os.path.isdir(path):
+        raise ResultsError(f"results file {path!r} is a directory")
+    if not os.path.exists(path):
+        return []
+    with open(path, "rb") as f:
+        body, _torn = _split(f.read())
+    out = []
+    for n, line in enumerate(body.split(b"\n"), 1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise ResultsError(f"{path}:{n}: not a JSON line (a corrupt results file; nothing was changed)") from None
+        missing = [k for k in required if not isinstance(rec, dict) or k not in rec]
+        if missing:
+            raise ResultsError(f"{path}:{n}: not a vfi record of this kind (missing {', '.join(missing)})")
+        out.append(rec)
+    return out
+
+
+def config_difference(a: dict, b: dict) -> list[str]:
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
+class ResultsWriter:
+    """Appends records of one configuration to ``path``, resuming it.
+
+    ``done`` maps the ``key`` of every complete record already in the file to
+    the record. A file written by another configuration is refused untouched.
+    Use as a context manager; :meth:`append` stamps ``config`` on the record.
+    """
+
+    def __init__(self, path: str, config: dict, key: str = "episode"):
+        check_output_path(path)
+        self.path, self.key, self.config = path, key, normalise(config)
+        self.done: dict = {}
+        for rec in read_records(path, required=("config", key)):
+            diff = config_difference(self.config, rec["config"])
+            if diff:
+                raise ResultsError(f"{path} holds results of a different configuration (differs in: "
+                                   f"{', '.join(diff)}); use another --out")
+            self.done[rec[key]] = rec
+        self._f = None
+
+    def __enter__(self) -> ResultsWriter:
+        os.makedirs(os.path.dirname(self.path) or ".", exist_ok=True)
+        self._f = open(self.path, "ab")
+        size = self._f.tell()
+        if size:
+            with open(self.path, "rb") as r:
+                _, torn = _split(r.read())
+            if torn:
+                # The writer's own incomplete last record: cut it so the next
+                # record starts on a line of its own; that record is re-run.
+                self._f.truncate(size - len(torn))
+                self._f.seek(0, os.SEEK_END)
+        return self
+
+    def append(self, rec: dict) -> dict:
+        rec = normalise(dict(rec, config=self.config))
+        self._f.write((json.dumps(rec) + "\n").encode())
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self.done[rec[self.key]] = rec
+        return rec
+
+    def __exit__(self, *exc) -> None:
+        self._f.close()
+        self._f = None
+
+
+def write_records(path: str, records: Iterable[dict]) -> str:
+    """Write a complete (non-resumable) records file at once: to a temporary
+    name, fsynced, then renamed, so a reader never sees half of it."""
+    check_output_path(path)
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        for r in records:
+            f.write(json.dumps(normalise(r)) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,99 @@
+"""Where a file or a result came from: code version, hashes, the cell it was
+made on, and the check that a calibration belongs to the cell it is used on."""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHIPPED_CALIBRATION = os.path.join(ROOT, "calibration", "data")
+"""The calibration files taught on the default cell and shipped with vfi."""
+
+
+def code_version() -> str:
+    """``<package version>+<commit>``, with ``-dirty`` when the working tree has
+    uncommitted changes to tracked files (results of unreleased code never
+    resume into, nor pass for, those of a commit)."""
+    import vfi
+
+    try:
+        h = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5, cwd=ROOT)
+        if h.returncode != 0:
+            return vfi.__version__
+        d = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True,
+                           timeout=10, cwd=ROOT)
+        return f"{vfi.__version__}+{h.stdout.strip()}" + ("-dirty" if d.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return vfi.__version__
+
+
+def sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def command_line() -> str:
+    return "vfi " + " ".join(shlex.quote(x) for x in sys.argv[1:])
+
+
+def provenance(hardware_seed: int, command: str | None = None) -> dict:
+    """What a calibration file records about its making."""
+    return dict(hardware_seed=int(hardware_seed), code_version=code_version(), command=command or command_line(),
+                date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
+
+
+class ProvenanceError(ValueError):
+    """A file was made on another cell, or does not say where it was made."""
+
+
+def parse_calib_dir(value: str | None) -> str | None:
+    """``--calib-dir``: a directory, or ``none`` (the data-sheet ablation)."""
+    if value is None or value.strip().lower() == "none":
+        return None
+    return value
+
+
+def check_calibration(calib_dir: str | None, files: tuple[str, ...], hardware_seed: int) -> dict[str, str]:
+    """Check, before anything is built, that each of ``files`` is in
+    ``calib_dir``, is a JSON object that records its provenance, and was
+    taught on the cell with ``hardware_seed``; returns {file: sha256}. With
+    ``calib_dir`` None (the data-sheet ablation) nothing is read."""
+    if calib_dir is None:
+        return {}
+    if not os.path.isdir(calib_dir):
+        what = "is a file, not a directory" if os.path.exists(calib_dir) else "does not exist"
+        raise ProvenanceError(f"--calib-dir {calib_dir!r} {what} (give 'none' for the data-sheet values)")
+    hashes = {}
+    for name in files:
+        path = os.path.join(calib_dir, name)
+        if not os.path.isfile(path):
+            raise ProvenanceError(f"--calib-dir {calib_dir!r} lacks {name}, which this policy reads "
+                                  "(teach it with `vfi calibrate`, or give --calib-dir none)")
+        try:
+            with open(path) as f:
+                data = json.load(f)
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ProvenanceError(f"calibration file {path!r} is corrupt: {e}") from None
+        prov = data.get("provenance") if isinstance(data, dict) else None
+        if not isinstance(prov, dict) or not isinstance(prov.get("hardware_seed"), int):
+            raise ProvenanceError(f"calibration file {path!r} does not record the cell it was taught on "
+                                  "(provenance.hardware_seed); re-teach it with `vfi calibrate`")
+        if prov["hardware_seed"] != hardware_seed:
+            raise ProvenanceError(f"calibration file {path!r} was taught on another cell (hardware_seed "
+                                  f"{prov['hardware_seed']}, this cell {hardware_seed}); re-teach it on this cell")
+        hashes[name] = sha256(path)
+    return hashes
+
+
+def checkpoint_hashes(paths: tuple[str, ...]) -> dict[str, str]:
+    """{file name: sha256} of the model files a policy loads."""
+    return {os.path.basename(p): sha256(p) for p in paths if os.path.exists(p)}
