@@ -28,7 +28,7 @@ import numpy as np
 from scipy.stats import theilslopes
 
 from vfi.calib_io import CalibrationError, load_json, save_json
-from vfi.perception.approach import TaughtZero
+from vfi.perception.approach_measure import TaughtZero
 
 SCHEMA = "vfi.stereo_calibration"
 ZERO_FIELDS = {"offsets_px": "offset_px", "angle_offsets_deg": "angle_deg",
@@ -209,7 +209,7 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
     (`pooled_dx`), each rim's (`rim_dx`), the plug edges' image angles, and
     the reasons of the displacements that could not be measured."""
     from vfi.control.motion import move_linear
-    from vfi.perception.approach import measure_view, pooled_dx, rim_dx
+    from vfi.perception.approach_measure import measure_view, pooled_dx, rim_dx
     from vfi.perception.edges import EdgeError
 
     d_out, dx_out, rim_out, ang_out, failures = [], [], [], [], []
@@ -245,6 +245,6 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
 
 
 def _visible():
-    from vfi.perception.approach import PLUG_VISIBLE_MM
+    from vfi.perception.approach_measure import PLUG_VISIBLE_MM
 
     return PLUG_VISIBLE_MM

@@ -14,7 +14,8 @@ from policies.base import EpisodeContext, PolicyOutcome
 from policies.bounds import insert_at
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
-from vfi.perception.approach import ApproachEstimate, MonoCamera, TaughtZero, approach_estimate
+from vfi.perception.approach_measure import ApproachEstimate, TaughtZero, approach_estimate
+from vfi.perception.approach_model import MonoCamera
 
 STEREO_FILE = "stereo.json"
 APPROACH_DZ = 0.015

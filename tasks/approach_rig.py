@@ -12,7 +12,8 @@ import numpy as np
 from tasks.interface import CellArm
 from tasks.panel_insert import PanelInsertEnv
 from vfi.control.motion import move_linear, pre_insertion_pose
-from vfi.perception.approach import MonoCamera, TaughtZero, approach_estimate, estimate_from_views
+from vfi.perception.approach_measure import TaughtZero, approach_estimate, estimate_from_views
+from vfi.perception.approach_model import MonoCamera
 
 
 def work_area_offsets(n: int, half_range: float, rng: np.random.Generator) -> np.ndarray:

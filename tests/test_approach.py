@@ -1,4 +1,4 @@
-"""The two-camera paper approach-phase measurement (vfi.perception.approach)."""
+"""The two-camera paper approach-phase measurement (vfi.perception.approach_model, vfi.perception.approach_measure)."""
 
 import numpy as np
 import pytest
@@ -7,21 +7,17 @@ from vfi.config import CellConfig
 from vfi.connectors import get_spec
 from vfi.geometry import make_pose, rot_z
 from vfi.hardware import MONO_H, MONO_W, mono_camera_poses, mono_K
-from vfi.perception.approach import (
-    MonoCamera,
-    Outline,
+from vfi.perception.approach_measure import (
     approach_estimate,
     check_one_plug,
     edge_slope,
-    nominal_G,
     opening_side_points,
     pair_centres,
     plug_centre_points,
     residual_inliers,
     rim_offset,
-    tilt_from_angles,
-    view_yaw_deg,
 )
+from vfi.perception.approach_model import MonoCamera, Outline, nominal_G, tilt_from_angles, view_yaw_deg
 from vfi.perception.edges import EdgeError
 
 CAMS = [MonoCamera(mono_K(), X) for X in mono_camera_poses(CellConfig().panel_xyz)]
@@ -260,7 +256,7 @@ def test_correction_starts_from_where_the_plug_was_seen():
 
 
 def test_acquisitions_pool_each_rim_so_a_lost_rim_does_not_move_the_opening():
-    from vfi.perception.approach import ViewMeasurement, pooled_dx
+    from vfi.perception.approach_measure import ViewMeasurement, pooled_dx
 
     nan = float("nan")
     # Both rims show inside the drawn ones (1.1 and 1.6 px, HDMI's camera 1);
@@ -308,7 +304,7 @@ def test_approach_step_corrects_to_the_mean_of_its_looks(monkeypatch):
     import policies.approach as pa
     from policies.base import EpisodeContext
     from vfi.control.motion import pre_insertion_pose
-    from vfi.perception.approach import ApproachEstimate
+    from vfi.perception.approach_measure import ApproachEstimate
 
     spec = get_spec("hdmi")
     X_true = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.08]))
@@ -340,7 +336,7 @@ def test_a_later_look_that_sees_no_edge_keeps_the_earlier_measurement(monkeypatc
     import policies.approach as pa
     from policies.base import EpisodeContext
     from vfi.control.motion import pre_insertion_pose
-    from vfi.perception.approach import ApproachEstimate
+    from vfi.perception.approach_measure import ApproachEstimate
 
     spec = get_spec("hdmi")
     X_true = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.08]))

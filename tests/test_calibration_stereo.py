@@ -7,7 +7,7 @@ import pytest
 
 from calibration.stereo import StereoCalibration, calibration_displacements, fit_stereo, taught_zero
 from vfi.calib_io import CalibrationError
-from vfi.perception.approach import TaughtZero
+from vfi.perception.approach_measure import TaughtZero
 
 
 def synthetic(noise_px=0.02, seed=0):

@@ -131,7 +131,8 @@ def _bench_approach(u, repeats: int) -> list[float]:
     from tasks.interface import CellArm
     from vfi.control.motion import move_linear, pre_insertion_pose
     from vfi.hardware import mono_camera_poses, mono_K
-    from vfi.perception.approach import MonoCamera, approach_estimate
+    from vfi.perception.approach_measure import approach_estimate
+    from vfi.perception.approach_model import MonoCamera
 
     arm = CellArm(u)
     X_Ws = u.target_socket_pose
@@ -686,7 +687,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     from vfi.calib_io import CalibrationError
     from vfi.config import parse_perturb
     from vfi.hardware import mono_camera_poses, mono_K
-    from vfi.perception.approach import MonoCamera, view_yaw_deg
+    from vfi.perception.approach_model import MonoCamera, view_yaw_deg
 
     if a.offset_episodes < 1:
         raise ValueError(f"offset_episodes={a.offset_episodes}: at least one episode is needed")
@@ -805,7 +806,7 @@ def _run_rig(a: EvalApproach, n: int, grasp_error: dict | None, name: str) -> li
     from policies.approach import APPROACH_DZ
     from tasks.approach_rig import measure_at_offsets, work_area_offsets
     from vfi.hardware import mono_camera_poses, mono_K
-    from vfi.perception.approach import MonoCamera
+    from vfi.perception.approach_model import MonoCamera
 
     env = _make_env(a.socket, ["panel_rot_range_deg=0"])
     opts = dict(panel_pose=dict(dxyz=(0.0, 0.0, 0.0), abg_deg=(0.0, 0.0, 0.0)))

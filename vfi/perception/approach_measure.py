@@ -1,15 +1,22 @@
-"""The two-camera paper's approach phase on the cell's two fixed monochrome cameras.
+"""What the images measure in the approach phase of "An integrated
+vision-force system for peg-in-hole assembly operations" (the two-camera
+paper), on the cell's two fixed monochrome cameras.
 
-Per camera (section 4, Fig. 4): windows predicted from the drawing (the plug's
-CAD outline at the robot's tool pose, the opening's outline at the coarse
-socket pose), the 3x3 vertical-edge kernel, subpixel edge points, robust
-least-squares lines. The offset Delta X_i (pixels) is the plug's line shift
-minus the opening's line shift, each measured against where the drawing puts
-it, so perspective and the plugs' asymmetric outlines (the RJ45 latch) cancel.
-A calibration G (pixels per metre of horizontal displacement, one row per
-camera) turns the two offsets into the error E in the panel plane: the vector
-sum of the two components (section 3), without assuming exactly perpendicular
-cameras. Everything here is pure: images, nominal geometry, calibration.
+Contract: pure functions of the images, the drawing's predictions
+(`vfi.perception.approach_model`) and a calibration; no simulator, no state.
+Per camera (section 4, Fig. 4): in the windows the drawing predicts, the 3x3
+vertical-edge kernel, subpixel edge points and robust shifts against the
+drawn edges. `measure_view` gives Delta X_i (pixels): the plug's shift minus
+the opening's, each against where the drawing puts it, so perspective and
+the plugs' asymmetric outlines (the RJ45 latch) cancel; it raises EdgeError
+with the reason where an edge cannot be measured. `rim_dx` and `pooled_dx`
+pool several acquisitions per rim, less a `TaughtZero`;
+`estimate_from_views` turns the two offsets through a calibration G
+(pixels per metre, one row per camera) into the error E in the panel plane,
+the vector sum of the two components (section 3) without assuming exactly
+perpendicular cameras; `approach_estimate` does both and never raises on bad
+images (the reason is returned). The module's constants tune the
+measurement only, never the drawing.
 """
 
 from __future__ import annotations
@@ -19,16 +26,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vfi.connectors import MM, Box2, ConnectorSpec
-from vfi.geometry import make_pose, transform_points
+from vfi.connectors import ConnectorSpec
+from vfi.perception.approach_model import (
+    MonoCamera,
+    Outline,
+    nominal_G,
+    opening_outline,
+    plug_outline,
+    tilt_from_angles,
+    view_yaw_deg,
+)
 from vfi.perception.edges import EdgeError, Line, check_frame, edge_response
 
 PLUG_VISIBLE_MM = (9.0, 8.0)
 """Length of the plug above its tip drawn for each camera (mm): what it sees
 below the fingers and the overmold. Rows beyond what a camera sees give no
-width-matched pair and drop out; too short a window leaves few rows (camera
-2 at 4 mm: RJ45 accuracy 133 um, at 8 mm 12 um, with 1/sqrt(N) as the paper
-says)."""
+width-matched pair and drop out; too short a window leaves few rows, and the
+shift's accuracy goes with 1/sqrt(N), as the paper says."""
 PLUG_MARGIN_PX = 7
 """Half-width of a plug edge window across the edge: the grasp error the step
 must catch (up to 1.5 mm, ~5 px at 0.31 mm/px) plus the robot's."""
@@ -45,11 +59,8 @@ MIN_PLUG_ROWS = 4
 MIN_LIT_FACE_ROWS = 4
 """Fewest rows with a lit face's pair, used where too few rows show the
 silhouette. Where the plug's upper rows stand against something as light as
-the plug, camera 2 may see only a few rows against the panel: on the
-development set HDMI camera 2's look failures went 22 -> 19 of 320 with 4
-rows instead of 5 (-> 12 with 3), and its gross errors did not increase; but
-in the capture test 3 rows gave one look 1 mm wrong (seed 5081), which 4
-rows refuse."""
+the plug, camera 2 may see only a few rows against the panel; fewer than 4
+rows let a wrong pair pass for the plug."""
 PLUG_TRIM_PX = 0.3
 """Residuals kept for the plug's shift: within this of their median (px); the
 points' noise is ~0.1 px, rows where a face boundary or the tip face stands in
@@ -68,8 +79,7 @@ AMBIGUOUS_GROUP_FRAC = 1 / 3
 rows or more makes the plug's position ambiguous (see `check_one_plug`)."""
 AMBIGUOUS_GROUP_PX = 4.0
 """How far from the inliers a second group must lie to be another pair
-rather than the same edges on a face boundary (HDMI's bevels, ~3 px; RJ45's
-camera-2 pairs 3.0-3.1 px off on a third of the rows in good looks)."""
+rather than the same edges on a face boundary (HDMI's bevels, ~3 px)."""
 STRONGER_PAIR_RATIO = 2.0
 """In a view across the wide side, a width-matched pair whose weaker edge is
 this many times stronger than the nearest-width pair's weaker edge is taken
@@ -77,60 +87,6 @@ instead (see `plug_centre_points`)."""
 SYMMETRIC_MIN_WIDTH = 0.8
 """Narrowest plug edge pair, as a fraction of the drawn width, in a view
 across the plug's wide side (HDMI's lit face to camera 2: 0.86)."""
-
-
-@dataclass(frozen=True)
-class MonoCamera:
-    """Nominal (or calibrated) pinhole model of one fixed camera."""
-
-    K: np.ndarray
-    X_WC: np.ndarray
-    """Camera pose in the world, OpenCV axes."""
-    X_CW: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self):
-        object.__setattr__(self, "X_CW", np.linalg.inv(self.X_WC))
-
-    def project(self, p_W: np.ndarray) -> np.ndarray:
-        p_C = transform_points(self.X_CW, np.atleast_2d(p_W))
-        uv = p_C @ self.K.T
-        return uv[:, :2] / uv[:, 2:3]
-
-
-@dataclass(frozen=True)
-class Outline:
-    """An object's near-vertical outline edges as the drawing puts them in one
-    image: segments ``seg[k] = (lower end, upper end)`` in pixels. Its left and
-    right bounds at a row are the extreme segments covering that row, so a
-    plug's latch or a socket's slot counts only on the rows it spans. With
-    ``side`` (-1 left, +1 right per segment) each bound comes from its own
-    side's segments only: a slot seen slanted has rows that only one of its
-    ends covers, and that end is not also the other bound."""
-
-    seg: np.ndarray
-    side: np.ndarray | None = None
-
-    def bounds(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(u_left, u_right) at rows ``v``; NaN where no edge covers the row."""
-        lo_end, hi_end = self.seg[:, 0], self.seg[:, 1]
-        dv = lo_end[:, 1] - hi_end[:, 1]
-        t = (v[None, :] - hi_end[:, 1:2]) / np.where(np.abs(dv) > 1e-9, dv, 1e-9)[:, None]
-        u = hi_end[:, 0:1] + t * (lo_end[:, 0] - hi_end[:, 0])[:, None]
-        cover = (t >= -1e-6) & (t <= 1 + 1e-6)
-        cl = cr = cover
-        if self.side is not None:
-            cl, cr = cover & (self.side < 0)[:, None], cover & (self.side > 0)[:, None]
-        ul = np.where(cl, u, np.inf).min(axis=0)
-        ur = np.where(cr, u, -np.inf).max(axis=0)
-        return np.where(cl.any(axis=0), ul, np.nan), np.where(cr.any(axis=0), ur, np.nan)
-
-    @property
-    def v_top(self) -> float:
-        return float(self.seg[:, 1, 1].min())
-
-    @property
-    def v_bottom(self) -> float:
-        return float(self.seg[:, 0, 1].max())
 
 
 @dataclass
@@ -177,18 +133,11 @@ class TaughtZero:
     """What `calibrate stereo` taught for one socket type: each camera's
     Delta X_i at zero error through each rim of the opening (image left,
     right), as a line in the plug's yaw in that camera's view
-    (`view_yaw_deg`), and the plug edges' image-angle zero. Over the
-    randomized panels (yaw +-10 deg) the zero moved with the yaw on every
-    development set (HDMI's camera-2 plug centre -1.0 px at -8 deg, +0.3
-    px at +10 deg; RJ45's camera-2 rims -0.8 to +0.4 px), more than the
-    episode-to-episode spread at one yaw. Each rim has its own zero because
-    the rims' found edges stand at different depths of their chamfers
-    (HDMI's camera 1: 1.1 and 1.6 px inside the drawn rims), so a look that
-    finds one rim only is not off by half their difference; on the
-    development sets the per-rim zero also took the spread of the other
-    looks down (HDMI camera 1 0.306 -> 0.279 px robust sd, 73 -> 75 of 80
-    episodes inside the capture range; USB-A 79 -> 80); the capture tests
-    came out the same (HDMI 96, USB-A 99, RJ45 100 of 100)."""
+    (`view_yaw_deg`), and the plug edges' image-angle zero. The zero is a
+    line in the yaw because it moves with the panel's yaw more than it
+    scatters at one yaw. Each rim has its own zero because the rims' found
+    edges stand at different depths of their chamfers, so a look that finds
+    one rim only is not off by half their difference."""
 
     offset_px: np.ndarray
     """Delta X_i at view yaw 0, per camera and rim ((2, 2) px; a (2,) value,
@@ -210,61 +159,6 @@ class TaughtZero:
     def offset_at(self, yaw_deg: np.ndarray) -> np.ndarray:
         """The zero at each camera's view yaw: (camera, rim) px."""
         return self.offset_px + self.slope_px_per_deg * np.asarray(yaw_deg, float)[:, None]
-
-
-def view_yaw_deg(cam: MonoCamera, X_WT: np.ndarray) -> float:
-    """The plug's yaw as one camera sees it: the angle about world z from the
-    camera's horizontal image axis to the plug's x axis, folded into
-    [-45, 45) deg (which of the plug's sides faces the camera is fixed by
-    the cell, not by this angle)."""
-    x_C, x_T = cam.X_WC[:3, 0], X_WT[:3, 0]
-    a = np.degrees(np.arctan2(x_C[0] * x_T[1] - x_C[1] * x_T[0], x_C[0] * x_T[0] + x_C[1] * x_T[1]))
-    return float((a + 45.0) % 90.0 - 45.0)
-
-
-def _rect_corners(b: Box2) -> np.ndarray:
-    c, s = np.cos(np.radians(b.angle)), np.sin(np.radians(b.angle))
-    hw, hh = b.w / 2, b.h / 2
-    pts = np.array([[-hw, -hh], [hw, -hh], [hw, hh], [-hw, hh]])
-    return (pts @ np.array([[c, s], [-s, c]]) + [b.cx, b.cy]) * MM
-
-
-def plug_outline(cam: MonoCamera, X_WT: np.ndarray, spec: ConnectorSpec, visible_mm: float,
-                 boxes=None) -> Outline:
-    """The vertical edges of the plug's boxes from the tip up to ``visible_mm``
-    (tip frame T = plug frame P, z back along the plug)."""
-    ends = []
-    for b in spec.plug if boxes is None else boxes:
-        z0 = b.z0 * MM
-        z1 = visible_mm * MM if b.z1 is None else min(b.z1, visible_mm) * MM
-        if z1 > z0:
-            ends += [[*xy, z] for xy in _rect_corners(b) for z in (z0, z1)]
-    return Outline(cam.project(transform_points(X_WT, np.array(ends))).reshape(-1, 2, 2))
-
-
-def opening_outline(cam: MonoCamera, X_Ws: np.ndarray, spec: ConnectorSpec, rim: bool = True) -> Outline:
-    """The sides of the opening's boxes that run along this camera's view, on
-    the face: the body widened by its lead-in chamfer, whose rim is what shows
-    (``rim=False``: the chamfer's inner edge, the body one chamfer deep).
-    Each side is drawn as its own bound (see `Outline`)."""
-    b0 = spec.opening[0]
-    if rim:
-        boxes = [(Box2(b0.cx, b0.cy, b0.w + 2 * spec.chamfer_mm, b0.h + 2 * spec.chamfer_mm, b0.angle), 0.0)]
-    else:
-        boxes = [(b0, -spec.chamfer_mm * MM)]
-    boxes += [(b, 0.0) for b in spec.opening[1:]]
-    segs, side = [], []
-    for b, z in boxes:
-        uv = cam.project(transform_points(X_Ws, np.column_stack([_rect_corners(b), np.full(4, z)])))
-        sides = [(uv[i], uv[(i + 1) % 4]) for i in range(4)]
-        vert = [abs(q[1] - p[1]) / (np.linalg.norm(q - p) + 1e-12) for p, q in sides]
-        i = int(np.argmax(vert))
-        pair = [sides[i], sides[(i + 2) % 4]]
-        first_left = pair[0][0][0] + pair[0][1][0] < pair[1][0][0] + pair[1][1][0]
-        for (p, q), lr in zip(pair, (-1, 1) if first_left else (1, -1)):
-            segs.append((p, q) if p[1] >= q[1] else (q, p))
-            side.append(lr)
-    return Outline(np.array(segs), np.array(side))
 
 
 def _row_peaks(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -334,10 +228,8 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
 
     ``strongest`` (a view across the wide side): a width-matched pair whose
     weaker edge is STRONGER_PAIR_RATIO times the nearest-width pair's is
-    taken instead. On the lower rows of HDMI's 3-deg tilted plug to camera
-    2, a dark band of the panel beside the plug and the plug's bevel
-    boundary (responses ~55 and ~50) are a pair of the drawn width 5.5 px
-    off the silhouette (~130 and ~148), and at times nearer the drawn width.
+    taken instead: a dark band of the panel beside the plug and a bevel
+    boundary can make a weaker pair of the drawn width off the silhouette.
 
     ``parts``: outlines of single boxes of the plug whose own pairs count too,
     against their own drawn edges (HDMI's flat end, 2.7 of its 4.45 mm, is
@@ -377,12 +269,10 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
 def pair_centres(points: np.ndarray) -> np.ndarray:
     """Each row's edge pair as one point: (mean of the pair's two residuals,
     v, pair number), from `plug_centre_points`' per-edge points (edges 2k and
-    2k + 1 are pair k's left and right). The found edges of a plug stand
-    ~0.8 px closer together than the drawn silhouette in some views (HDMI to
-    camera 2: left +0.3, right -0.5 px on every row); trimmed as one pool,
-    the per-edge residuals kept one side or the other as the median moved
-    between them, and the shift jumped by that gap between looks of the
-    same scene. A pair's centre does not see the width."""
+    2k + 1 are pair k's left and right). Where the found edges stand closer
+    together than the drawn silhouette, per-edge residuals trimmed as one
+    pool keep one side or the other from look to look and the shift jumps
+    by the gap; a pair's centre does not see the width."""
     out = []
     for k in np.unique(points[:, 2] // 2):
         left = {v: u for u, v, e in points if e == 2 * k}
@@ -395,12 +285,7 @@ def check_one_plug(centres: np.ndarray, inliers: np.ndarray, trim_px: float = PL
     """Raise EdgeError where the pairs' centres (a view across the wide
     side) fall into two groups a plug part apart, the second with at least
     AMBIGUOUS_GROUP_FRAC of the inliers' rows: which one is the plug is then
-    a guess. Before the ``strongest`` rule of `plug_centre_points`, HDMI's
-    3-deg tilted plug to camera 2 showed pairs 5.5 px off on a third to a
-    half of its rows, and the larger group was the wrong one in most such
-    acquisitions (E 1.4-1.7 mm off). On the development set the
-    second groups that far away had under 0.3 of the inliers' rows, or
-    fewer than MIN_PLUG_ROWS rows (beside a lit face's few inliers)."""
+    a guess, and a wrong guess puts E a plug part off."""
     if inliers.all():
         return
     rest, k, n2 = _densest_window(centres[~inliers, 0], trim_px)
@@ -414,10 +299,10 @@ def edge_slope(points: np.ndarray) -> float:
     """The plug edges' slope du/dv against the drawing: the Theil-Sen median
     of the slopes between points of the same edge (``points[:, 2]``). A side
     whose found edge steps part-way up (RJ45's side face standing in for the
-    silhouette on the rows above its latch in some lighting, a 1 px step)
-    tilted the least-squares line through all points by ~3 deg; within-edge
-    pairs across the step are a minority, so their median keeps the plug's
-    tilt, and a tilted plug's ends still count (unlike the shift's inliers)."""
+    silhouette above its latch) tilts a least-squares line through all
+    points; within-edge pairs across the step are a minority, so their
+    median keeps the plug's tilt, and a tilted plug's ends still count
+    (unlike the shift's inliers)."""
     slopes = []
     for e in np.unique(points[:, 2]):
         u, v = points[points[:, 2] == e, 0], points[points[:, 2] == e, 1]
@@ -586,7 +471,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # plug (the two-camera paper's interpolation, 1/sqrt(N)); its reference point, the
         # paper's "centre of rotation", is mid-way up the visible plug.
         # Extrapolating a fitted line to the tip instead amplifies the slope's
-        # scatter ~10x.
+        # scatter.
         if symmetric:
             check_one_plug(centres, inl)
         shift_p = _shift_line(centres[inl, 0])
@@ -643,47 +528,13 @@ def pooled_dx(meas: list[list[ViewMeasurement]], zero_px: np.ndarray | None = No
     """Each camera's Delta X_i from several acquisitions (`rim_dx`): the mean
     over the rims found of each rim's Delta X_i, less its taught zero
     ``zero_px`` ((camera, rim) px; none: 0). An acquisition that lost one
-    rim must not stand for the opening with the other alone: HDMI's two
-    rims show 1.1 and 1.6 px inside the drawn rims in camera 1, so without
-    the rims' own zeros either one alone is ~1.4 px off the opening's
-    centre, their mean is not."""
+    rim must not stand for the opening with the other alone: the rims'
+    found edges stand at different depths of their chamfers, so without
+    the rims' own zeros either one alone is off the opening's centre."""
     d = rim_dx(meas) - (0.0 if zero_px is None else np.asarray(zero_px, float))
     if np.isnan(d).all(axis=1).any():
         raise ValueError("pooled_dx: no acquisition found a rim")
     return np.nanmean(d, axis=1)
-
-
-def nominal_G(cams: list[MonoCamera], X_WT: np.ndarray, step: float = 1e-4) -> np.ndarray:
-    """Delta X_i per metre of horizontal plug displacement from the drawing
-    (2 x 2, rows: cameras); the uncalibrated stand-in for `calibrate stereo`."""
-    G = np.zeros((len(cams), 2))
-    p = X_WT[:3, 3]
-    for i, cam in enumerate(cams):
-        for j in range(2):
-            d = np.zeros(3)
-            d[j] = step
-            G[i, j] = (cam.project(p + d)[0, 0] - cam.project(p - d)[0, 0]) / (2 * step)
-    return G
-
-
-def tilt_from_angles(angles_deg: np.ndarray, cams: list[MonoCamera]) -> np.ndarray:
-    """Plug tilt about world x and y from the edge-angle changes in two views.
-
-    A vertical line tilted by phi towards a camera's image x axis shows at
-    atan(tan(phi) / cos(t)) from the image vertical (t: the axis' depression),
-    so phi = atan(tan(theta) cos(t)); each view sees the component across it.
-    """
-    rows, rhs = [], []
-    for ang, cam in zip(angles_deg, cams):
-        x_C = cam.X_WC[:3, 0]
-        t = np.arcsin(abs(cam.X_WC[2, 2]))
-        # Image angle positive = u grows downward = tilt of the axis' top towards -x_C.
-        phi = np.arctan(np.tan(np.radians(ang)) * np.cos(t))
-        # Rotation about world x moves the top towards -y; about y towards +x.
-        rows.append([-x_C[1], x_C[0]])
-        rhs.append(-phi)
-    sol, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
-    return sol
 
 
 def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
@@ -746,14 +597,3 @@ def estimate_from_views(meas: list[list[ViewMeasurement]], cams: list[MonoCamera
     # The plug is a plain box (no chamfer of its own): the sum is the socket's.
     return ApproachEstimate(E, incl, bool(np.linalg.norm(E) > spec.chamfer), conf, None,
                             [m for acq in meas for m in acq], time.perf_counter() - t0, dx_pooled)
-
-
-def socket_frame_error(E_W: np.ndarray, X_Ws: np.ndarray) -> np.ndarray:
-    """E in the socket's x, y (m): the components the capture range is given in."""
-    return (X_Ws[:3, :3].T @ np.r_[E_W, 0.0])[:2]
-
-
-def shift_pose(X: np.ndarray, d_W: np.ndarray) -> np.ndarray:
-    """``X`` translated by a horizontal world displacement ``d_W`` (2,)."""
-    return make_pose(p=np.r_[d_W, 0.0]) @ X
-
