@@ -21,6 +21,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from vfi.calib_io import check_fields, check_schema
+
 CHECKPOINT_SCHEMA = "vfi-socket-detector"
 DEFAULT_DETECTOR = Path(__file__).resolve().parents[2] / "checkpoints" / "detector.pt"
 DEFAULT_WIDTHS = (32, 64, 96)
@@ -184,17 +186,10 @@ def load_detector(path: str | Path = DEFAULT_DETECTOR) -> SocketDetector:
         ck = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises pickle, zip and runtime errors on corrupt files
         raise DetectorError(f"detector checkpoint {str(path)!r} is corrupt or not a torch file: {e}") from None
-    if not isinstance(ck, dict) or ck.get("schema") != CHECKPOINT_SCHEMA:
-        got = ck.get("schema") if isinstance(ck, dict) else type(ck).__name__
-        raise DetectorError(f"{str(path)!r} is not a {CHECKPOINT_SCHEMA} checkpoint (schema: {got!r})")
-    if ck.get("version") != 1:
-        raise DetectorError(f"{str(path)!r}: unsupported checkpoint version {ck.get('version')!r}")
-    meta, sd = ck.get("meta"), ck.get("state_dict")
-    if not isinstance(meta, dict) or not isinstance(sd, dict):
-        raise DetectorError(f"{str(path)!r}: checkpoint needs dicts 'meta' and 'state_dict'")
-    for k, typ in _META_FIELDS.items():
-        if not isinstance(meta.get(k), typ):
-            raise DetectorError(f"{str(path)!r}: meta.{k} must be a {typ.__name__}, got {meta.get(k)!r}")
+    check_schema(ck, path, CHECKPOINT_SCHEMA, 1, {"meta": dict, "state_dict": dict}, error=DetectorError,
+                 what=f"a {CHECKPOINT_SCHEMA} checkpoint")
+    meta, sd = ck["meta"], ck["state_dict"]
+    check_fields(meta, path, _META_FIELDS, error=DetectorError, prefix="meta.")
     types, widths = meta["types"], meta["widths"]
     if not types or not all(isinstance(t, str) for t in types):
         raise DetectorError(f"{str(path)!r}: meta.types must be type names, got {types!r}")

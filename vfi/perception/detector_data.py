@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from vfi.calib_io import check_schema
+
 DATASET_SCHEMA = "vfi-detector-dataset"
 LABELS_FILE = "labels.json"
 SPLITS = ("train", "val", "test")
@@ -93,22 +95,16 @@ def load_dataset(root: str) -> Dataset:
         data = json.loads(raw)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DatasetError(f"{path!r} is corrupt: {e}") from None
-    if not isinstance(data, dict) or data.get("schema") != DATASET_SCHEMA:
-        got = data.get("schema") if isinstance(data, dict) else type(data).__name__
-        raise DatasetError(f"{path!r} is not a {DATASET_SCHEMA} file (schema: {got!r})")
-    if data.get("version") != 1:
-        raise DatasetError(f"{path!r}: unsupported version {data.get('version')!r}")
-    meta = data.get("meta")
-    if not isinstance(meta, dict):
-        raise DatasetError(f"{path!r}: missing object 'meta'")
+    check_schema(data, path, DATASET_SCHEMA, 1, {"meta": dict, "images": list}, error=DatasetError)
+    meta = data["meta"]
     types = meta.get("types")
     if not isinstance(types, list) or not types or not all(isinstance(t, str) for t in types) or len(set(types)) != len(types):
         raise DatasetError(f"{path!r}: meta.types must be a list of distinct type names, got {types!r}")
     size = meta.get("image_size")
     if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
         raise DatasetError(f"{path!r}: meta.image_size must be [W, H] positive integers, got {size!r}")
-    imgs = data.get("images")
-    if not isinstance(imgs, list) or not imgs:
+    imgs = data["images"]
+    if not imgs:
         raise DatasetError(f"{path!r}: 'images' must be a non-empty list")
     out = []
     for k, im in enumerate(imgs):

@@ -20,6 +20,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from vfi.calib_io import check_schema
+
 SCALE = 4
 DEFAULT_CHECKPOINT = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                                   "checkpoints", "espcn_x4.pt")
@@ -82,8 +84,8 @@ def load_espcn(path: str = DEFAULT_CHECKPOINT) -> ESPCN:
         ck = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001  (torch raises many types on a corrupt file)
         raise SuperResError(f"super-resolution checkpoint {path!r} is corrupt: {e}") from None
-    if not isinstance(ck, dict) or ck.get("schema") != SCHEMA:
-        raise SuperResError(f"{path!r} is not an ESPCN checkpoint ({SCHEMA})")
+    check_schema(ck, path, SCHEMA, None, ("scale", "channels", "state_dict"), error=SuperResError,
+                 what=f"an ESPCN checkpoint ({SCHEMA})")
     if ck.get("scale") != SCALE or ck.get("channels") not in (1, 3):
         raise SuperResError(f"{path!r}: expected scale {SCALE} and 1 or 3 channels, got {ck.get('scale')}, {ck.get('channels')}")
     model = ESPCN(ck["channels"], ck["scale"])
