@@ -37,11 +37,11 @@ class FTCalibration:
         gF = self.mass * (R_WF.T @ G_W)
         return np.asarray(reading, float) - self.bias - np.concatenate([gF, np.cross(self.com_F, gF)])
 
-    def save(self, path: str) -> str:
+    def save(self, path: str, provenance: dict | None = None) -> str:
         return save_json(path, SCHEMA, dict(
             bias=[float(v) for v in self.bias], mass_kg=float(self.mass),
             com_F_m=[float(v) for v in self.com_F], residual_force_rms_n=self.residual_force_rms,
-            residual_torque_rms_nm=self.residual_torque_rms, n_poses=self.n_poses))
+            residual_torque_rms_nm=self.residual_torque_rms, n_poses=self.n_poses), provenance=provenance)
 
     @staticmethod
     def load(path: str) -> FTCalibration:

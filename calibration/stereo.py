@@ -76,13 +76,14 @@ class StereoCalibration:
         """The paper's accuracy: largest distance from the fitted line, in metres."""
         return self.residual_px * self.factor_m_per_px
 
-    def save(self, path: str) -> str:
+    def save(self, path: str, provenance: dict | None = None) -> str:
         return save_json(path, SCHEMA, dict(
             G=[float(v) for v in self.G.ravel()], residual_px=[float(v) for v in self.residual_px],
             rms_px=[float(v) for v in self.rms_px],
             **{f: {t: v.tolist() for t, v in per_type.items()} for f, per_type in self.zero_fields().items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
-            factor_m_per_px=[float(v) for v in self.factor_m_per_px], axis_deg=[float(v) for v in self.axis_deg]))
+            factor_m_per_px=[float(v) for v in self.factor_m_per_px],
+            axis_deg=[float(v) for v in self.axis_deg]), provenance=provenance)
 
     @classmethod
     def load(cls, path: str) -> StereoCalibration:

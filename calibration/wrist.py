@@ -75,10 +75,10 @@ class Intrinsics:
     """Reprojection RMS error of the calibration (px)."""
     n_views: int
 
-    def save(self, path: str) -> str:
+    def save(self, path: str, provenance: dict | None = None) -> str:
         return save_json(path, INTRINSICS_SCHEMA, dict(
             K=[float(v) for v in self.K.ravel()], dist=[float(v) for v in self.dist], image_size=list(self.image_size),
-            rms_px=float(self.rms), n_views=int(self.n_views)))
+            rms_px=float(self.rms), n_views=int(self.n_views)), provenance=provenance)
 
     @staticmethod
     def load(path: str) -> Intrinsics:
@@ -110,11 +110,11 @@ class WristCalibration:
     n_views: int = 0
     """Board views used for the hand-eye solve."""
 
-    def save(self, path: str) -> str:
+    def save(self, path: str, provenance: dict | None = None) -> str:
         return save_json(path, SCHEMA, dict(
             K=[float(v) for v in self.K.ravel()], dist=[float(v) for v in self.dist],
             X_HC=[float(v) for v in self.X_HC.ravel()], image_size=list(self.image_size), rms_px=float(self.rms),
-            method=self.method, n_views=int(self.n_views)))
+            method=self.method, n_views=int(self.n_views)), provenance=provenance)
 
 
 def load_wrist_calibration(path: str = DEFAULT_CALIBRATION_PATH) -> WristCalibration:

@@ -26,7 +26,7 @@ from vfi.connectors import CONNECTORS
 from vfi.control.motion import camera_above_pose, move_linear, rectangular_search_path
 from vfi.control.robot_model import PandaModel
 from vfi.geometry import inv
-from vfi.hardware import WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
+from vfi.hardware import DETECT_HEIGHT, WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
 from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, outline_type, world_pose
 from vfi.provenance import ROOT
 
@@ -34,8 +34,6 @@ CHECKPOINTS = tuple(os.path.join(ROOT, "checkpoints", n) for n in ("detector.pt"
 """The shipped detector and super-resolution weights the policy loads."""
 WRIST_FILE = "wrist.json"
 """The wrist camera's calibration (K, distortion, X_HC) in the calibration directory."""
-DETECT_HEIGHT = 0.30
-"""Camera height above the nominal panel face at the detection pose (m)."""
 SEARCH_W, SEARCH_H, SEARCH_ROWS = 0.08, 0.06, 3
 """Rectangular search trajectory (Zhang et al., III-A) around the detection pose."""
 

@@ -12,11 +12,11 @@ import json
 import time
 from dataclasses import dataclass
 
-import gymnasium as gym
 import tyro
 from tqdm import tqdm
 
 import tasks  # noqa: F401
+from tasks import make_env
 from tasks.scripted import scripted_insert
 from vfi.connectors import CONNECTORS
 
@@ -40,7 +40,7 @@ def main(a: Args) -> None:
     summary = {}
     with open(a.out, "a") as f:
         for name, spec in CONNECTORS.items():
-            env = gym.make("VfiPanelInsert-v1", socket_type=name, obs_mode="none", reward_mode="sparse")
+            env = make_env(name)
             ok = blocked_seated = 0
             t0 = time.time()
             for i in tqdm(range(a.episodes), desc=f"{name} aligned"):

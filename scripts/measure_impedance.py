@@ -8,11 +8,11 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-import gymnasium as gym
 import numpy as np
 import tyro
 
 import tasks  # noqa: F401
+from tasks import make_env
 from tasks.scripted import measure_stiffness, measure_tracking
 
 
@@ -25,7 +25,7 @@ class Args:
 
 
 def main(a: Args) -> None:
-    env = gym.make("VfiPanelInsert-v1", socket_type="hdmi", obs_mode="none", reward_mode="sparse")
+    env = make_env("hdmi")
     ks, tr = [], []
     for s in range(a.seeds):
         env.reset(seed=s)

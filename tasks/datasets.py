@@ -23,16 +23,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from tasks import make_env
 from tasks.builders import shell_ring
 from tasks.panel_insert import PanelInsertEnv
 from vfi.connectors import CONNECTORS, MM
 from vfi.control.robot_model import HOME_Q, PandaModel
 from vfi.geometry import inv, make_pose, project, rot_x, rotvec_to_R
-from vfi.hardware import WRIST_H, WRIST_W, X_HC_CAD
+from vfi.hardware import DETECT_HEIGHT, WRIST_H, WRIST_W, X_HC_CAD
 from vfi.perception.detector_data import DATASET_SCHEMA, save_labels
 
-DETECT_HEIGHT = 0.30
-"""Nominal wrist-camera height above the nominal panel face (m)."""
 MIN_VISIBLE = 0.25
 """A socket with less of its outline visible (in the image, unoccluded) is
 not labelled."""
@@ -136,7 +135,6 @@ def render_dataset(out: str, n: int, seed: int, jitter: ViewJitter = ViewJitter(
     (target type cycling through the library) into ``out``; write labels.json.
     The first ``round(0.72 n)`` are train, the next ``round(0.18 n)`` val, the
     rest test (Zhang et al.: 72/18/10 of 100)."""
-    import gymnasium as gym
 
     import tasks  # noqa: F401
     from vfi.config import CellConfig
@@ -144,7 +142,7 @@ def render_dataset(out: str, n: int, seed: int, jitter: ViewJitter = ViewJitter(
     cell = cell or CellConfig()
     os.makedirs(out, exist_ok=True)
     types = list(CONNECTORS)
-    envs = {t: gym.make("VfiPanelInsert-v1", socket_type=t, cell=cell, obs_mode="none", reward_mode="sparse") for t in types}
+    envs = {t: make_env(t, cell) for t in types}
     model = PandaModel()
     n_train, n_val = round(splits[0] * n), round(splits[1] * n)
     images = []

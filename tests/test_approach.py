@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from tasks import make_env
 from vfi.config import CellConfig
 from vfi.connectors import get_spec
 from vfi.geometry import make_pose, rot_z
@@ -57,7 +58,6 @@ def test_blank_or_saturated_frames_give_a_reason_and_no_correction(img):
 
 @pytest.mark.sim
 def test_approach_step_catches_a_grasp_error_the_wrist_cannot_see():
-    import gymnasium as gym
 
     import tasks  # noqa: F401
     from policies.approach import approach_step, nominal_cameras
@@ -65,7 +65,7 @@ def test_approach_step_catches_a_grasp_error_the_wrist_cannot_see():
     from tasks.interface import CellArm
 
     cell = CellConfig()
-    env = gym.make("VfiPanelInsert-v1", socket_type="rj45", cell=cell, obs_mode="none", reward_mode="sparse").unwrapped
+    env = make_env("rj45", cell).unwrapped
     env.reset(seed=3, options=dict(panel_pose=dict(dxyz=(0.01, -0.02, 0), abg_deg=(0, 0, 0)),
                                    grasp_error=dict(dxy=(0.0009, -0.0008), rotvec=(0, 0, 0))))
     arm = CellArm(env)

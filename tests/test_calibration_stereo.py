@@ -134,19 +134,19 @@ def test_taught_zero_follows_the_view_yaw_and_ignores_an_odd_episode():
 
 
 def test_calibrate_stereo_needs_an_offset_episode():
-    from vfi.cli import CalibrateStereo, run_calibrate_stereo
+    from vfi.eval.calibrate import CalibrateStereo, run_calibrate_stereo
 
-    with pytest.raises(ValueError, match="offset_episodes=0"):
+    with pytest.raises(ValueError, match="--offset-episodes 0: must be within"):
         run_calibrate_stereo(CalibrateStereo(offset_episodes=0))
 
 
 @pytest.mark.sim
 def test_an_offset_is_taught_where_the_robot_seated_the_plug_on_a_randomized_panel():
     from tasks.builders import socket_pose_in_panel
-    from vfi.cli import _taught_hover
+    from vfi.eval.calibrate import _taught_hover
 
     env, arm, X_Ws, X0 = _taught_hover("hdmi", 3, drawing_pose=False)
-    u = env.unwrapped
+    u = env
     X_true = u.target_socket_pose
     X_drawing = u.cell.X_W_panel_nominal() @ socket_pose_in_panel(u.layout, u.target_index)
     # The panel is where the episode put it, not at its drawing pose...

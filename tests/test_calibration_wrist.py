@@ -169,12 +169,11 @@ def test_nominal_and_shipped_calibration():
 def test_calibration_in_the_cell_meets_acceptance():
     """Reduced collection (12 views): fx, fy within 0.5 %, X_HC within
     1 mm / 0.2 deg of the cell's truth."""
+    from tasks import make_env
     from tasks.interface import CellArm
-    from vfi.cli import _make_env
 
-    env = _make_env("hdmi")
+    env = u = make_env("hdmi")
     env.reset(seed=5, options=dict(calib_board=True))
-    u = env.unwrapped
     arm = CellArm(u)
     from calibration.wrist import board_pose, collect_board_views
     from vfi.control.robot_model import PandaModel

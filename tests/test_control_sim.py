@@ -7,15 +7,16 @@ import subprocess
 import sys
 import time
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 import tasks  # noqa: F401
+from tasks import make_env
 from tasks.interface import CellArm
 from tasks.scripted import measure_stiffness, measure_tracking
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
-from vfi.eval.trial import WALL_CLOCK_FIELDS, TrialConfig, read_results, run_trial
+from vfi.eval.results import read_records as read_results
+from vfi.eval.trial import WALL_CLOCK_FIELDS, TrialConfig, run_trial
 from vfi.geometry import make_pose
 
 pytestmark = pytest.mark.sim
@@ -23,7 +24,7 @@ pytestmark = pytest.mark.sim
 
 @pytest.fixture(scope="module")
 def env():
-    e = gym.make("VfiPanelInsert-v1", socket_type="usb-a", obs_mode="none", reward_mode="sparse")
+    e = make_env("usb-a")
     yield e
     e.close()
 
@@ -63,10 +64,10 @@ def _strip(recs):
 
 def test_sigkill_and_resume_loses_and_duplicates_nothing(tmp_path):
     ref = str(tmp_path / "ref.jsonl")
-    run_trial(TrialConfig(policy="oracle", socket="usb-a", episodes=3, seed=7, out=ref), progress=False)
+    run_trial(TrialConfig(policy="oracle", socket="usb-a", episodes=3, seed=1007, out=ref), progress=False)
     out = str(tmp_path / "killed.jsonl")
     cmd = [sys.executable, "-m", "vfi.cli", "trial", "--policy", "oracle", "--socket", "usb-a", "--episodes", "3",
-           "--seed", "7", "--out", out]
+           "--seed", "1007", "--out", out]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.time()
     while time.time() - t0 < 120:
@@ -83,18 +84,15 @@ def test_sigkill_and_resume_loses_and_duplicates_nothing(tmp_path):
     assert _strip(got) == _strip(read_results(ref))
 
 
-def test_trial_bad_input_is_a_clear_error(tmp_path):
+def test_trial_refuses_a_file_of_another_configuration_untouched(tmp_path, capsys):
     from vfi.cli import main
 
-    for argv, msg in ((["--policy", "magic"], "unknown policy"), (["--socket", "vga"], "unknown socket type"),
-                      (["--perturb", "panel_pos_range"], "KEY=VALUE")):
-        with pytest.raises(SystemExit, match=msg):
-            main(["trial", "--out", str(tmp_path / "x.jsonl"), *argv])
     other = tmp_path / "other.jsonl"
     body = json.dumps(dict(episode=0, config=dict(policy="blind"))) + "\n"
     other.write_text(body)
-    with pytest.raises(SystemExit, match="different configuration"):
+    with pytest.raises(SystemExit):
         main(["trial", "--out", str(other), "--episodes", "1"])
+    assert "different configuration" in capsys.readouterr().err
     assert other.read_text() == body
 
 
@@ -114,7 +112,7 @@ def test_move_until_contact_finds_the_face_and_retreat_backs_out(env):
 
 
 def test_bench_reports_sane_orders_of_magnitude(tmp_path):
-    from vfi.cli import Bench, run_bench
+    from vfi.eval.bench import Bench, run_bench
 
     r = run_bench(Bench(repeats=2, out=str(tmp_path)))
     # Loose bounds (an order of magnitude around this machine's medians).

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from tasks import make_env
 from vfi.perception.detector import (
     DEFAULT_DETECTOR,
     Detection,
@@ -138,7 +139,6 @@ def test_scoring():
 
 @pytest.mark.sim
 def test_shipped_detector_on_fresh_renders():
-    import gymnasium as gym
 
     import tasks  # noqa: F401
     from tasks.datasets import detection_hand_pose, render_view
@@ -149,7 +149,7 @@ def test_shipped_detector_on_fresh_renders():
     assert DEFAULT_DETECTOR.stat().st_size < 2_000_000
     cell = CellConfig()
     model = PandaModel()
-    env = gym.make("VfiPanelInsert-v1", socket_type="rj45", cell=cell, obs_mode="none", reward_mode="sparse")
+    env = make_env("rj45", cell)
     u = env.unwrapped
     try:
         for seed, dx in ((700001, 0.0), (700002, -0.065)):
@@ -171,7 +171,7 @@ def test_shipped_detector_on_fresh_renders():
 def test_eval_refuses_training_seeds(tmp_path):
     import cv2
 
-    from vfi.cli import EvalDetector, run_eval_detector
+    from vfi.eval.detector import EvalDetector, run_eval_detector
 
     ck = save_detector(_detector(), tmp_path / "d.pt")  # trained on episode seeds 0 and 1
     cv2.imwrite(str(tmp_path / "00000.png"), np.zeros((480, 640, 3), np.uint8))

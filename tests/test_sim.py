@@ -1,10 +1,10 @@
 """Simulation tests: the physics and sensors of the cell (slower)."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 import tasks  # noqa: F401
+from tasks import make_env
 from tasks.interface import CellArm
 from tasks.scripted import measure_press, scripted_insert
 from vfi.config import CellConfig
@@ -17,8 +17,7 @@ pytestmark = pytest.mark.sim
 
 
 def make(socket="hdmi", **cell):
-    return gym.make("VfiPanelInsert-v1", socket_type=socket, cell=CellConfig(**cell), obs_mode="none",
-                    reward_mode="sparse")
+    return make_env(socket, CellConfig(**cell))
 
 
 @pytest.fixture(scope="module")

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from tasks import make_env
 from vfi.geometry import euler_xyz_to_R, inv, make_pose, pose_error, rot_x, rot_z
 from vfi.hardware import WRIST_H, WRIST_K_NOMINAL, WRIST_W
 from vfi.perception import socket_pose as sp
@@ -188,7 +189,6 @@ def test_pose_of_a_rendered_socket_with_a_truth_box():
     """One cell frame at the detection pose, the truth-projected box: the
     estimate (true intrinsics and mount, eq. 5 with forward kinematics)
     against the true socket pose."""
-    import gymnasium as gym
 
     import tasks  # noqa: F401
     from tasks.interface import CellArm
@@ -198,7 +198,7 @@ def test_pose_of_a_rendered_socket_with_a_truth_box():
     from vfi.control.robot_model import PandaModel
     from vfi.hardware import X_HC_CAD
 
-    env = gym.make("VfiPanelInsert-v1", socket_type="hdmi", cell=CellConfig(), obs_mode="none", reward_mode="sparse")
+    env = make_env("hdmi", CellConfig())
     u = env.unwrapped
     env.reset(seed=5, options=dict(panel_pose=dict(dxyz=(0.01, -0.02, 0.0), abg_deg=(5.0, -10.0, 5.0))))
     arm = CellArm(u)
@@ -235,12 +235,13 @@ def test_vision_only_episode_estimates_and_inserts(tmp_path):
     ESPCN and calibration: the estimate is within 1 mm / 1 deg of the true
     socket (eq. 8) and the plug lands laterally within the capture range."""
     from vfi.connectors import get_spec
-    from vfi.eval.trial import TrialConfig, read_results, run_trial
+    from vfi.eval.results import read_records
+    from vfi.eval.trial import TrialConfig, run_trial
 
     out = tmp_path / "v.jsonl"
-    run_trial(TrialConfig(policy="vision-only", socket="rj45", episodes=1, seed=3, out=str(out),
+    run_trial(TrialConfig(policy="vision-only", socket="rj45", episodes=1, seed=1003, out=str(out),
                           calib_dir="calibration/data", perturb=["panel_rot_range_deg=0"]), progress=False)
-    (rec,) = read_results(str(out))
+    (rec,) = read_records(str(out))
     assert rec["eps_pos_mm"] is not None and rec["eps_ori_deg"] is not None
     assert rec["eps_pos_mm"] < 1.0 and rec["eps_ori_deg"] < 1.0, rec
     assert np.hypot(*rec["plug_in_target_mm"][:2]) < 1e3 * min(get_spec("rj45").capture_range), rec

@@ -54,11 +54,15 @@ def check_fields(data: dict[str, Any], path: Any, required: Mapping[str, type | 
             raise error(f"{str(path)!r}: {prefix}{key} must be a {want}, got {data[key]!r}")
 
 
-def save_json(path: str, schema: str, payload: dict[str, Any]) -> str:
+def save_json(path: str, schema: str, payload: dict[str, Any], provenance: dict | None = None) -> str:
+    """Write ``payload`` under a schema tag, with ``provenance`` (see
+    :func:`vfi.provenance.provenance`: cell hardware seed, code version,
+    command, date) when given; atomically (a temporary file renamed)."""
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     tmp = path + ".tmp"
+    extra = {} if provenance is None else {"provenance": provenance}
     with open(tmp, "w") as f:
-        json.dump({"schema": schema, "version": 1, **payload}, f, indent=1)
+        json.dump({"schema": schema, "version": 1, **payload, **extra}, f, indent=1)
     os.replace(tmp, path)
     return path
 

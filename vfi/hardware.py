@@ -17,6 +17,9 @@ from vfi.geometry import look_at, make_pose, rot_x
 WRIST_W, WRIST_H = 640, 480
 WRIST_K_NOMINAL = np.array([[605.0, 0, 320.0], [0, 605.0, 240.0], [0, 0, 1]])
 """RealSense D435 colour stream at 640x480 (69 x 42 deg), aligned depth."""
+DETECT_HEIGHT = 0.30
+"""Wrist-camera height above the nominal panel face at the detection pose (m),
+where Zhang et al.'s detector looks and its training images are taken."""
 X_HC_CAD = make_pose(np.eye(3), np.array([-0.065, 0.0, 0.045]))
 """CAD mount of the wrist camera in the hand frame H (OpenCV axes: x_C = x_H,
 y_C = y_H, optical axis along the approach axis z_H)."""

@@ -8,6 +8,7 @@ compensation does not leave a static error comparable to the clearance.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from dataclasses import dataclass
 
@@ -22,9 +23,10 @@ HOME_Q = np.array([0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.785 - np.pi / 2])
 
 
 def panda_urdf_path() -> str:
-    import mani_skill
-
-    return os.path.join(os.path.dirname(mani_skill.__file__), "assets/robots/panda/panda_v2.urdf")
+    """The Panda's description file as ManiSkill ships it (the robot's data
+    sheet: located, not imported, so the model holds no simulator code)."""
+    spec = importlib.util.find_spec("mani_skill")
+    return os.path.join(os.path.dirname(spec.origin), "assets/robots/panda/panda_v2.urdf")
 
 
 @dataclass

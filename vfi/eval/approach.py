@@ -1,12 +1,29 @@
-"""Figures of the two-camera paper's tests (section 6) from the rig's records: accuracy as
-the largest distance of samples from the least-squares line, repeatability
-over the repeated acquisitions at one position, inclination error, and the
-paper's Fig. 6 (pixels against millimetres) as a PNG. Pure functions of the
-JSON records written by ``vfi eval approach``."""
+"""`vfi eval approach`: the two-camera paper's tests (section 6) in the cell.
+
+The rig (``tasks.approach_rig``) places the plug at known offsets and records
+vision against the truth; the figures are pure functions of its records:
+accuracy as the largest distance of samples from the least-squares line,
+repeatability over the repeated acquisitions at one position, inclination
+error, and the paper's Fig. 6 (pixels against millimetres) as a PNG. The
+capture test runs Zhang et al.'s coarse pose and the approach step as the
+policy does and scores where the plug hangs at hand-over.
+"""
 
 from __future__ import annotations
 
+import os
+from dataclasses import dataclass
+from typing import Literal
+
 import numpy as np
+
+from tasks import make_env
+from vfi.config import parse_perturb
+from vfi.connectors import get_spec
+from vfi.eval.results import ResultsWriter, write_records
+from vfi.eval.stats import wilson_interval
+from vfi.provenance import check_calibration, code_version, parse_calib_dir
+from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 
 def _ok(records: list[dict]) -> list[dict]:
@@ -111,3 +128,208 @@ def plot_fig6(records: list[dict], path: str) -> str:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+@dataclass
+class EvalApproach:
+    """The two-camera paper's tests (section 5-6) in the cell: the position test (plug at
+    positions over a +-2 mm work area around the insertion position, finer
+    near the centre, several acquisitions each; Fig. 6 as a PNG, accuracy,
+    repeatability), the inclination test (positions at constant plug
+    inclination), both with the panel square to the cameras as in the paper,
+    and the capture test of the approach step."""
+
+    socket: str = "rj45"
+    """Plug/socket type."""
+    seed: int = DEVELOPMENT.start
+    """Episode seed of the rig (and of the work-area positions); first seed of
+    the capture test's trials. Not a training seed (vfi.seeds)."""
+    points: int = 72
+    """Positions of the position test (the paper: 72); 0 skips it."""
+    incl_points: int = 194
+    """Positions of the inclination test (the paper: 194); 0 skips it."""
+    incl_deg: float = 3.0
+    """Constant in-hand inclination of the plug in the inclination test (degrees, at most 5)."""
+    acquisitions: int = 3
+    """Image pairs per position (the paper: three)."""
+    half_range_mm: float = 2.0
+    """Half-width of the work area (mm, in (0, 3])."""
+    capture_trials: int = 0
+    """Trials of the capture test (default randomization, Zhang et al.'s coarse
+    pose, in-hand offset up to capture_grasp_mm); 0 skips it."""
+    capture_grasp_mm: float = 1.5
+    """Largest in-hand plug offset of the capture test (mm, at most 3)."""
+    capture_grasp: Literal["disc", "pads"] = "disc"
+    """In-hand offset of the capture test: uniform in a disc in the plug's
+    cross-section, or along the finger pads only (the plug's long side; a
+    parallel gripper centres the plug between its jaws)."""
+    capture_acquisitions: int = 1
+    """Image pairs per look in the capture test."""
+    calib_dir: str = "calibration/data"
+    """Calibration files: stereo.json for every test, wrist.json too for the
+    capture test; 'none' for the drawing's G and the data-sheet wrist camera."""
+    out: str = "out/approach"
+    """Output directory."""
+
+
+def _check(a: EvalApproach) -> tuple[str | None, dict, str]:
+    """Every option checked before anything is built: (calib dir, hashes, seed range)."""
+    get_spec(a.socket)
+    for name, v, hi in (("--points", a.points, 10_000), ("--incl-points", a.incl_points, 10_000),
+                        ("--capture-trials", a.capture_trials, 100_000)):
+        if not 0 <= v <= hi:
+            raise ValueError(f"{name} {v}: must be within [0, {hi}]")
+    for name, v in (("--acquisitions", a.acquisitions), ("--capture-acquisitions", a.capture_acquisitions)):
+        if not 1 <= v <= 20:
+            raise ValueError(f"{name} {v}: must be within [1, 20]")
+    for name, v, hi in (("--half-range-mm", a.half_range_mm, 3.0), ("--incl-deg", a.incl_deg, 5.0),
+                        ("--capture-grasp-mm", a.capture_grasp_mm, 3.0)):
+        if not (np.isfinite(v) and 0 <= v <= hi) or (name == "--half-range-mm" and v == 0):
+            raise ValueError(f"{name} {v}: must be within {'(0' if name == '--half-range-mm' else '[0'}, {hi}]")
+    split = check_evaluation_seeds(a.seed, max(1, a.capture_trials))
+    calib_dir = parse_calib_dir(a.calib_dir)
+    files = ("stereo.json",) + (("wrist.json",) if a.capture_trials else ())
+    hashes = check_calibration(calib_dir, files, parse_perturb([]).hardware_seed)
+    if os.path.exists(a.out) and not os.path.isdir(a.out):
+        raise ValueError(f"--out {a.out!r} is a file; give a directory")
+    return calib_dir, hashes, split
+
+
+def _run_rig(a: EvalApproach, calib_dir: str | None, n: int, grasp_error: dict, name: str) -> list[dict]:
+    from tqdm import tqdm
+
+    from calibration.stereo import StereoCalibration
+    from policies.approach import APPROACH_DZ
+    from tasks.approach_rig import measure_at_offsets, work_area_offsets
+    from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach_model import MonoCamera
+
+    cal = StereoCalibration.load(os.path.join(calib_dir, "stereo.json")) if calib_dir else None
+    env = make_env(a.socket, parse_perturb(["panel_rot_range_deg=0"]))
+    env.reset(seed=a.seed, options=dict(panel_pose=dict(dxyz=(0.0, 0.0, 0.0), abg_deg=(0.0, 0.0, 0.0)),
+                                        grasp_error=grasp_error))
+    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(env.cell.panel_xyz)]
+    offsets = work_area_offsets(n, a.half_range_mm * 1e-3, np.random.default_rng([a.seed, len(name)]))
+    with tqdm(total=n, desc=name) as bar:
+        recs = measure_at_offsets(env, cams, offsets, a.acquisitions, APPROACH_DZ, None if cal is None else cal.G,
+                                  None if cal is None else cal.zero(a.socket), bar)
+    env.close()
+    write_records(os.path.join(a.out, f"{name}.jsonl"), recs)
+    return recs
+
+
+def run_eval_approach(a: EvalApproach) -> dict:
+    import json
+
+    calib_dir, hashes, split = _check(a)
+    os.makedirs(a.out, exist_ok=True)
+    res = dict(command="eval approach", socket=a.socket, seed=a.seed, seed_split=split, calib_dir=calib_dir,
+               calibration=hashes)
+    if a.points:
+        pos = _run_rig(a, calib_dir, a.points, dict(dxy=(0.0, 0.0), rotvec=(0.0, 0.0, 0.0)), "position")
+        res["position"] = position_summary(pos)
+        res["fig6"] = plot_fig6(pos, os.path.join(a.out, "fig6.png")) if res["position"].get("n_ok", 0) >= 4 else None
+    if a.incl_points:
+        t = np.radians(a.incl_deg) / np.sqrt(2)
+        inc = _run_rig(a, calib_dir, a.incl_points, dict(dxy=(0.0, 0.0), rotvec=(t, t, 0.0)), "inclination")
+        res["inclination"] = inclination_summary(inc)
+    if a.capture_trials:
+        res["capture"] = _run_capture(a, calib_dir, hashes)
+    with open(os.path.join(a.out, "summary.json"), "w") as f:
+        json.dump(res, f, indent=1)
+    return res
+
+
+def _run_capture(a: EvalApproach, calib_dir: str | None, hashes: dict) -> dict:
+    from tqdm import tqdm
+
+    config = dict(socket=a.socket, grasp=a.capture_grasp, grasp_mm=a.capture_grasp_mm,
+                  acquisitions=a.capture_acquisitions, calib_dir=calib_dir, calibration=hashes,
+                  code_version=code_version())
+    seeds = range(a.seed, a.seed + a.capture_trials)
+    with ResultsWriter(os.path.join(a.out, "capture.jsonl"), config, key="seed") as out:
+        todo = [s for s in seeds if s not in out.done]
+        env = make_env(a.socket) if todo else None
+        for seed in tqdm(todo, desc="capture"):
+            out.append(capture_trial(env, seed, a.capture_grasp_mm, a.capture_acquisitions, 3, calib_dir,
+                                     grasp=a.capture_grasp))
+        if env is not None:
+            env.close()
+        rs = [out.done[s] for s in seeds]
+    return capture_summary(rs, get_spec(a.socket).capture_range)
+
+
+def capture_summary(rs: list[dict], capture_range) -> dict:
+    """Captured count with its Wilson interval, the residual's 95th
+    percentile, how often the coarse pose alone was in range, failures."""
+    k = sum(r["captured"] for r in rs)
+    lo, hi = wilson_interval(k, len(rs))
+    res = np.abs([r["residual_mm"] for r in rs if r["residual_mm"] is not None])
+    coarse = np.abs([r["coarse_residual_mm"] for r in rs if r["coarse_residual_mm"] is not None])
+    fails: dict[str, int] = {}
+    for r in rs:
+        if r["failure"]:
+            fails[r["failure"][:60]] = fails.get(r["failure"][:60], 0) + 1
+    return dict(n=len(rs), captured=k, rate=k / len(rs), ci95=[round(lo, 4), round(hi, 4)],
+                residual_p95_mm=[round(float(v), 3) for v in np.percentile(res, 95, axis=0)] if len(res) else None,
+                coarse_in_range=int(np.sum(np.all(coarse < np.array(capture_range) * 1e3, axis=1))) if len(coarse) else 0,
+                looks_mean=round(float(np.mean([r["looks"] for r in rs])), 2), failures=fails)
+
+
+def capture_trial(env, seed: int, grasp_mm: float, acquisitions: int, max_iters: int,
+                  calib_dir: str | None, grasp: str = "disc") -> dict:
+    """One trial of the approach step's acceptance test: default randomization,
+    an in-hand offset (which the wrist camera cannot see) uniform in a disc of
+    ``grasp_mm`` or, with ``grasp="pads"``, uniform along the finger pads (the
+    plug's x) within ``grasp_mm``; Zhang et al.'s coarse pose, the approach step;
+    scored by where the plug hangs at hand-over against the true opening of
+    the port of the type nearest the coarse pose."""
+    from policies.approach import approach_step, load_stereo, nominal_cameras
+    from policies.vision import VisionOnlyPolicy
+    from tasks.interface import CellArm
+    from vfi.eval.trial import episode_context
+
+    if grasp not in ("disc", "pads"):
+        raise ValueError(f"unknown in-hand offset model {grasp!r}; known: disc, pads")
+    rng = np.random.default_rng([seed, 5])
+    r, a = grasp_mm * 1e-3 * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+    if grasp == "pads":
+        # The same draw's offset, all of it along the pads (sign from the angle).
+        a = 0.0 if np.cos(a) >= 0 else np.pi
+        r = grasp_mm * 1e-3 * abs(2 * rng.random() - 1)
+    env.reset(seed=seed, options=dict(grasp_error=dict(dxy=(r * np.cos(a), r * np.sin(a)), rotvec=(0.0, 0.0, 0.0))))
+    arm = CellArm(env)
+    ctx = episode_context(env, arm, None, calib_dir)
+    X_Ws, _, failure, _ = VisionOnlyPolicy().locate(ctx)
+    rec = dict(seed=seed, grasp=grasp, acquisitions=acquisitions, grasp_mm=float(r * 1e3),
+               coarse_failure=failure, failure=None, looks=0, captured=False,
+               residual_mm=None, coarse_residual_mm=None)
+    if X_Ws is None:
+        rec["failure"] = f"coarse: {failure}"
+        return rec
+    X_TP = np.linalg.inv(env.X_HP_nominal) @ env.X_HP_true
+    # Scored against the port of the target type the coarse pose went for:
+    # the cell's success is a seat in any port of the type (the leftmost may
+    # have been missed by the detector and another taken).
+    ports = [X for t, X in zip(env.layout.types, env.socket_poses()) if t == env.connector.name]
+    X_true = min(ports, key=lambda X: np.linalg.norm(X[:3, 3] - X_Ws[:3, 3]))
+    cap = np.array(env.connector.capture_range)
+
+    def residual(X_WT):
+        return (np.linalg.inv(X_true) @ X_WT @ X_TP)[:2, 3]
+
+    from vfi.control.motion import pre_insertion_pose
+
+    rec["coarse_residual_mm"] = [float(v * 1e3) for v in residual(pre_insertion_pose(X_Ws, 0.015))]
+    G, zero = load_stereo(ctx)
+    res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero, acquisitions, max_iters)
+    rec["looks"] = len(res.estimates)
+    rec["E_mm"] = [[float(v * 1e3) for v in e.E_W] for e in res.estimates if e.E_W is not None]
+    rec["failure"] = res.failure
+    if not res.measured:
+        return rec
+    rr = residual(res.X_WT_final)
+    rec["residual_mm"] = [float(v * 1e3) for v in rr]
+    rec["captured"] = bool(np.all(np.abs(rr) < cap))
+    rec["approach_ms"] = float(res.wall_s * 1e3)
+    return rec

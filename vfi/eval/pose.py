@@ -2,8 +2,9 @@
 position test, and the ablations on the same frames. Estimate only, no
 insertion: the arm is put at the detection pose directly.
 
-Records are JSON lines (one per frame, every variant's errors in it),
-appended as they go; a re-run with the same configuration resumes.
+Records go through :mod:`vfi.eval.results` (one per frame, every variant's
+errors in it, fsynced as they go); a re-run with the same configuration
+resumes.
 """
 
 from __future__ import annotations
@@ -17,14 +18,17 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from vfi.eval.results import ResultsWriter, read_records
 from vfi.geometry import inv, pose_error
 from vfi.perception.socket_pose import PoseOptions
+from vfi.provenance import ROOT, check_calibration, code_version, parse_calib_dir
+from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 
 @dataclass
 class EvalPose:
-    """Table I grid (alpha, beta, gamma), position test and ablations of the
-    seed-000 pose pipeline on the cell's wrist camera."""
+    """Table I grid (alpha, beta, gamma), position test and ablations of
+    Zhang et al.'s pose pipeline on the cell's wrist camera."""
 
     sockets: list[str] = field(default_factory=lambda: ["rj45", "hdmi"])
     """Socket types to evaluate."""
@@ -39,10 +43,12 @@ class EvalPose:
     boxes: str = "detector"
     """Box source: ``detector`` (the shipped detector) or ``truth`` (the true
     box projected from the socket's outline: isolates the pose stages)."""
-    calib_dir: str | None = "calibration/data"
-    """Directory with wrist.json; without it the nominal camera is used."""
-    seed: int = 0
-    """Seed of the position offsets and episodes."""
+    calib_dir: str = "calibration/data"
+    """Directory with wrist.json (checked before the run); 'none' for the
+    data-sheet camera (the ablation)."""
+    seed: int = DEVELOPMENT.start
+    """Seed of the position offsets; frame n uses episode seed + n (not a
+    training seed, vfi.seeds)."""
     out: str = "out/eval_pose"
     """Output directory (records.jsonl, table_I.md, heat map, figures)."""
 
@@ -74,18 +80,16 @@ def _frames(a: EvalPose, rng: np.random.Generator):
 
 
 def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
-    import gymnasium as gym
     from tqdm import tqdm
 
-    import tasks  # noqa: F401
-    from policies.base import EpisodeContext
-    from policies.vision import detection_pose, wrist_camera
-    from tasks.builders import port_poses_in_panel
+    from policies.vision import WRIST_FILE, detection_pose, wrist_camera
+    from tasks import make_env
     from tasks.interface import CellArm
     from tasks.truth_views import true_socket_boxes
     from vfi.config import CellConfig
     from vfi.connectors import get_spec
     from vfi.control.motion import move_linear
+    from vfi.eval.trial import episode_context
     from vfi.perception.socket_pose import estimate_socket_pose, world_pose
     from vfi.perception.superres import load_espcn
 
@@ -93,48 +97,44 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
         raise ValueError(f"--boxes {a.boxes!r}: expected detector or truth")
     for s in a.sockets:
         get_spec(s)
-    os.makedirs(a.out, exist_ok=True)
-    path = os.path.join(a.out, "records.jsonl")
-    config = json.loads(json.dumps({k: v for k, v in asdict(a).items() if k != "out"}))
-    done = set()
-    if os.path.exists(path):
-        for line in open(path):
-            if line.strip():
-                r = json.loads(line)
-                if r["config"] != config:
-                    raise ValueError(f"{path} holds results of a different configuration; use another --out")
-                done.add(r["key"])
-    K_cal, X_HC_cal, cam_source = wrist_camera(a.calib_dir)
-    sr = load_espcn()
+    for name, v in (("--trials", a.trials), ("--positions", a.positions)):
+        if not 0 <= v <= 10_000:
+            raise ValueError(f"{name} {v}: must be within [0, 10000]")
+    if not a.angles or not all(math.isfinite(x) and abs(x) <= 15 for x in a.angles):
+        raise ValueError(f"--angles {a.angles}: give one or more finite angles within [-15, 15] degrees")
     frames = list(_frames(a, np.random.default_rng(a.seed)))
+    split = check_evaluation_seeds(a.seed, max(1, len(frames)))
+    calib_dir = parse_calib_dir(a.calib_dir)
+    hashes = check_calibration(calib_dir, (WRIST_FILE,), CellConfig().hardware_seed)
+    if os.path.exists(a.out) and not os.path.isdir(a.out):
+        raise ValueError(f"--out {a.out!r} is a file; give a directory")
+    path = os.path.join(a.out, "records.jsonl")
+    config = dict({k: v for k, v in asdict(a).items() if k not in ("out", "calib_dir")}, calib_dir=calib_dir,
+                  calibration=hashes, seed_split=split, code_version=code_version())
+    K_cal, X_HC_cal, cam_source = wrist_camera(calib_dir)
+    sr = load_espcn()
     envs, qdet = {}, {}
-    f = open(path, "a")
-    try:
+    with ResultsWriter(path, config, key="key") as out:
         for n, (kind, sock, abg, dxyz, key) in enumerate(tqdm(frames, desc="eval pose", disable=not progress)):
-            if key in done:
+            if key in out.done:
                 continue
             if sock not in envs:
-                envs[sock] = gym.make("VfiPanelInsert-v1", socket_type=sock, cell=CellConfig(), obs_mode="none",
-                                      reward_mode="sparse")
-            u = envs[sock].unwrapped
+                envs[sock] = make_env(sock, CellConfig())
+            u = envs[sock]
             opts = dict(panel_pose=dict(dxyz=dxyz, abg_deg=abg))
             if sock not in qdet:
-                envs[sock].reset(seed=a.seed, options=opts)
+                u.reset(seed=a.seed, options=opts)
                 arm = CellArm(u)
-                ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell,
-                                     X_panel_s_cad=port_poses_in_panel(u.layout),
-                                     port_types=list(u.layout.types))
-                move_linear(arm, detection_pose(ctx, X_HC_cal))
+                move_linear(arm, detection_pose(episode_context(u, arm, None, calib_dir), X_HC_cal))
                 qdet[sock] = arm.observe().q.copy()
-            envs[sock].reset(seed=a.seed + n, options=dict(opts, qpos=qdet[sock]))
+            u.reset(seed=a.seed + n, options=dict(opts, qpos=qdet[sock]))
             arm = CellArm(u)
-            ctx = EpisodeContext(arm=arm, spec=u.connector, cell=u.cell, port_types=list(u.layout.types),
-                                 X_panel_s_cad=port_poses_in_panel(u.layout))
+            ctx = episode_context(u, arm, None, calib_dir)
             obs = arm.observe(("wrist",))
             fr = obs.cameras["wrist"]
             X_Ws_true = u.target_socket_pose
-            rec = dict(key=key, kind=kind, socket=sock, abg_deg=list(abg), dxyz=list(dxyz), config=config,
-                       camera=cam_source, ports=list(u.layout.types), variants={})
+            rec = dict(key=key, kind=kind, socket=sock, abg_deg=list(abg), dxyz=list(dxyz), camera=cam_source,
+                       ports=list(u.layout.types), variants={})
             cams = {"calibrated": (K_cal, X_HC_cal)}
             variants = {"espcn": ("calibrated", PoseOptions(), a.boxes)}
             if a.ablation:
@@ -158,15 +158,10 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
                                            opening_centre_s=np.array(u.connector.opening_centre))
                 X_Ws = None if est.X_Cs is None else world_pose(_fk(obs.q), X_HC, est.X_Cs)
                 rec["variants"][name] = _score(u, X_Ws, est.failure, time.perf_counter() - t0, est.stage_s, X_Ws_true)
-            f.write(json.dumps(rec) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-    finally:
-        f.close()
-        for e in envs.values():
-            e.close()
-    recs = [json.loads(line) for line in open(path) if line.strip()]
-    return write_pose_report(recs, a.out, a.angles)
+            out.append(rec)
+    for e in envs.values():
+        e.close()
+    return write_pose_report(read_records(path, required=("config", "key")), a.out, a.angles)
 
 
 _POLICIES: dict = {}
@@ -214,8 +209,7 @@ def _stats(v: list) -> dict:
                 std=round(float(np.std(v)), 3), p95=round(float(np.percentile(v, 95)), 3), max=round(float(np.max(v)), 3))
 
 
-PAPER_TABLE_I = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "pose",
-                             "paper_table_I.json")
+PAPER_TABLE_I = os.path.join(ROOT, "docs", "pose", "paper_table_I.json")
 """Zhang et al.'s Table I (mean eps_ori per cell, transcribed), shown beside ours."""
 
 GROSS_MM, GROSS_DEG = 5.0, 10.0

@@ -1,12 +1,17 @@
-"""Markdown report and PNG plots of results files."""
+"""`vfi report`: markdown report and PNG plots of results files. It only
+reads its inputs (through :mod:`vfi.eval.results`, which never writes them)."""
 
 from __future__ import annotations
 
+import glob
 import os
+from dataclasses import dataclass
 
 import numpy as np
+import tyro
 
-from vfi.eval.trial import read_results, summarize, summary_table
+from vfi.eval.results import read_records
+from vfi.eval.trial import summarize, summary_table
 
 
 def write_report(files: list[str], out: str) -> dict:
@@ -16,10 +21,13 @@ def write_report(files: list[str], out: str) -> dict:
     import matplotlib.pyplot as plt
 
     recs = []
-    for p in files:
-        if not os.path.exists(p):
-            raise ValueError(f"results file {p!r} does not exist")
-        recs += read_results(p)
+    paths = results_paths(files)
+    outputs = {os.path.realpath(os.path.join(out, n)) for n in ("summary.png", "report.md")}
+    clash = [p for p in paths if os.path.realpath(p) in outputs]
+    if clash:
+        raise ValueError(f"--out {out!r} would overwrite the input {clash[0]!r}")
+    for p in paths:
+        recs += read_records(p, required=("config", "episode", "success"))
     if not recs:
         raise ValueError("no result records in " + ", ".join(files))
     os.makedirs(out, exist_ok=True)
@@ -46,3 +54,35 @@ def write_report(files: list[str], out: str) -> dict:
     with open(md, "w") as f:
         f.write("# vfi results\n\n" + summary_table(summary) + "\n\n![summary](summary.png)\n")
     return dict(markdown=md, plot=png, summary=summary)
+
+
+def results_paths(items: list[str]) -> list[str]:
+    """Result files named directly, or every ``*.jsonl`` under a directory."""
+    paths = []
+    for p in items:
+        if os.path.isdir(p):
+            found = sorted(glob.glob(os.path.join(p, "**", "*.jsonl"), recursive=True))
+            if not found:
+                raise ValueError(f"results directory {p!r} holds no .jsonl file")
+            paths += found
+        elif os.path.exists(p):
+            paths.append(p)
+        else:
+            raise ValueError(f"results file {p!r} does not exist")
+    return paths
+
+
+@dataclass
+class Report:
+    """Markdown report and PNG plots of one or more results files."""
+
+    files: tyro.conf.Positional[list[str]]
+    """Results files (JSON lines), or directories of them."""
+    out: str = "out/report"
+    """Output directory."""
+    seed: int = 0
+    """Unused (every subcommand takes --seed)."""
+
+
+def run_report(a: Report) -> dict:
+    return dict(command="report", **write_report(a.files, a.out))

@@ -1,16 +1,17 @@
-"""Trial runner, per-episode result records, resume, and summary statistics.
+"""`vfi trial`: the trial runner, its checked inputs, truth-side scoring and
+summary statistics.
 
-Results are JSON Lines: one object per episode, appended and flushed when the
-episode ends, so an interrupted campaign loses nothing; re-running the same
-command resumes after the last complete episode.
+Records go through :mod:`vfi.eval.results` (one per episode, fsynced; a re-run
+of the same command resumes). Every record carries the configuration that
+produced it, the resume key: policy, socket, seeds, perturbations, the whole
+cell, the force limit, the calibration files and checkpoints with their
+hashes, and the code version (``-dirty`` for uncommitted code).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import subprocess
 import time
 from dataclasses import dataclass, field
 
@@ -18,7 +19,11 @@ import numpy as np
 
 from vfi.config import CellConfig, parse_perturb
 from vfi.connectors import get_spec
+from vfi.eval.results import ResultsWriter, check_output_path, normalise, read_records
+from vfi.eval.stats import wilson_interval
 from vfi.geometry import inv, pose_error
+from vfi.provenance import check_calibration, checkpoint_hashes, code_version, parse_calib_dir
+from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 RECORD_FIELDS = ("success", "eps_pos_mm", "eps_ori_deg", "t_detect_s", "t_insert_s", "t_total_s", "attempts",
                  "peak_force_n", "failure")
@@ -35,17 +40,21 @@ class TrialConfig:
     socket: str = "hdmi"
     """Target connector type."""
     episodes: int = 10
-    """Number of episodes."""
-    seed: int = 0
-    """Campaign seed; episode i uses seed + i, the same for every policy (paired trials)."""
+    """Number of episodes (1 to 100000)."""
+    seed: int = DEVELOPMENT.start
+    """Campaign seed; episode i uses seed + i, the same for every policy (paired
+    trials). Development seeds by default; headline figures use test seeds
+    (vfi.seeds.TEST)."""
     out: str = "out/trial.jsonl"
-    """Results file (JSON lines, appended)."""
+    """Results file (JSON lines, appended; a re-run of the same command resumes)."""
     perturb: list[str] = field(default_factory=list)
-    """Cell settings as KEY=VALUE (vfi.config.CellConfig fields)."""
+    """Cell settings as KEY=VALUE (vfi.config.CellConfig fields, each key once)."""
     force_limit: float = 40.0
-    """Wrench bound that stops a motion and fails the episode (N)."""
-    calib_dir: str | None = None
-    """Directory of calibration files handed to the policy."""
+    """Wrench bound that stops a motion and fails the episode (N, in (0, 100])."""
+    calib_dir: str = "calibration/data"
+    """Directory of the calibration files the policy reads (checked before the
+    run: present, schema, taught on this cell); 'none' for the data-sheet
+    values (the ablation)."""
     video: str | None = None
     """Record chosen episodes (overview camera) to this path: an MP4, or a PNG
     strip of six frames if it ends in .png; with several episodes the episode
@@ -54,62 +63,82 @@ class TrialConfig:
     """Episode indices to record with --video."""
 
 
-def code_version() -> str:
-    import vfi
-
-    try:
-        h = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-                           cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-        return f"{vfi.__version__}+{h.stdout.strip()}" if h.returncode == 0 else vfi.__version__
-    except (OSError, subprocess.SubprocessError):
-        return vfi.__version__
+FORCE_LIMIT_MAX = 100.0
+"""Largest force limit accepted (N): the plugs' data-sheet insertion forces
+are under 40 N; a limit far above them is no safety."""
 
 
-def campaign_config(cfg: TrialConfig, cell: CellConfig) -> dict:
-    """Everything needed to re-run an episode, recorded in every line."""
-    cfg_dict = dict(policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb),
-                    cell=cell.to_dict(), force_limit=cfg.force_limit, calib_dir=cfg.calib_dir,
-                    code_version=code_version())
-    # Normalised through JSON so it compares equal to what a file holds.
-    return json.loads(json.dumps(cfg_dict))
+def check_force_limit(value: float) -> float:
+    if not math.isfinite(value) or not 0 < value <= FORCE_LIMIT_MAX:
+        raise ValueError(f"--force-limit {value}: must be a finite force in (0, {FORCE_LIMIT_MAX:g}] N")
+    return float(value)
 
 
-def read_results(path: str) -> list[dict]:
-    """Complete records of a results file; a torn last line (a crash while
-    writing) is dropped from the file so the episode is re-run."""
-    if not os.path.exists(path):
-        return []
-    with open(path, "rb") as f:
-        raw = f.read()
-    keep = raw[: raw.rfind(b"\n") + 1] if not raw.endswith(b"\n") else raw
-    if len(keep) != len(raw):
-        with open(path, "r+b") as f:
-            f.truncate(len(keep))
-    out = []
-    for n, line in enumerate(keep.decode().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            raise ValueError(f"{path}:{n}: not a JSON line; refusing to append to a corrupt results file") from None
-        if not isinstance(rec, dict) or "episode" not in rec or "config" not in rec:
-            raise ValueError(f"{path}:{n}: not a vfi result record")
-        out.append(rec)
-    return out
+@dataclass(frozen=True)
+class Prepared:
+    """A trial's checked inputs: nothing is built or written before these pass."""
+
+    policy: object
+    cell: CellConfig
+    calib_dir: str | None
+    config: dict
+    seed_split: str
 
 
-def check_resumable(path: str, config: dict) -> set[int]:
-    """Episode indices already done; a clear error if the file was written by
-    a different configuration (nothing in it is touched)."""
-    done = set()
-    for rec in read_results(path):
-        if rec["config"] != config:
-            diff = sorted(k for k in set(config) | set(rec["config"]) if config.get(k) != rec["config"].get(k))
-            raise ValueError(f"{path} holds results of a different configuration (differs in: {', '.join(diff)}); "
-                             "use another --out")
-        done.add(int(rec["episode"]))
-    return done
+def prepare(cfg: TrialConfig) -> Prepared:
+    """Validate every option of ``cfg`` and the files it names; the resume key."""
+    from policies import make_policy
+
+    policy = make_policy(cfg.policy)
+    get_spec(cfg.socket)
+    if not 1 <= cfg.episodes <= 100_000:
+        raise ValueError(f"--episodes {cfg.episodes}: must be within [1, 100000]")
+    split = check_evaluation_seeds(cfg.seed, cfg.episodes)
+    check_force_limit(cfg.force_limit)
+    cell = parse_perturb(cfg.perturb)
+    check_output_path(cfg.out)
+    if cfg.video is not None:
+        if os.path.splitext(cfg.video)[1] not in (".mp4", ".png"):
+            raise ValueError(f"--video {cfg.video!r}: must end in .mp4 or .png")
+        bad = [i for i in cfg.video_episodes if not 0 <= i < cfg.episodes]
+        if bad:
+            raise ValueError(f"--video-episodes {bad}: must be within [0, {cfg.episodes - 1}]")
+    calib_dir = parse_calib_dir(cfg.calib_dir)
+    files = getattr(policy, "calib_files", ())
+    calibration = check_calibration(calib_dir, files, cell.hardware_seed)
+    for name in files if calib_dir else ():
+        load_calibration(os.path.join(calib_dir, name))
+    config = normalise(dict(
+        policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb), cell=cell.to_dict(),
+        force_limit=cfg.force_limit, calib_dir=calib_dir, calibration=calibration,
+        checkpoints=checkpoint_hashes(getattr(policy, "checkpoints", ())), code_version=code_version()))
+    return Prepared(policy, cell, calib_dir, config, split)
+
+
+def load_calibration(path: str):
+    """Parse a calibration file with its own loader (a corrupt file is an error here, before the run)."""
+    name = os.path.basename(path)
+    if name == "wrist.json":
+        from calibration.wrist import load_wrist_calibration
+
+        return load_wrist_calibration(path)
+    if name == "stereo.json":
+        from calibration.stereo import StereoCalibration
+
+        return StereoCalibration.load(path)
+    raise ValueError(f"{path}: no loader for a calibration file named {name!r}")
+
+
+def episode_context(env, arm, policy, calib_dir: str | None = None, force_limit: float = 40.0):
+    """What a policy is handed for one episode: the narrow arm, the nominal
+    cell, the board drawing, the checked calibration directory; the true
+    target pose for a policy that declares ``uses_truth`` (the oracle)."""
+    from policies import EpisodeContext
+    from tasks.builders import port_poses_in_panel
+
+    return EpisodeContext(arm=arm, spec=env.connector, cell=env.cell.nominal(), X_panel_s_cad=port_poses_in_panel(env.layout),
+                          port_types=list(env.layout.types), calib_dir=calib_dir, force_limit=force_limit,
+                          oracle_X_Ws=env.target_socket_pose if getattr(policy, "uses_truth", False) else None)
 
 
 def score_episode(env, outcome) -> dict:
@@ -153,50 +182,38 @@ def _approach_score(env, outcome) -> dict:
 
 
 def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
-    """Run (or resume) a campaign; returns the summary."""
-    import gymnasium as gym
+    """Run (or resume) a campaign; returns the summary of its results file."""
     from tqdm import tqdm
 
-    import tasks  # noqa: F401
-    from policies import EpisodeContext, make_policy
-    from tasks.builders import port_poses_in_panel
-    from tasks.interface import CellArm
+    from tasks import make_env
+    from tasks.interface import CellArm, on_arm_step
 
-    policy = make_policy(cfg.policy)
-    get_spec(cfg.socket)
-    cell = parse_perturb(cfg.perturb)
-    if cfg.episodes < 1:
-        raise ValueError(f"--episodes {cfg.episodes}: must be at least 1")
-    config = campaign_config(cfg, cell)
-    done = check_resumable(cfg.out, config)
-    os.makedirs(os.path.dirname(cfg.out) or ".", exist_ok=True)
-    env = gym.make("VfiPanelInsert-v1", socket_type=cfg.socket, cell=cell, obs_mode="none", reward_mode="sparse")
-    u = env.unwrapped
-    todo = [i for i in range(cfg.episodes) if i not in done]
-    with open(cfg.out, "a") as f:
+    p = prepare(cfg)
+    with ResultsWriter(cfg.out, p.config) as out:
+        todo = [i for i in range(cfg.episodes) if i not in out.done]
+        env = make_env(cfg.socket, p.cell) if todo else None
         for i in tqdm(todo, desc=f"{cfg.policy}/{cfg.socket}", disable=not progress):
             t_wall = time.time()
             env.reset(seed=cfg.seed + i)
-            arm = CellArm(u)
-            frames = _attach_video(u, arm) if (cfg.video and i in cfg.video_episodes) else None
-            ctx = EpisodeContext(
-                arm=arm, spec=u.connector, cell=cell,
-                X_panel_s_cad=port_poses_in_panel(u.layout),
-                port_types=list(u.layout.types), calib_dir=cfg.calib_dir, force_limit=cfg.force_limit,
-                oracle_X_Ws=u.target_socket_pose if getattr(policy, "uses_truth", False) else None,
-            )
-            outcome = policy.run(ctx)
-            rec = dict(episode=i, seed=cfg.seed + i, config=config, uses_truth=bool(getattr(policy, "uses_truth", False)),
-                       ports=list(u.layout.types), panel_offset=u.panel_offset, grasp_error=u.grasp_error,
-                       **score_episode(u, outcome))
+            arm = CellArm(env)
+            frames = _attach_video(env, arm, on_arm_step) if (cfg.video and i in cfg.video_episodes) else None
+            outcome = p.policy.run(episode_context(env, arm, p.policy, p.calib_dir, cfg.force_limit))
+            rec = dict(episode=i, seed=cfg.seed + i, seed_split=p.seed_split,
+                       uses_truth=bool(getattr(p.policy, "uses_truth", False)), ports=list(env.layout.types),
+                       panel_offset=env.panel_offset, grasp_error=env.grasp_error, **score_episode(env, outcome))
             rec["wall_s"] = time.time() - t_wall
-            f.write(json.dumps(rec) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+            out.append(rec)
             if frames is not None:
                 _write_video(video_path(cfg.video, i, len(cfg.video_episodes)), frames)
-    env.close()
-    return summarize(read_results(cfg.out))
+        if env is not None:
+            env.close()
+    return summarize(read_records(cfg.out))
+
+
+def run_trial_cmd(cfg: TrialConfig) -> dict:
+    summary = run_trial(cfg)
+    print(summary_table(summary))
+    return dict(command="trial", out=cfg.out, summary=summary)
 
 
 def video_path(path: str, episode: int, n_recorded: int) -> str:
@@ -207,17 +224,17 @@ def video_path(path: str, episode: int, n_recorded: int) -> str:
     return f"{stem}_ep{episode}{ext}"
 
 
-def _attach_video(env, arm, every: int = 3) -> list:
+def _attach_video(env, arm, on_arm_step, every: int = 3) -> list:
     frames: list = []
     cam = env.scene.human_render_cameras["overview"].camera._render_cameras[0]
 
-    def grab():
-        if arm.steps % every == 0:
+    def grab(steps: int):
+        if steps % every == 0:
             env.scene.update_render()
             cam.take_picture()
             frames.append((np.clip(cam.get_picture("Color")[..., :3], 0, 1) * 255).astype(np.uint8))
 
-    arm.on_step = grab
+    on_arm_step(arm, grab)
     return frames
 
 
@@ -236,17 +253,6 @@ def _write_video(path: str, frames: list) -> None:
     for fr in frames:
         vw.write(cv2.cvtColor(fr, cv2.COLOR_RGB2BGR))
     vw.release()
-
-
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a success proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
 
 
 def summarize(records: list[dict]) -> dict:

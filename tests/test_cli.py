@@ -1,0 +1,119 @@
+"""Every command: its --help, its smallest real invocation, and bad input
+refused with a clear message before anything is built or written."""
+
+import json
+import shutil
+
+import pytest
+
+from vfi.cli import COMMANDS, main, resolve
+
+
+def _run(capsys, argv) -> dict:
+    main(argv)
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def _error(capsys, argv) -> str:
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize("key", sorted(COMMANDS), ids=lambda k: " ".join(k))
+def test_help_of_every_command(key, capsys):
+    cls, runner = resolve(key)
+    assert callable(runner)
+    with pytest.raises(SystemExit) as e:
+        main([*key, "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "usage: vfi " + " ".join(key) in out and "--seed" in out
+
+
+def test_unknown_command(capsys):
+    assert "unknown command 'frobnicate'" in _error(capsys, ["frobnicate"])
+
+
+TRIAL_BAD = [
+    (["--force-limit", "nan"], "--force-limit nan: must be a finite force in (0, 100] N"),
+    (["--force-limit", "-5"], "--force-limit -5.0: must be a finite force"),
+    (["--perturb", "panel_pos_range=nan"], "panel_pos_range=nan: must be a finite number"),
+    (["--perturb", "grasp_rot_err_deg=inf"], "grasp_rot_err_deg=inf: must be a finite number"),
+    (["--perturb", "panel_xyz=5.55,0,0.08"], "panel_xyz=5.55,0.0,0.08: x must be within [0.45, 0.65] m"),
+    (["--perturb", "camera_mount_err=0.5"], "camera_mount_err=0.5: must be within [0.0, 0.005] m"),
+    (["--perturb", "hardware_seed=-1"], "hardware_seed=-1: must be within [0, 2147483647]"),
+    (["--perturb", "n_ports=4", "n_ports=5"], "--perturb n_ports: given more than once"),
+    (["--perturb", "panel_pos_range"], "expected KEY=VALUE"),
+    (["--seed", "-1"], "--seed -1: must be >= 0"),
+    (["--seed", "5"], "overlap the training seeds 0-999"),
+    (["--seed", "199995"], "straddle the development and test ranges"),
+    (["--episodes", "0"], "--episodes 0: must be within [1, 100000]"),
+    (["--policy", "magic"], "unknown policy 'magic'"),
+    (["--socket", "vga"], "unknown socket type"),
+    (["--policy", "vision-only", "--calib-dir", "no/such/dir"], "--calib-dir 'no/such/dir' does not exist"),
+    (["--video", "v.gif"], "--video 'v.gif': must end in .mp4 or .png"),
+]
+
+
+@pytest.mark.parametrize("argv,msg", TRIAL_BAD, ids=[" ".join(a) for a, _ in TRIAL_BAD])
+def test_trial_bad_input_is_refused_before_anything_is_written(argv, msg, tmp_path, capsys):
+    out = tmp_path / "sub" / "r.jsonl"
+    assert msg in _error(capsys, ["trial", "--out", str(out), *argv])
+    assert not (tmp_path / "sub").exists()
+
+
+def test_calibration_that_is_missing_corrupt_or_of_another_cell_is_refused(tmp_path, capsys):
+    out = tmp_path / "r.jsonl"
+    cal = tmp_path / "cal"
+    shutil.copytree("calibration/data", cal)
+    (cal / "stereo.json").unlink()
+    err = _error(capsys, ["trial", "--policy", "vision-approach", "--calib-dir", str(cal), "--out", str(out)])
+    assert "lacks stereo.json, which this policy reads" in err
+    (cal / "wrist.json").write_text('{"schema": "vfi.wrist_calibration", "version": 1, "K": [1, 2], '
+                                    '"provenance": {"hardware_seed": 7}}')
+    err = _error(capsys, ["trial", "--policy", "vision-only", "--calib-dir", str(cal), "--out", str(out)])
+    assert "wrist.json" in err and "missing field" in err
+    err = _error(capsys, ["trial", "--policy", "vision-only", "--perturb", "hardware_seed=8", "--out", str(out)])
+    assert "was taught on another cell (hardware_seed 7, this cell 8)" in err
+    (cal / "wrist.json").write_text("{ not json")
+    assert "is corrupt" in _error(capsys, ["trial", "--policy", "vision-only", "--calib-dir", str(cal), "--out", str(out)])
+    assert "is a directory" in _error(capsys, ["trial", "--out", str(tmp_path)])
+    assert not out.exists()
+
+
+def test_report_smallest_invocation(tmp_path, capsys):
+    p = tmp_path / "r.jsonl"
+    rec = dict(episode=0, config=dict(policy="oracle", socket="hdmi"), success=True, t_insert_s=1.0, peak_force_n=2.0,
+               eps_pos_mm=None, failure=None, wall_s=3.0)
+    p.write_text(json.dumps(rec) + "\n")
+    res = _run(capsys, ["report", str(p), "--out", str(tmp_path / "rep")])
+    assert res["summary"]["oracle/hdmi"]["success"] == 1
+
+
+@pytest.mark.sim
+def test_detector_commands_smallest_invocation(tmp_path, capsys):
+    """dataset -> train -> eval on a few images: the commands run end to end
+    (the shipped detector's rebuild is `vfi dataset detector --n 100 --seed 0`)."""
+    data = tmp_path / "data"
+    res = _run(capsys, ["dataset", "detector", "--n", "4", "--seed", "0", "--out", str(data)])
+    assert res["n"] == 4 and (data / "labels.json").exists()
+    assert "reach the test seeds" in _error(capsys, ["dataset", "detector", "--n", "2", "--seed", "200000", "--out",
+                                                     str(tmp_path / "x")])
+    res = _run(capsys, ["train", "detector", "--data", str(data), "--iters", "2", "--out", str(tmp_path / "d.pt")])
+    assert res["n_train"] >= 1
+    assert "overlap the training seeds" in _error(capsys, ["eval", "detector", "--seed", "0", "--n", "2"])
+
+
+@pytest.mark.sim
+def test_calibrate_ft_and_eval_approach_smallest_invocations(tmp_path, capsys):
+    res = _run(capsys, ["calibrate", "ft", "--poses", "6", "--out", str(tmp_path / "cal")])
+    prov = json.loads((tmp_path / "cal" / "ft.json").read_text())["provenance"]
+    assert prov["hardware_seed"] == 7 and prov["command"].startswith("vfi") and res["mass_kg"] > 0
+    res = _run(capsys, ["eval", "approach", "--points", "4", "--incl-points", "0", "--acquisitions", "1",
+                        "--out", str(tmp_path / "ap")])
+    assert res["position"]["n"] == 4 and len(res["calibration"]) == 1
+    assert "overlap the training seeds" in _error(capsys, ["eval", "approach", "--seed", "3", "--out", str(tmp_path / "b")])
+    assert "--calib-dir" in _error(capsys, ["eval", "approach", "--calib-dir", str(tmp_path / "none_here"),
+                                            "--out", str(tmp_path / "b")])

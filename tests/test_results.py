@@ -1,0 +1,112 @@
+"""The one results module, summaries and the report (which never writes its inputs)."""
+
+import json
+import pathlib
+
+import pytest
+
+from policies import POLICIES, make_policy
+from vfi.eval.results import ResultsError, ResultsWriter, read_records, write_records
+from vfi.eval.stats import wilson_interval
+from vfi.eval.trial import summarize
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(99, 100)
+    assert lo == pytest.approx(0.9455, abs=1e-3) and hi == pytest.approx(0.9982, abs=1e-3)
+    assert wilson_interval(0, 10)[0] == 0.0
+
+
+def test_unknown_policy_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown policy 'magic'.*blind.*oracle"):
+        make_policy("magic")
+    assert {"oracle", "blind", "vision-only", "vision-approach"} <= set(POLICIES)
+
+
+def _rec(i, cfg):
+    return dict(episode=i, config=cfg, success=i % 2 == 0, t_insert_s=1.0 + i, peak_force_n=2.0, eps_pos_mm=0.0,
+                failure=None if i % 2 == 0 else "not_seated", wall_s=3.0)
+
+
+def _torn(p, cfg, n=3):
+    p.write_text("\n".join(json.dumps(_rec(i, cfg)) for i in range(n)) + '\n{"episode": 3, "conf')
+    return p.read_bytes()
+
+
+def test_reading_skips_a_torn_last_line_and_writes_nothing(tmp_path):
+    cfg = dict(policy="oracle", socket="hdmi")
+    p = tmp_path / "r.jsonl"
+    body = _torn(p, cfg)
+    assert [r["episode"] for r in read_records(str(p))] == [0, 1, 2]
+    assert p.read_bytes() == body
+
+
+def test_the_writer_resumes_cuts_its_torn_line_and_appends_durably(tmp_path):
+    cfg = dict(policy="oracle", socket="hdmi")
+    p = tmp_path / "r.jsonl"
+    _torn(p, cfg)
+    with ResultsWriter(str(p), cfg) as w:
+        assert set(w.done) == {0, 1, 2}
+        w.append(dict(episode=3, success=True))
+    recs = read_records(str(p))
+    assert [r["episode"] for r in recs] == [0, 1, 2, 3] and recs[3]["config"] == cfg
+    assert p.read_text().endswith("\n") and p.read_text().count("\n") == 4
+
+
+def test_another_configuration_or_a_corrupt_line_is_refused_untouched(tmp_path):
+    p = tmp_path / "r.jsonl"
+    body = json.dumps(_rec(0, dict(policy="oracle", socket="hdmi"))) + "\n"
+    p.write_text(body)
+    with pytest.raises(ResultsError, match="different configuration.*policy"):
+        ResultsWriter(str(p), dict(policy="blind", socket="hdmi"))
+    assert p.read_text() == body
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("garbage\n" + body)
+    with pytest.raises(ResultsError, match=r"bad.jsonl:1: not a JSON line"):
+        ResultsWriter(str(bad), {})
+    with pytest.raises(ResultsError, match="is a directory"):
+        ResultsWriter(str(tmp_path), {})
+    (tmp_path / "f").write_text("")
+    with pytest.raises(ResultsError, match="is a file, not a directory"):
+        ResultsWriter(str(tmp_path / "f" / "r.jsonl"), {})
+
+
+def test_write_records_is_whole_or_nothing(tmp_path):
+    p = tmp_path / "a" / "s.jsonl"
+    write_records(str(p), [dict(a=1), dict(a=(1, 2))])
+    assert [json.loads(x) for x in p.read_text().splitlines()] == [dict(a=1), dict(a=[1, 2])]
+    assert not (tmp_path / "a" / "s.jsonl.tmp").exists()
+
+
+def test_summary_statistics():
+    cfg = dict(policy="oracle", socket="hdmi")
+    s = summarize([_rec(i, cfg) for i in range(4)])["oracle/hdmi"]
+    assert s["n"] == 4 and s["success"] == 2 and s["failures"] == {"not_seated": 2}
+    assert s["t_insert_mean_s"] == pytest.approx(2.5)
+
+
+def test_report_reads_a_directory_with_a_torn_file_and_leaves_it_byte_identical(tmp_path):
+    from vfi.eval.report import write_report
+
+    cfg = dict(policy="oracle", socket="hdmi")
+    d = tmp_path / "runs"
+    d.mkdir()
+    (d / "a.jsonl").write_text("\n".join(json.dumps(_rec(i, cfg)) for i in range(6)) + "\n")
+    torn = _torn(d / "b.jsonl", dict(policy="blind", socket="hdmi"))
+    before = {p.name: p.read_bytes() for p in d.iterdir()}
+    out = write_report([str(d)], str(tmp_path / "rep"))
+    assert {p.name: p.read_bytes() for p in d.iterdir()} == before and before["b.jsonl"] == torn
+    md = open(out["markdown"]).read()
+    assert "oracle/hdmi | 6 | 3 (50.0%)" in md and "blind/hdmi | 3 |" in md
+    assert pathlib.Path(out["plot"]).stat().st_size > 1000
+    with pytest.raises(ValueError, match="does not exist"):
+        write_report([str(tmp_path / "none.jsonl")], str(tmp_path / "rep"))
+    with pytest.raises(ValueError, match="would overwrite the input"):
+        write_report([out["markdown"]], str(tmp_path / "rep"))
+
+
+def test_video_paths():
+    from vfi.eval.trial import video_path
+
+    assert video_path("out/v.mp4", 3, 1) == "out/v.mp4"
+    assert video_path("out/v.mp4", 3, 2) == "out/v_ep3.mp4"

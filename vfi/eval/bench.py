@@ -1,0 +1,132 @@
+"""`vfi bench`: per-stage timings of the cell and the perception pipelines on this machine."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from tasks import make_env
+
+
+@dataclass
+class Bench:
+    """Median timings of the cell on this machine."""
+
+    socket: str = "hdmi"
+    """Target connector type."""
+    seed: int = 0
+    """First episode seed."""
+    repeats: int = 20
+    """Samples per figure."""
+    out: str = "out/bench"
+    """Output directory (bench.json)."""
+
+
+def _bench_approach(u, repeats: int) -> list[float]:
+    """The two-camera paper's processing of one image pair (both cameras, kernel to E) on
+    one core, the plug hovering above the target socket."""
+    from policies.approach import APPROACH_DZ
+    from tasks.interface import CellArm
+    from vfi.control.motion import move_linear, pre_insertion_pose
+    from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach_measure import approach_estimate
+    from vfi.perception.approach_model import MonoCamera
+
+    arm = CellArm(u)
+    X_Ws = u.target_socket_pose
+    move_linear(arm, pre_insertion_pose(X_Ws, APPROACH_DZ))
+    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(u.cell.panel_xyz)]
+    fr = u.render_cameras(("mono1", "mono2"))
+    pair = [[fr["mono1"].image, fr["mono2"].image]]
+    X_WT = arm.tool_pose()
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        approach_estimate(pair, cams, X_WT, X_Ws, u.connector)
+        out.append((time.perf_counter() - t) * 1e3)
+    return out
+
+
+def run_bench(a: Bench) -> dict:
+    from tqdm import tqdm
+
+    from tasks.interface import CellArm
+
+    os.makedirs(a.out, exist_ok=True)
+    t = time.time()
+    env = make_env(a.socket)
+    t_make = time.time() - t
+    u = env
+    resets, steps, renders = [], [], {n: [] for n in ("wrist", "mono1", "mono2")}
+    # The first render of a process compiles the shaders (5-15 s here): warm
+    # up once so the medians time rendering, not compilation.
+    env.reset(seed=a.seed)
+    t = time.perf_counter()
+    u.render_cameras()
+    t_first_render = time.perf_counter() - t
+    for i in tqdm(range(a.repeats), desc="bench"):
+        t = time.perf_counter()
+        env.reset(seed=a.seed + i)
+        resets.append(time.perf_counter() - t)
+        arm = CellArm(u)
+        X = arm.tool_pose()
+        for _ in range(5):
+            t = time.perf_counter()
+            arm.step(X)
+            steps.append(time.perf_counter() - t)
+        for n in renders:
+            t = time.perf_counter()
+            u.render_cameras((n,))
+            renders[n].append(time.perf_counter() - t)
+    stages = _bench_pose_pipeline(u, a)
+    approach_ms = _bench_approach(u, a.repeats)
+    env.close()
+    res = dict(command="bench", socket=a.socket, make_s=round(t_make, 2), first_render_s=round(t_first_render, 2),
+               **{f"pose_{k}_s_median": round(statistics.median(v), 4) for k, v in stages.items()},
+               approach_pair_ms_median=round(statistics.median(approach_ms), 2),
+               reset_s_median=round(statistics.median(resets), 4),
+               step_s_median=round(statistics.median(steps), 4),
+               sim_substeps_per_step=10,
+               **{f"render_{n}_s_median": round(statistics.median(v), 4) for n, v in renders.items()})
+    with open(os.path.join(a.out, "bench.json"), "w") as f:
+        json.dump(res, f, indent=1)
+    return res
+
+
+def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
+    """Per-stage wall-clock of Zhang et al.'s pipeline on one core (torch and
+    OpenCV at one thread) on wrist frames at the detection pose: detector,
+    position (eq. 1-2), plane fit, super-resolution, warp + contour (yaw),
+    and T_detect (detector + pose, rendering excluded), wall clock and CPU
+    time (the CPU time is what one core spends when others compete for it)."""
+    import cv2
+    import torch
+
+    from policies.vision import VisionOnlyPolicy, detection_pose, wrist_camera
+    from tasks.interface import CellArm
+    from vfi.control.motion import move_linear
+    from vfi.eval.trial import episode_context
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    pol = VisionOnlyPolicy()
+    pol._load()
+    K, X_HC, _ = wrist_camera(None)
+    out: dict[str, list[float]] = {}
+    for i in range(max(1, a.repeats // 4)):
+        u.reset(seed=a.seed + i)
+        arm = CellArm(u)
+        ctx = episode_context(u, arm, pol)
+        move_linear(arm, detection_pose(ctx, X_HC))
+        obs = arm.observe(("wrist",))
+        for _ in range(4):
+            c0 = time.process_time()
+            _, failure, t_total, st = pol.estimate(ctx, obs.cameras["wrist"], obs.q, K, X_HC, np.random.default_rng(i))
+            for k, v in dict(st, t_detect=t_total, t_detect_cpu=time.process_time() - c0).items():
+                out.setdefault(k, []).append(v)
+    return out
