@@ -127,6 +127,7 @@ class VisionApproachPolicy:
     uses_truth = False
     calib_files = (WRIST_FILE, STEREO_FILE)
     checkpoints = CHECKPOINTS
+    needs_approach_cameras = True
 
     def __init__(self, acquisitions: int = 3, max_iters: int = 3):
         from policies.vision import VisionOnlyPolicy

@@ -34,6 +34,7 @@ class CartesianImpedanceController(BaseController):
         self.K = np.asarray(self.config.stiffness, float).copy()
         self.zeta = self.config.damping_ratio
         self.q_null = np.asarray(self.config.q_null, float)
+        self.q_offset = np.zeros(len(self.config.joint_names) + 2)
         self.X_WD: np.ndarray | None = None
         self.v_d = np.zeros(6)
         self._X_from = None
@@ -63,10 +64,13 @@ class CartesianImpedanceController(BaseController):
         self.K = K
 
     def tool_pose(self) -> np.ndarray:
-        return self.model.tool_pose(self._px.get_qpos())
+        return self.model.tool_pose(self.joint_positions())
 
     def joint_positions(self) -> np.ndarray:
-        return self._px.get_qpos()
+        """The encoders' reading: the true joint angles plus the cell's joint
+        zero offsets (``CellConfig.arm_joint_offset_deg``), what the software's
+        kinematic model is fed."""
+        return self._px.get_qpos() + self.q_offset
 
     def reset(self):
         self.X_WD = None
@@ -95,7 +99,7 @@ class CartesianImpedanceController(BaseController):
         return self.X_WD
 
     def before_simulation_step(self):
-        q = self._px.get_qpos()
+        q = self.joint_positions()
         dq = self._px.get_qvel()
         if self.X_WD is None:
             self.X_WD = self.model.tool_pose(q)

@@ -134,12 +134,23 @@ def _hardware(cell: CellConfig) -> dict:
     Kw[0, 2] += rng.uniform(-2, 2)
     Kw[1, 2] += rng.uniform(-2, 2)
     Km = [mono_K(MONO_F_NOMINAL * (1 + rng.uniform(-e, e))) + OPENCV_TO_RENDERER_K for _ in MONO_VIEW_AZIMUTHS_DEG]
-    return dict(X_HC=X_HC, K_wrist=Kw, K_mono=Km, ft_seed=int(rng.integers(2**31)))
+    # The errors added later each draw from a stream of their own, so a cell
+    # without them is drawn exactly as before.
+    X_mono = [X @ _mount_error(np.random.default_rng([cell.hardware_seed, 98, i]), cell.mono_mount_err,
+                               cell.mono_mount_rot_err_deg) for i, X in enumerate(mono_camera_poses(cell.panel_xyz))]
+    X_HC_drifted = X_HC @ _mount_error(np.random.default_rng([cell.hardware_seed, 97]), cell.hand_eye_drift,
+                                       cell.hand_eye_drift_deg)
+    a = np.radians(cell.arm_joint_offset_deg)
+    q_offset = np.random.default_rng([cell.hardware_seed, 96]).uniform(-a, a, 7)
+    return dict(X_HC=X_HC_drifted, X_HC_at_calibration=X_HC, K_wrist=Kw, K_mono=Km, X_mono=X_mono,
+                q_offset=q_offset, ft_seed=int(rng.integers(2**31)))
 
 
-def true_mono_camera_poses(cell: CellConfig) -> list[np.ndarray]:
-    """True world poses (OpenCV axes) of the two fixed monochrome cameras (as drawn)."""
-    return mono_camera_poses(cell.panel_xyz)
+def _mount_error(rng: np.random.Generator, dist: float, deg: float) -> np.ndarray:
+    """A rigid error of translation norm ``dist`` and rotation angle ``deg``,
+    directions uniform (identity when both are zero)."""
+    d, axis = rng.normal(size=3), rng.normal(size=3)
+    return make_pose(rotvec_to_R(axis / np.linalg.norm(axis) * np.radians(deg)), d / np.linalg.norm(d) * dist)
 
 
 @register_env("VfiPanelInsert-v1", max_episode_steps=1_000_000)
@@ -166,7 +177,14 @@ class PanelInsertEnv(BaseEnv):
       reset option ``grasp_error=dict(dxy=(..), rotvec=(..))`` sets it;
     - clutter objects, table colour, lighting;
     - sensor noise (depth, image, F/T) per episode; the camera mount error,
-      intrinsics error and F/T bias are fixed per cell (``hardware_seed``).
+      intrinsics error and F/T bias are fixed per cell (``hardware_seed``);
+    - conditions vision cannot fix (off by default): the fixed cameras' mount
+      errors (``mono_mount_err``, ``mono_mount_rot_err_deg``), a wrist-camera
+      knock after calibration (``hand_eye_drift``, ``hand_eye_drift_deg``),
+      the encoders' joint zero offsets (``arm_joint_offset_deg``), all fixed
+      per cell; the plug slipping in the fingers at first contact
+      (``grasp_slip``, per episode); a cell without the fixed cameras
+      (``approach_cameras=False``).
 
     **Success Conditions:**
     - the plug tip is within ``seat_tolerance`` of the full insertion depth of a
@@ -215,14 +233,14 @@ class PanelInsertEnv(BaseEnv):
         monos = [
             CameraConfig(f"mono{i + 1}", pose=_pose(cv_cam_to_sapien(X)), width=MONO_W, height=MONO_H,
                          intrinsic=K, near=0.3, far=3.0, shader_pack="default")
-            for i, (X, K) in enumerate(zip(true_mono_camera_poses(self.cell), self.hw["K_mono"]))
+            for i, (X, K) in enumerate(zip(self.hw["X_mono"], self.hw["K_mono"]))
         ]
         # Same pose as each mono camera; its intrinsics are moved onto the tool
         # window before each exposure (render_cameras).
         windows = [
             CameraConfig(f"mono{i + 1}_window", pose=_pose(cv_cam_to_sapien(X)), width=MONO_WINDOW_PX * MONO_SUPERSAMPLE,
                          height=MONO_WINDOW_PX * MONO_SUPERSAMPLE, intrinsic=K, near=0.3, far=3.0, shader_pack="default")
-            for i, (X, K) in enumerate(zip(true_mono_camera_poses(self.cell), self.hw["K_mono"]))
+            for i, (X, K) in enumerate(zip(self.hw["X_mono"], self.hw["K_mono"]))
         ]
         return [wrist, *monos, *windows]
 
@@ -243,7 +261,7 @@ class PanelInsertEnv(BaseEnv):
         rng = self._rng(3)
         # Strobes first and off, so the other lights draw the same numbers.
         self.mono_strobes = [self.scene.add_point_light(list(X[:3, 3]), [0.0, 0.0, 0.0])
-                             for X in true_mono_camera_poses(self.cell)]
+                             for X in self.hw["X_mono"]]
         if not self.cell.randomize_lighting:
             self.ambient = [0.35, 0.35, 0.35]
             self.scene.add_directional_light([0.3, 0.4, -1.0], [0.9, 0.9, 0.9], shadow=False)
@@ -400,6 +418,14 @@ class PanelInsertEnv(BaseEnv):
         self.plug.set_linear_velocity(torch.zeros(1, 3))
         self.plug.set_angular_velocity(torch.zeros(1, 3))
         self.agent.controller.reset()
+        self.agent.controller.controllers["arm"].q_offset = np.r_[self.hw["q_offset"], 0.0, 0.0]
+        # The slip the plug makes in the fingers at first contact (none drawn
+        # when grasp_slip is 0, so other draws stay as they were).
+        self.slip = None
+        if cell.grasp_slip > 0:
+            rs = self._rng(7)
+            rad, ang = cell.grasp_slip * np.sqrt(rs.random()), rs.uniform(0, 2 * np.pi)
+            self.slip = dict(dxy=[float(rad * np.cos(ang)), float(rad * np.sin(ang))], done=False)
         # Per-episode sensor noise streams; the F/T bias is the cell's.
         self.noise_rng = self._rng(4)
         self.ft_sensor = FTSensorModel.with_random_bias(np.random.default_rng([self.hw["ft_seed"]]), cell.ft_noise_scale)
@@ -504,6 +530,20 @@ class PanelInsertEnv(BaseEnv):
     def _after_simulation_step(self):
         # The F/T sensor samples at the simulation rate (500 Hz).
         self.ft_buffer.append(self.read_ft())
+        slip = getattr(self, "slip", None)
+        if slip is not None and not slip["done"]:
+            self._slip_at_first_contact()
+
+    def _slip_at_first_contact(self) -> None:
+        """Move the plug in the grasp by the episode's slip the first time it
+        presses on the panel with more than SLIP_FORCE_N (a finite grasp force)."""
+        f = self.scene.get_pairwise_contact_forces(self.plug, self.panel)
+        if float(np.linalg.norm(np.asarray(f).reshape(-1, 3)[0])) < SLIP_FORCE_N:
+            return
+        dx, dy = self.slip["dxy"]
+        self.X_HP_true = self.X_HP_true @ make_pose(p=np.array([dx, dy, 0.0]))
+        self.grip_drive._objs[0].set_pose_in_parent(_pose(self.X_HP_true))
+        self.slip.update(done=True, t=self._sim_time())
 
     def drain_ft(self) -> np.ndarray:
         """F/T readings taken since the last call, (n, 6)."""
@@ -524,6 +564,8 @@ class PanelInsertEnv(BaseEnv):
                 img = self.image_model.apply(_rgb8(cam), self.noise_rng, self.cell.image_noise_scale)
                 frames[name] = CameraFrame(img, WRIST_K_NOMINAL.copy(), depth)
             elif name in ("mono1", "mono2"):
+                if not self.cell.approach_cameras:
+                    raise ValueError(f"camera {name!r}: this cell has no fixed cameras (approach_cameras=False)")
                 frames[name] = self._render_mono(name)
             else:
                 raise ValueError(f"unknown camera {name!r}; cameras: wrist, mono1, mono2")
@@ -573,7 +615,8 @@ class PanelInsertEnv(BaseEnv):
     def observe(self, cameras=()) -> Observation:
         arti = self.agent.robot._objs[0]
         return Observation(
-            t=self._sim_time(), q=arti.get_qpos().copy(), dq=arti.get_qvel().copy(), ft=self.read_ft(),
+            t=self._sim_time(), q=self.agent.controller.controllers["arm"].joint_positions().copy(),
+            dq=arti.get_qvel().copy(), ft=self.read_ft(),
             cameras=self.render_cameras(cameras) if cameras else {},
         )
 
@@ -615,6 +658,8 @@ class PanelInsertEnv(BaseEnv):
         return self.true_intrinsics(name) - OPENCV_TO_RENDERER_K
 
 
+SLIP_FORCE_N = 1.0
+"""Contact force at which a grasp with ``grasp_slip`` slips (N)."""
 GRIP_STIFFNESS = (2.0e4, 100.0)
 """Grasp stiffness: translational (N/m) and rotational (N m/rad) at the tip."""
 GRIP_DAMPING = (20.0, 0.1)

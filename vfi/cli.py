@@ -31,6 +31,9 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str, str]] = {
     ("dataset", "detector"): ("vfi.eval.detector", "DatasetDetector", "run_dataset_detector"),
     ("train", "detector"): ("vfi.eval.detector", "TrainDetector", "run_train_detector"),
     ("train", "superres"): ("vfi.eval.superres", "TrainSuperres", "run_train_superres"),
+    ("collect", "force"): ("vfi.eval.force", "CollectForce", "run_collect_force"),
+    ("train", "force"): ("vfi.eval.force", "TrainForce", "run_train_force"),
+    ("eval", "force"): ("vfi.eval.force", "EvalForce", "run_eval_force"),
 }
 """Command words -> (module, config dataclass, runner)."""
 

@@ -38,6 +38,8 @@ class NominalCell:
     """Fixture tolerance of the panel roll, pitch and yaw (degrees)."""
     n_ports: int
     """Ports on the panel (the board drawing)."""
+    approach_cameras: bool = True
+    """Whether the cell has the two fixed monochrome cameras."""
 
     def X_W_panel_nominal(self) -> np.ndarray:
         """Nominal pose of the panel frame in the world (the fixture drawing)."""
@@ -82,6 +84,31 @@ class CellConfig:
     F/T bias); the same robot across episodes."""
     panel_xyz: tuple[float, float, float] = field(default=(0.55, 0.0, 0.08))
     """Nominal position of the panel face centre in the world (m)."""
+    mono_mount_err: float = 0.0
+    """Norm of each fixed camera's true-vs-drawing mount translation error (m;
+    fixed per cell). `vfi calibrate stereo` on the cell absorbs it."""
+    mono_mount_rot_err_deg: float = 0.0
+    """Angle of each fixed camera's true-vs-drawing mount rotation error (degrees; fixed per cell)."""
+    approach_cameras: bool = True
+    """Whether the cell has the two fixed monochrome cameras (False: wrist camera only)."""
+    hand_eye_drift: float = 0.0
+    """Norm of a wrist-camera mount shift after calibration, a knock (m; fixed per
+    cell, not in the calibration's identity: the calibration no longer sees it)."""
+    hand_eye_drift_deg: float = 0.0
+    """Angle of the wrist-camera mount rotation after calibration (degrees)."""
+    arm_joint_offset_deg: float = 0.0
+    """Largest joint zero offset of the arm's encoders, each joint uniform in
+    +-this (degrees; fixed per cell): the software's kinematic model reads
+    q + offset, so commanded moves land off."""
+    grasp_slip: float = 0.0
+    """Largest slip of the plug in the fingers at first contact (m), uniform in
+    a disc in the plug's cross-section, drawn per episode; no look before
+    contact sees it."""
+
+    def hardware(self) -> dict:
+        """The fields that make a cell's hardware what a calibration is taught
+        on (the after-calibration errors are not among them)."""
+        return {k: getattr(self, k) for k in CALIBRATION_IDENTITY}
 
     def validate(self) -> CellConfig:
         """Raise ValueError, naming the key, the value and the allowed range, on
@@ -109,11 +136,15 @@ class CellConfig:
         """What the cell's drawings say: the part a policy may know."""
         return NominalCell(panel_xyz=self.panel_xyz, panel_pos_range=self.panel_pos_range,
                            panel_z_range=self.panel_z_range, panel_rot_range_deg=self.panel_rot_range_deg,
-                           n_ports=self.n_ports)
+                           n_ports=self.n_ports, approach_cameras=self.approach_cameras)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+
+CALIBRATION_IDENTITY = ("hardware_seed", "camera_mount_err", "camera_mount_rot_err_deg", "intrinsics_err",
+                        "mono_mount_err", "mono_mount_rot_err_deg", "approach_cameras")
+"""CellConfig fields a calibration file records and is checked against."""
 
 LIMITS: dict[str, tuple] = {
     "n_ports": (3, 8, "ports"),
@@ -132,6 +163,13 @@ LIMITS: dict[str, tuple] = {
     "randomize_lighting": (False, True, ""),
     "hardware_seed": (0, 2**31 - 1, ""),
     "panel_xyz": ((0.45, -0.15, 0.0), (0.65, 0.15, 0.15), "m"),
+    "mono_mount_err": (0.0, 0.02, "m"),
+    "mono_mount_rot_err_deg": (0.0, 3.0, "degrees"),
+    "approach_cameras": (False, True, ""),
+    "hand_eye_drift": (0.0, 0.005, "m"),
+    "hand_eye_drift_deg": (0.0, 3.0, "degrees"),
+    "arm_joint_offset_deg": (0.0, 0.5, "degrees"),
+    "grasp_slip": (0.0, 0.002, "m"),
 }
 """Allowed range of every CellConfig field: (low, high, unit)."""
 

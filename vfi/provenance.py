@@ -45,9 +45,11 @@ def command_line() -> str:
     return "vfi " + " ".join(shlex.quote(x) for x in sys.argv[1:])
 
 
-def provenance(hardware_seed: int, command: str | None = None) -> dict:
-    """What a calibration file records about its making."""
-    return dict(hardware_seed=int(hardware_seed), code_version=code_version(), command=command or command_line(),
+def provenance(cell_hardware: dict, command: str | None = None) -> dict:
+    """What a calibration file records about its making: the cell's hardware
+    (``CellConfig.hardware()``), code version, command and date."""
+    return dict(hardware_seed=int(cell_hardware["hardware_seed"]), cell_hardware=dict(cell_hardware),
+                code_version=code_version(), command=command or command_line(),
                 date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
 
 
@@ -62,11 +64,16 @@ def parse_calib_dir(value: str | None) -> str | None:
     return value
 
 
-def check_calibration(calib_dir: str | None, files: tuple[str, ...], hardware_seed: int) -> dict[str, str]:
+def check_calibration(calib_dir: str | None, files: tuple[str, ...], cell_hardware: dict) -> dict[str, str]:
     """Check, before anything is built, that each of ``files`` is in
     ``calib_dir``, is a JSON object that records its provenance, and was
-    taught on the cell with ``hardware_seed``; returns {file: sha256}. With
+    taught on a cell with this hardware (``CellConfig.hardware()``: the
+    hardware seed and error magnitudes); returns {file: sha256}. With
     ``calib_dir`` None (the data-sheet ablation) nothing is read."""
+    from vfi.config import CellConfig
+
+    hardware_seed = cell_hardware["hardware_seed"]
+    default_hardware = CellConfig().hardware()
     if calib_dir is None:
         return {}
     if not os.path.isdir(calib_dir):
@@ -90,6 +97,13 @@ def check_calibration(calib_dir: str | None, files: tuple[str, ...], hardware_se
         if prov["hardware_seed"] != hardware_seed:
             raise ProvenanceError(f"calibration file {path!r} was taught on another cell (hardware_seed "
                                   f"{prov['hardware_seed']}, this cell {hardware_seed}); re-teach it on this cell")
+        # A field the file does not name had its default then (it did not exist yet).
+        taught = dict(default_hardware, **prov.get("cell_hardware", {}))
+        differ = [k for k, v in cell_hardware.items() if taught.get(k) != v]
+        if differ:
+            k = differ[0]
+            raise ProvenanceError(f"calibration file {path!r} was taught on another cell ({k} {taught[k]}, this cell "
+                                  f"{cell_hardware[k]}); re-teach it on this cell")
         hashes[name] = sha256(path)
     return hashes
 

@@ -80,6 +80,11 @@ def to_mono(rgb: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
 
 
+FT_RANGE = np.array([290.0, 290.0, 580.0, 10.0, 10.0, 10.0])
+"""Sensing range of the wrist F/T sensor (ATI Mini45 data sheet: N, N m); a
+reading at it is saturated."""
+
+
 @dataclass
 class FTSensorModel:
     """A small 6-axis F/T sensor (ATI Mini45-like): constant bias, slow
@@ -107,7 +112,7 @@ class FTSensorModel:
         """One reading of the true wrench after ``dt`` seconds since the last."""
         self.drift = self.drift + self.scale * self.drift_sigma * np.sqrt(max(dt, 0.0)) * self.rng.standard_normal(6)
         w = np.asarray(wrench, float) + self.bias + self.drift + self.scale * self.noise_sigma * self.rng.standard_normal(6)
-        return np.round(w / self.resolution) * self.resolution
+        return np.clip(np.round(w / self.resolution) * self.resolution, -FT_RANGE, FT_RANGE)
 
 
 def make_ft_filter(dt: float, process_sigma: float = 50.0, meas_sigma: float = 0.1) -> KalmanFilter:

@@ -189,7 +189,7 @@ def _check(a: EvalApproach) -> tuple[str | None, dict, str]:
     split = check_evaluation_seeds(a.seed, max(1, a.capture_trials))
     calib_dir = parse_calib_dir(a.calib_dir)
     files = ("stereo.json",) + (("wrist.json",) if a.capture_trials else ())
-    hashes = check_calibration(calib_dir, files, parse_perturb([]).hardware_seed)
+    hashes = check_calibration(calib_dir, files, parse_perturb([]).hardware())
     if os.path.exists(a.out) and not os.path.isdir(a.out):
         raise ValueError(f"--out {a.out!r} is a file; give a directory")
     return calib_dir, hashes, split

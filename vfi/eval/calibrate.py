@@ -93,7 +93,7 @@ class CalibrateHandEye:
 
 def _provenance(env) -> dict:
     """The file's provenance: the cell it was taught on, code, command, date."""
-    return provenance(env.cell.hardware_seed)
+    return provenance(env.cell.hardware())
 
 
 def _check(socket: str, seed: int, episodes: int, out: str, counts: dict[str, tuple[int, int, int]]) -> None:

@@ -105,7 +105,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
     frames = list(_frames(a, np.random.default_rng(a.seed)))
     split = check_evaluation_seeds(a.seed, max(1, len(frames)))
     calib_dir = parse_calib_dir(a.calib_dir)
-    hashes = check_calibration(calib_dir, (WRIST_FILE,), CellConfig().hardware_seed)
+    hashes = check_calibration(calib_dir, (WRIST_FILE,), CellConfig().hardware())
     if os.path.exists(a.out) and not os.path.isdir(a.out):
         raise ValueError(f"--out {a.out!r} is a file; give a directory")
     path = os.path.join(a.out, "records.jsonl")

@@ -96,6 +96,8 @@ def prepare(cfg: TrialConfig) -> Prepared:
     split = check_evaluation_seeds(cfg.seed, cfg.episodes)
     check_force_limit(cfg.force_limit)
     cell = parse_perturb(cfg.perturb)
+    if getattr(policy, "needs_approach_cameras", False) and not cell.approach_cameras:
+        raise ValueError(f"--policy {cfg.policy} needs the fixed cameras; this cell has none (approach_cameras=False)")
     check_output_path(cfg.out)
     if cfg.video is not None:
         if os.path.splitext(cfg.video)[1] not in (".mp4", ".png"):
@@ -105,7 +107,7 @@ def prepare(cfg: TrialConfig) -> Prepared:
             raise ValueError(f"--video-episodes {bad}: must be within [0, {cfg.episodes - 1}]")
     calib_dir = parse_calib_dir(cfg.calib_dir)
     files = getattr(policy, "calib_files", ())
-    calibration = check_calibration(calib_dir, files, cell.hardware_seed)
+    calibration = check_calibration(calib_dir, files, cell.hardware())
     for name in files if calib_dir else ():
         load_calibration(os.path.join(calib_dir, name))
     config = normalise(dict(

@@ -1,0 +1,125 @@
+"""The force stage's probing press: one compliant press of the plug toward the
+socket, which either seats it or stalls on the socket and reads the wrench.
+
+The two-camera paper hands the insertion, once plug and socket touch, to the
+wrist F/T sensor: the wrench of a stalled press is what its network turns into
+the correction. The press is the insertion itself (a seat ends it), so a plug
+that needs no correction costs no extra motion. A stall is declared when the
+commanded depth runs ``stall_gap`` ahead of the encoder-measured one: the
+impedance then pushes with about ``K_z * stall_gap`` (the set force); the
+wrench is averaged over a short dwell at that press, Kalman-filtered
+(``vfi.sensors.make_ft_filter``), tared against the reading in free space and
+expressed in the estimated socket's axes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, move_linear, tare
+from vfi.geometry import make_pose, rot_z
+from vfi.sensors import FT_RANGE, filter_step, make_ft_filter
+
+PROBE_HOVER_DZ = 0.003
+"""Height of the plug tip above the face between presses (m)."""
+PROBE_SPEED = 0.01
+"""Press speed along the socket axis (m/s)."""
+STALL_GAP = 0.003
+"""Measured-minus-commanded height that declares a stall (m): with the
+insertion stiffness along z (800 N/m, ~0.9 N/mm measured through the grasp)
+the press then pushes with about 2.7 N, enough for a yaw-jammed plug's moment
+about the socket axis to stand well above the sensor noise."""
+DWELL_STEPS = 6
+"""Control steps the press is held before the wrench is read (the last half averaged)."""
+
+
+@dataclass
+class ProbeReading:
+    """What one press tells: the features of the force stage's network."""
+
+    wrench_s: np.ndarray
+    """Tared, filtered wrench at the stall (or at the back stop) in the
+    estimated socket's axes, [F (N); M (N m) about the sensor origin]."""
+    depth: float
+    """How far the plug tip went below the socket face (m, kinematics)."""
+    seated: bool
+    """The press reached the insertion depth (the plug went in)."""
+    failure: str | None
+    """``force_limit``, ``ft_saturated`` or ``ft_implausible`` (no correction
+    may be drawn from the reading), or None."""
+    peak_force: float
+    t: float
+    """Duration of the press (simulated s), hover to hover."""
+
+    def features(self, set_force: float = 0.0) -> np.ndarray:
+        """The network's input: wrench (6), depth (mm), set force (N)."""
+        return np.r_[self.wrench_s, self.depth * 1e3, set_force]
+
+
+def probe_pose(X_Ws: np.ndarray, dx: float, dy: float, yaw: float, z: float) -> np.ndarray:
+    """Tool target at lateral (dx, dy), yaw about the socket axis and height z,
+    all in the estimated socket frame."""
+    return X_Ws @ make_pose(rot_z(yaw), np.array([dx, dy, z]))
+
+
+def ft_check(readings: np.ndarray) -> str | None:
+    """Why raw readings cannot be trusted (non-finite or at the sensor's range), or None."""
+    r = np.atleast_2d(readings)
+    if not np.all(np.isfinite(r)):
+        return "ft_implausible"
+    if np.any(np.abs(r) >= 0.999 * FT_RANGE):
+        return "ft_saturated"
+    return None
+
+
+def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, depth: float, force_limit: float,
+                hover_dz: float = PROBE_HOVER_DZ, stall_gap: float = STALL_GAP, speed: float = PROBE_SPEED,
+                dwell_steps: int = DWELL_STEPS, overshoot: float = 0.002, retreat: bool = True) -> ProbeReading:
+    """Hover at (dx, dy, yaw) above the estimated socket ``X_Ws``, tare, press
+    along -z compliantly until the plug stalls or reaches ``depth``, hold,
+    read the wrench; back to the hover if ``retreat`` (a seated plug stays)."""
+    t0 = arm.t
+    X_hover = probe_pose(X_Ws, dx, dy, yaw, hover_dz)
+    watch = ForceWatch(np.zeros(6), force_limit)
+    r = move_linear(arm, X_hover, speed=0.05, watch=watch)
+    if not r.ok:
+        return ProbeReading(np.zeros(6), 0.0, False, r.reason, watch.peak, arm.t - t0)
+    watch = ForceWatch(tare(arm), force_limit)
+    X_sW = np.linalg.inv(X_Ws)
+    arm.set_stiffness(INSERT_STIFFNESS, X_Ws[:3, :3])
+    z_end, step = -depth - overshoot, speed * arm.dt
+    z, seated, failure = hover_dz, False, None
+    raw = []
+    for _ in range(int(np.ceil((hover_dz - z_end) / step)) + 1):
+        z = max(z - step, z_end)
+        readings = arm.step(probe_pose(X_Ws, dx, dy, yaw, z))
+        if watch.update(readings) > force_limit:
+            failure = "force_limit"
+            break
+        z_meas = (X_sW @ arm.tool_pose())[2, 3]
+        if z_meas < -depth + 5e-4:
+            seated = True
+            break
+        if z_meas - z > stall_gap:
+            break
+    if failure is None:
+        for _ in range(dwell_steps):
+            rd = np.atleast_2d(arm.step(probe_pose(X_Ws, dx, dy, yaw, z)))
+            watch.update(rd)
+            raw.append(rd)
+        raw = np.vstack(raw)
+        failure = ft_check(raw)
+    depth_reached = -float((X_sW @ arm.tool_pose())[2, 3])
+    if failure is None:
+        kf = make_ft_filter(arm.dt * dwell_steps / len(raw))
+        filt = np.array([filter_step(kf, w) for w in raw])
+        w_F = filt[len(filt) // 2:].mean(axis=0) - watch.tare
+        R_sF = X_Ws[:3, :3].T @ arm.tool_R_WF()
+        wrench_s = np.r_[R_sF @ w_F[:3], R_sF @ w_F[3:]]
+    else:
+        wrench_s = np.zeros(6)
+    if retreat and not seated:
+        move_linear(arm, X_hover, speed=0.02)
+    return ProbeReading(wrench_s, depth_reached, seated, failure, watch.peak, arm.t - t0)
