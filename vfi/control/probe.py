@@ -52,6 +52,8 @@ class ProbeReading:
     peak_force: float
     t: float
     """Duration of the press (simulated s), hover to hover."""
+    tare: np.ndarray
+    """The free-space reading the wrench was tared against (raw, sensor frame)."""
 
     def features(self, set_force: float = 0.0) -> np.ndarray:
         """The network's input: wrench (6), depth (mm), set force (N)."""
@@ -85,7 +87,7 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
     watch = ForceWatch(np.zeros(6), force_limit)
     r = move_linear(arm, X_hover, speed=0.05, watch=watch)
     if not r.ok:
-        return ProbeReading(np.zeros(6), 0.0, False, r.reason, watch.peak, arm.t - t0)
+        return ProbeReading(np.zeros(6), 0.0, False, r.reason, watch.peak, arm.t - t0, np.zeros(6))
     watch = ForceWatch(tare(arm), force_limit)
     X_sW = np.linalg.inv(X_Ws)
     arm.set_stiffness(INSERT_STIFFNESS, X_Ws[:3, :3])
@@ -122,4 +124,4 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
         wrench_s = np.zeros(6)
     if retreat and not seated:
         move_linear(arm, X_hover, speed=0.02)
-    return ProbeReading(wrench_s, depth_reached, seated, failure, watch.peak, arm.t - t0)
+    return ProbeReading(wrench_s, depth_reached, seated, failure, watch.peak, arm.t - t0, watch.tare)

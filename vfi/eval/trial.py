@@ -110,10 +110,17 @@ def prepare(cfg: TrialConfig) -> Prepared:
     calibration = check_calibration(calib_dir, files, cell.hardware())
     for name in files if calib_dir else ():
         load_calibration(os.path.join(calib_dir, name))
+    checkpoints = tuple(getattr(policy, "checkpoints", ()))
+    if hasattr(policy, "extra_checkpoints"):
+        checkpoints += policy.extra_checkpoints(cfg.socket)
+    missing = [p for p in checkpoints if not os.path.isfile(p)]
+    if missing:
+        raise ValueError(f"--policy {cfg.policy} --socket {cfg.socket} needs {missing[0]}, which does not exist "
+                         "(the force network is made by `vfi collect force` + `vfi train force`)")
     config = normalise(dict(
         policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb), cell=cell.to_dict(),
         force_limit=cfg.force_limit, calib_dir=calib_dir, calibration=calibration,
-        checkpoints=checkpoint_hashes(getattr(policy, "checkpoints", ())), code_version=code_version()))
+        checkpoints=checkpoint_hashes(checkpoints), code_version=code_version()))
     return Prepared(policy, cell, calib_dir, config, split)
 
 
@@ -158,7 +165,7 @@ def score_episode(env, outcome) -> dict:
     if success:
         failure = None
     t_total = outcome.t_detect_s + outcome.t_insert_s
-    return _approach_score(env, outcome) | dict(
+    return _approach_score(env, outcome) | _force_score(env, outcome) | dict(
         success=success,
         eps_pos_mm=None if eps_pos is None else eps_pos * 1e3,
         eps_ori_deg=None if eps_ori is None else math.degrees(eps_ori),
@@ -167,6 +174,21 @@ def score_episode(env, outcome) -> dict:
         seat_depth_mm=depth * 1e3,
         plug_in_target_mm=[float(v) * 1e3 for v in (inv(env.target_socket_pose) @ env.plug_pose())[:3, 3]],
     )
+
+
+def _force_score(env, outcome) -> dict:
+    """Where each force-stage press put the plug against the target opening
+    (x, y in mm, yaw about the socket axis in deg), from the tool pose the
+    policy pressed at and the true grasp: what the policy never sees."""
+    steps = (outcome.extra or {}).get("force_steps")
+    if not steps:
+        return {}
+    X_TP = inv(env.X_HP_nominal) @ env.X_HP_true
+    out = []
+    for st in steps:
+        X = inv(env.target_socket_pose) @ np.asarray(st["X_WT"]) @ X_TP
+        out.append([float(X[0, 3] * 1e3), float(X[1, 3] * 1e3), float(np.degrees(np.arctan2(X[1, 0], X[0, 0])))])
+    return dict(force_residuals=out)
 
 
 def _approach_score(env, outcome) -> dict:

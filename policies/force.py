@@ -1,0 +1,197 @@
+"""The force-stage policies.
+
+- ``vision-force``: the hybrid. Zhang et al.'s coarse pose from the wrist
+  camera, the two-camera paper's approach correction, then the paper's force
+  stage: a press that either seats the plug or stalls; a stalled press's wrench
+  goes through the force network, whose correction (lateral and yaw, socket
+  frame) the next press takes, at most ``max_corrections`` times (the paper
+  inserts "in two steps"); then the same compliant insertion as every policy.
+- ``wrist-force``: the same without the fixed cameras (coarse pose, force stage).
+- ``spiral``: the classic force-guided search from the approach pose (the
+  coarse pose in a cell without fixed cameras): a spiral on the socket face
+  under a light press until the plug drops in, then the insertion.
+
+The force limit is armed in every motion. A reading the sensor cannot be
+trusted on (saturated, non-finite, or far outside what the network was trained
+on) ends the episode with its reason instead of a correction.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from policies.approach import approach_step, load_stereo, nominal_cameras
+from policies.base import EpisodeContext, PolicyOutcome
+from policies.bounds import INSERT_SPEED, MAX_REPRESS
+from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
+from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose
+from vfi.control.probe import STALL_GAP, press_probe, probe_pose
+from vfi.control.search import spiral_search
+from vfi.geometry import make_pose, rot_z
+from vfi.provenance import ROOT
+
+STEREO_FILE = "stereo.json"
+SET_FORCE_N = STALL_GAP * 900.0
+"""The press force the network's features carry (N)."""
+MAX_CORRECTION_MM = 3.0
+"""A correction larger than this (mm, lateral) is outside the network's training
+range: the reading is refused, not followed."""
+SPIRAL_PITCH = 0.5e-3
+"""Spiral pitch (m): under twice the smallest capture range, so the plug passes
+within it of the opening's centre."""
+SPIRAL_RADIUS = 2.0e-3
+"""Spiral extent (m)."""
+
+
+def force_checkpoint(socket: str) -> str:
+    """The shipped force network of a socket type."""
+    return os.path.join(ROOT, "checkpoints", f"force_{socket}.pt")
+
+
+def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: int) -> PolicyOutcome:
+    """Presses at the estimated socket, network corrections between them,
+    then the compliant insertion; every step recorded in ``extra``."""
+    from vfi.force.network import predict
+
+    arm, spec = ctx.arm, ctx.spec
+    t0 = arm.t
+    r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))
+    if not r.ok:
+        return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, failure=r.reason)
+    off = np.zeros(3)  # dx, dy (m), yaw (rad) about the estimate
+    steps, peak, failure, seated = [], 0.0, None, False
+    for attempt in range(max_corrections + 1):
+        rd = press_probe(arm, X_Ws, off[0], off[1], off[2], spec.insertion_depth, ctx.force_limit)
+        peak = max(peak, rd.peak_force)
+        step = dict(offset=[off[0] * 1e3, off[1] * 1e3, float(np.degrees(off[2]))], depth_mm=rd.depth * 1e3,
+                    seated=rd.seated, wrench_s=rd.wrench_s.tolist(), failure=rd.failure,
+                    X_WT=probe_pose(X_Ws, *off, 0.0).tolist())
+        steps.append(step)
+        if rd.failure is not None:
+            failure = rd.failure
+            break
+        if rd.seated:
+            seated = True
+            break
+        if attempt == max_corrections:
+            failure = "not_seated_after_corrections"
+            break
+        c = predict(net, rd.features(SET_FORCE_N)[None])[0]
+        step["correction"] = [float(v) for v in c]
+        if not np.all(np.isfinite(c)) or np.hypot(c[0], c[1]) > MAX_CORRECTION_MM:
+            failure = "ft_implausible"
+            break
+        off = off + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
+    attempts = len(steps)
+    if seated:
+        X_target = X_Ws @ make_pose(rot_z(off[2]), np.array([off[0], off[1], 0.0]))
+        watch = ForceWatch(rd.tare, ctx.force_limit)
+        z_now = (np.linalg.inv(X_target) @ arm.tool_pose())[2, 3]
+        r = insert_compliant(arm, X_target, z_now, spec.insertion_depth, INSERT_SPEED, watch, max_repress=MAX_REPRESS)
+        peak = max(peak, watch.peak)
+        failure = r.reason
+        attempts += r.attempts - 1
+    return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, attempts=attempts, peak_force_n=peak, failure=failure,
+                         extra=dict(force_steps=steps))
+
+
+class _ForcePolicy:
+    uses_truth = False
+    checkpoints = CHECKPOINTS
+
+    def __init__(self, max_corrections: int = 2):
+        self.coarse = VisionOnlyPolicy()
+        self.max_corrections = max_corrections
+        self._nets: dict = {}
+
+    def net(self, socket: str):
+        from vfi.force.network import load_force_net
+
+        if socket not in self._nets:
+            self._nets[socket] = load_force_net(force_checkpoint(socket))[0]
+        return self._nets[socket]
+
+    def extra_checkpoints(self, socket: str) -> tuple[str, ...]:
+        return (force_checkpoint(socket),)
+
+
+class VisionForcePolicy(_ForcePolicy):
+    """Coarse pose, approach correction, force-network corrections, insertion."""
+
+    name = "vision-force"
+    calib_files = (WRIST_FILE, STEREO_FILE)
+    needs_approach_cameras = True
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        net = self.net(ctx.spec.name)
+        X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
+        if X_Ws is None:
+            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
+        G, zero = load_stereo(ctx)
+        res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero)
+        target = res.X_Ws_corrected if res.measured else X_Ws
+        out = force_insert(ctx, target, net, self.max_corrections)
+        out.t_detect_s = t_detect + res.wall_s
+        out.extra = dict(extra, **out.extra, approach_failure=res.failure, approach_looks=len(res.estimates),
+                         approach_X_WT=res.X_WT_final.tolist() if res.measured else None)
+        return out
+
+
+class WristForcePolicy(_ForcePolicy):
+    """Coarse pose from the wrist camera, force-network corrections, insertion."""
+
+    name = "wrist-force"
+    calib_files = (WRIST_FILE,)
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        net = self.net(ctx.spec.name)
+        X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
+        if X_Ws is None:
+            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
+        out = force_insert(ctx, X_Ws, net, self.max_corrections)
+        out.t_detect_s = t_detect
+        out.extra = dict(extra, **out.extra)
+        return out
+
+
+class SpiralPolicy:
+    """Approach pose (or the coarse pose without fixed cameras), spiral search, insertion."""
+
+    name = "spiral"
+    uses_truth = False
+    calib_files = (WRIST_FILE,)
+    checkpoints = CHECKPOINTS
+
+    def __init__(self):
+        self.coarse = VisionOnlyPolicy()
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
+        if X_Ws is None:
+            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
+        start = "coarse"
+        if ctx.cell.approach_cameras and ctx.calib_dir is not None and os.path.exists(os.path.join(ctx.calib_dir, STEREO_FILE)):
+            G, zero = load_stereo(ctx)
+            res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero)
+            t_detect += res.wall_s
+            if res.measured:
+                X_Ws, start = res.X_Ws_corrected, "approach"
+        arm, spec = ctx.arm, ctx.spec
+        t0 = arm.t
+        r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))
+        if not r.ok:
+            return PolicyOutcome(X_Ws, t_detect_s=t_detect, t_insert_s=arm.t - t0, failure=r.reason, extra=extra)
+        r, p, tare0 = spiral_search(arm, X_Ws, spec.insertion_depth, ctx.force_limit, SPIRAL_PITCH, SPIRAL_RADIUS,
+                             drop=0.5 * spec.chamfer)
+        peak = r.peak_force
+        failure, attempts = r.reason, 1
+        if r.ok:
+            X_target = X_Ws @ make_pose(p=np.array([p[0], p[1], 0.0]))
+            watch = ForceWatch(tare0, ctx.force_limit)
+            z_now = (np.linalg.inv(X_target) @ arm.tool_pose())[2, 3]
+            ri = insert_compliant(arm, X_target, z_now, spec.insertion_depth, INSERT_SPEED, watch, max_repress=MAX_REPRESS)
+            peak, failure, attempts = max(peak, watch.peak), ri.reason, ri.attempts
+        return PolicyOutcome(X_Ws, t_detect_s=t_detect, t_insert_s=arm.t - t0, attempts=attempts, peak_force_n=peak,
+                             failure=failure, extra=dict(extra, spiral_start=start, spiral_stop_mm=[float(v) * 1e3 for v in p]))

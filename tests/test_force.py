@@ -1,0 +1,131 @@
+"""The force stage: dataset files, the network and its checkpoint, the reading
+checks, the spiral path; and one press in the cell."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from vfi.control.probe import ft_check
+from vfi.control.search import spiral_offsets
+from vfi.eval.results import ResultsError, ResultsWriter
+from vfi.force.dataset import SCHEMA, VERSION, load_force_data, split_by_episode
+from vfi.force.network import ForceNetError, fit_baselines, load_force_net, predict, save_force_net, train_force_net
+from vfi.sensors import FT_RANGE
+
+
+def _synthetic(path, n_eps=8, per=40, seed=0, split="train", noise=0.05):
+    """Presses whose wrench encodes the offset the way a jam does: the moment
+    about the socket axis against yaw, the tilting moments against x, y."""
+    rng = np.random.default_rng(seed)
+    cfg = dict(schema=SCHEMA, version=VERSION, socket="hdmi", seeds=dict(first=0, episodes=n_eps, split=split))
+    with ResultsWriter(str(path), cfg, key="key") as w:
+        for e in range(n_eps):
+            for k in range(per):
+                y = rng.uniform([-1.5, -1.5, -2.5], [1.5, 1.5, 2.5])
+                f = [0.0, 0.0, 2.3, -0.006 * y[1], 0.008 * y[0], -0.004 * y[2], 0.1 + 0.05 * abs(y[2]), 2.7]
+                f = list(np.array(f) + rng.normal(0, noise * 1e-3, 8))
+                w.append(dict(key=f"{e}/{k}", episode=e, features=f, seated=False, failure=None,
+                              label_vision=list(y + rng.normal(0, 0.03, 3)), label_truth=list(y)))
+    return str(path)
+
+
+def test_dataset_loads_and_refuses_foreign_or_mixed_files(tmp_path):
+    p = _synthetic(tmp_path / "a.jsonl")
+    d = load_force_data([p])
+    assert d.X.shape == (320, 8) and d.Y.shape == (320, 3) and d.labels == "vision"
+    assert not np.allclose(d.Y, d.Y_truth) and np.allclose(load_force_data([p], "truth").Y, d.Y_truth)
+    tr, va = split_by_episode(d.episode, 0.25, 0)
+    assert not set(d.episode[tr]) & set(d.episode[va]) and va.sum() == 80
+    with pytest.raises(ValueError, match="--labels 'oracle'"):
+        load_force_data([p], "oracle")
+    other = tmp_path / "b.jsonl"
+    other.write_text(json.dumps(dict(key="0/0", config=dict(schema="vfi.other", version=1))) + "\n")
+    with pytest.raises(ResultsError, match="not a vfi.force_dataset v1 file"):
+        load_force_data([str(other)])
+    bad = tmp_path / "c.jsonl"
+    rec = json.loads(open(p).readline())
+    rec["features"] = rec["features"][:5]
+    bad.write_text(json.dumps(rec) + "\n")
+    with pytest.raises(ResultsError, match="features must be 8 finite numbers"):
+        load_force_data([str(bad)])
+
+
+def test_network_learns_the_correction_beats_no_correction_and_round_trips(tmp_path):
+    torch.set_num_threads(1)
+    d = load_force_data([_synthetic(tmp_path / "a.jsonl")])
+    tr, va = split_by_episode(d.episode, 0.25, 0)
+    net, log = train_force_net(d.X, d.Y, tr, va, seed=3)
+    res = d.Y_truth[va] + predict(net, d.X[va])
+    assert np.median(np.abs(res[:, 2])) < 0.3 and np.median(np.hypot(res[:, 0], res[:, 1])) < 0.4, np.median(np.abs(res), 0)
+    net2, _ = train_force_net(d.X, d.Y, tr, va, seed=3)
+    assert np.array_equal(predict(net, d.X[:5]), predict(net2, d.X[:5]))  # deterministic for a seed
+    base = fit_baselines(d.X, d.Y, tr)
+    assert np.median(np.abs(d.Y_truth[va] + base["linear"].predict(d.X[va]))) < np.median(np.abs(d.Y_truth[va]))
+    ck = save_force_net(net, str(tmp_path / "f.pt"), dict(labels="vision", socket="hdmi"))
+    loaded, meta = load_force_net(ck)
+    assert meta["socket"] == "hdmi" and np.array_equal(predict(loaded, d.X[:5]), predict(net, d.X[:5]))
+
+
+def test_bad_checkpoints_are_clear_errors(tmp_path):
+    with pytest.raises(ForceNetError, match="does not exist"):
+        load_force_net(str(tmp_path / "none.pt"))
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ForceNetError, match="not a readable force-network checkpoint"):
+        load_force_net(str(tmp_path / "junk.pt"))
+    torch.save(dict(schema="vfi.detector", version=1), tmp_path / "det.pt")
+    with pytest.raises(ForceNetError, match="is not a force-network checkpoint"):
+        load_force_net(str(tmp_path / "det.pt"))
+    torch.save(dict(schema="vfi.force_net", version=1, hidden=8, n_in=5, state_dict={}, meta={}), tmp_path / "n5.pt")
+    with pytest.raises(ForceNetError, match="5 inputs"):
+        load_force_net(str(tmp_path / "n5.pt"))
+
+
+def test_saturated_or_non_finite_readings_are_refused():
+    ok = np.zeros((10, 6))
+    assert ft_check(ok) is None
+    sat = ok.copy()
+    sat[3, 2] = FT_RANGE[2]
+    assert ft_check(sat) == "ft_saturated"
+    nan = ok.copy()
+    nan[0, 4] = np.nan
+    assert ft_check(nan) == "ft_implausible"
+
+
+def test_spiral_covers_the_disc_at_its_pitch():
+    p = spiral_offsets(0.5e-3, 2e-3, 0.05e-3)
+    r = np.hypot(p[:, 0], p[:, 1])
+    assert r.max() <= 2e-3 + 1e-9 and np.all(np.hypot(*np.diff(p, axis=0).T) < 0.06e-3)
+    # Every point of the disc lies within half a pitch (+ a step) of the path.
+    g = np.stack(np.meshgrid(np.linspace(-1.8e-3, 1.8e-3, 15), np.linspace(-1.8e-3, 1.8e-3, 15)), -1).reshape(-1, 2)
+    g = g[np.hypot(*g.T) < 1.8e-3]
+    assert np.max(np.min(np.linalg.norm(g[:, None] - p[None], axis=2), axis=1)) < 0.3e-3
+
+
+@pytest.mark.sim
+def test_a_press_seats_an_aligned_plug_and_reads_a_yaw_jam():
+    """At the taught seat the press goes in; with 2 degrees of yaw it stalls
+    in the chamfer and the moment about the socket axis has the yaw's
+    opposite sign (the jam presses two opposite corners)."""
+    from tasks import make_env
+    from tasks.interface import CellArm
+    from tasks.scripted import scripted_insert
+    from vfi.control.motion import move_linear
+    from vfi.control.probe import press_probe, probe_pose
+    from vfi.geometry import make_pose
+
+    env = make_env("hdmi")
+    env.reset(seed=1001)
+    assert scripted_insert(env).success
+    arm = CellArm(env)
+    X_Ws = arm.tool_pose() @ make_pose(p=np.array([0.0, 0.0, env.connector.insertion_depth]))
+    move_linear(arm, probe_pose(X_Ws, 0, 0, 0, 0.003), speed=0.01)
+    for yaw in (2.0, -2.0):
+        rd = press_probe(arm, X_Ws, 0.0, 0.0, np.radians(yaw), env.connector.insertion_depth, 40.0)
+        assert not rd.seated and rd.failure is None and 0.1e-3 < rd.depth < 0.6e-3, rd
+        assert np.sign(rd.wrench_s[5]) == -np.sign(yaw) and abs(rd.wrench_s[5]) > 3e-3, rd.wrench_s
+        assert 1.5 < rd.wrench_s[2] < 4.0
+    rd = press_probe(arm, X_Ws, 0.0, 0.0, 0.0, env.connector.insertion_depth, 40.0)
+    assert rd.seated and rd.failure is None
+    env.close()

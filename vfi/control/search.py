@@ -1,0 +1,59 @@
+"""The classic force-guided search baseline: an Archimedean spiral on the
+socket face under a light press, until the plug drops into the opening."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, MotionResult, move_linear, tare
+from vfi.control.probe import PROBE_HOVER_DZ, PROBE_SPEED, STALL_GAP, probe_pose
+
+
+def spiral_offsets(pitch: float, max_radius: float, step: float) -> np.ndarray:
+    """Points (n, 2) of the spiral r = pitch * theta / (2 pi) from the centre
+    out to ``max_radius``, ``step`` apart along the curve."""
+    pts, th = [np.zeros(2)], 0.0
+    while True:
+        r = pitch * th / (2 * np.pi)
+        if r > max_radius:
+            break
+        # d(arc)/d(theta) = sqrt(r^2 + (pitch / 2 pi)^2)
+        th += step / np.hypot(r, pitch / (2 * np.pi))
+        pts.append(np.array([r * np.cos(th), r * np.sin(th)]))
+    return np.array(pts)
+
+
+def spiral_search(arm: Arm, X_Ws: np.ndarray, depth: float, watch_limit: float, pitch: float, max_radius: float,
+                  drop: float, speed: float = 0.004, stall_gap: float = STALL_GAP) -> tuple[MotionResult, np.ndarray, np.ndarray]:
+    """Press at the estimated socket until contact, then slide the press along
+    the spiral; stop where the plug drops ``drop`` below the contact height
+    (it found the opening's chamfer). Returns the result, the lateral offset
+    (socket frame) where it stopped and the free-space tare."""
+    t0 = arm.t
+    X_sW = np.linalg.inv(X_Ws)
+    watch = ForceWatch(np.zeros(6), watch_limit)
+    r = move_linear(arm, probe_pose(X_Ws, 0.0, 0.0, 0.0, PROBE_HOVER_DZ), speed=0.05, watch=watch)
+    if not r.ok:
+        return MotionResult(False, r.reason, arm.t - t0, watch.peak), np.zeros(2), np.zeros(6)
+    watch = ForceWatch(tare(arm), watch_limit)
+    arm.set_stiffness(INSERT_STIFFNESS, X_Ws[:3, :3])
+    z, step = PROBE_HOVER_DZ, PROBE_SPEED * arm.dt
+    z_contact = None
+    while z > -depth:
+        z -= step
+        if watch.update(arm.step(probe_pose(X_Ws, 0.0, 0.0, 0.0, z))) > watch_limit:
+            return MotionResult(False, "force_limit", arm.t - t0, watch.peak), np.zeros(2), watch.tare
+        z_meas = (X_sW @ arm.tool_pose())[2, 3]
+        if z_meas < -drop:
+            return MotionResult(True, None, arm.t - t0, watch.peak), np.zeros(2), watch.tare
+        if z_meas - z > stall_gap:
+            z_contact = z_meas
+            break
+    if z_contact is None:
+        return MotionResult(True, None, arm.t - t0, watch.peak), np.zeros(2), watch.tare
+    for p in spiral_offsets(pitch, max_radius, speed * arm.dt)[1:]:
+        if watch.update(arm.step(probe_pose(X_Ws, p[0], p[1], 0.0, z))) > watch_limit:
+            return MotionResult(False, "force_limit", arm.t - t0, watch.peak), p, watch.tare
+        if (X_sW @ arm.tool_pose())[2, 3] < z_contact - drop:
+            return MotionResult(True, None, arm.t - t0, watch.peak), p, watch.tare
+    return MotionResult(False, "spiral_exhausted", arm.t - t0, watch.peak), p, watch.tare
