@@ -123,9 +123,9 @@ def test_a_press_seats_an_aligned_plug_and_reads_a_yaw_jam():
     move_linear(arm, probe_pose(X_Ws, 0, 0, 0, 0.003), speed=0.01)
     for yaw in (2.0, -2.0):
         rd = press_probe(arm, X_Ws, 0.0, 0.0, np.radians(yaw), env.connector.insertion_depth, 40.0)
-        assert not rd.seated and rd.failure is None and 0.1e-3 < rd.depth < 0.6e-3, rd
+        assert not rd.went_in and rd.failure is None and 0.1e-3 < rd.depth < 0.6e-3, rd
         assert np.sign(rd.wrench_s[5]) == -np.sign(yaw) and abs(rd.wrench_s[5]) > 3e-3, rd.wrench_s
         assert 1.5 < rd.wrench_s[2] < 4.0
     rd = press_probe(arm, X_Ws, 0.0, 0.0, 0.0, env.connector.insertion_depth, 40.0)
-    assert rd.seated and rd.failure is None
+    assert rd.went_in and rd.failure is None
     env.close()

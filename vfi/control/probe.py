@@ -44,7 +44,7 @@ class ProbeReading:
     estimated socket's axes, [F (N); M (N m) about the sensor origin]."""
     depth: float
     """How far the plug tip went below the socket face (m, kinematics)."""
-    seated: bool
+    went_in: bool
     """The press reached the insertion depth (the plug went in)."""
     failure: str | None
     """``force_limit``, ``ft_saturated`` or ``ft_implausible`` (no correction

@@ -109,11 +109,11 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
         truth = _truth_offset(env)
         rd = press_probe(arm, X_Ws, dx, dy, yaw, spec.insertion_depth, force_limit)
         out.append(dict(key=f"{seed}/{k}", episode=seed, k=k, features=rd.features(set_force).tolist(),
-                        seated=rd.seated, failure=rd.failure, depth_mm=rd.depth * 1e3,
+                        seated=rd.went_in, failure=rd.failure, depth_mm=rd.depth * 1e3,
                         commanded=[dx * 1e3, dy * 1e3, float(np.degrees(yaw))],
                         label_vision=[(E_s[0] + dx) * 1e3, (E_s[1] + dy) * 1e3, float(np.degrees(yaw))],
                         label_truth=truth, look_E_s_mm=[float(v) * 1e3 for v in E_s], q=arm.observe().q.tolist()))
-        if rd.seated:
+        if rd.went_in:
             move_linear(arm, probe_pose(X_Ws, dx, dy, yaw, PROBE_HOVER_DZ), speed=0.02)
     return out, None
 
