@@ -12,7 +12,10 @@ vfi=.venv/bin/vfi
 stream() {
   for p in "$@"; do
     for t in rj45 hdmi usb-a; do
-      $vfi trial --policy "$p" --socket "$t" --episodes "$n" --seed 200000 --out "$out/${p}_${t}.jsonl" > /dev/null
+      f="$out/${p}_${t}.jsonl"
+      # A complete file (of any code version) is kept; an incomplete one resumes.
+      if [ -f "$f" ] && [ "$(wc -l < "$f")" -ge "$n" ]; then continue; fi
+      $vfi trial --policy "$p" --socket "$t" --episodes "$n" --seed 200000 --out "$f" > /dev/null || echo "failed: $f" >&2
     done
   done
 }
