@@ -11,7 +11,7 @@ import pytest
 from vfi.observation import CameraFrame, Observation
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-RESTRICTED = ["policies", "vfi/perception", "vfi/control", "calibration"]
+RESTRICTED = ["policies", "vfi/perception", "vfi/control", "vfi/force", "calibration"]
 """Code that sees observations and calibration files only."""
 SIM_PACKAGES = ("tasks", "mani_skill", "sapien", "gymnasium")
 TRUTH_NAMES = {
