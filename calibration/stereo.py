@@ -155,8 +155,8 @@ def taught_zero(dx_px: np.ndarray, yaw_deg: np.ndarray, angle_deg: np.ndarray) -
     yaw (robust to an episode whose lighting moves an edge: the median of
     the pairwise slopes, the intercept the median of dx - slope * yaw); a
     rim no episode found takes its camera's other rim's zero. The angle
-    zero is the median (RJ45's camera 2 read -0.2..0.1 deg in four of seeds
-    0-5 and 1.6-2.6 deg in two, where a room light lights a side face)."""
+    zero is the median (a room light that lights a side face in a few
+    episodes moves a camera's plug angle by degrees; docs/notebook.md)."""
     dx_px = np.asarray(dx_px, float)
     yaw_deg, angle_deg = (np.atleast_2d(np.asarray(v, float)) for v in (yaw_deg, angle_deg))
     n = len(dx_px)

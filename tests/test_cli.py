@@ -54,6 +54,8 @@ TRIAL_BAD = [
     (["--socket", "vga"], "unknown socket type"),
     (["--policy", "vision-only", "--calib-dir", "no/such/dir"], "--calib-dir 'no/such/dir' does not exist"),
     (["--video", "v.gif"], "--video 'v.gif': must end in .mp4 or .png"),
+    (["--policy", "vision-approach", "--perturb", "approach_cameras=false"], "needs the fixed cameras; this cell has none"),
+    (["--policy", "wrist-force", "--socket", "usb-a"], "force_usb-a.pt, which does not exist"),
 ]
 
 
@@ -117,3 +119,37 @@ def test_calibrate_ft_and_eval_approach_smallest_invocations(tmp_path, capsys):
     assert "overlap the training seeds" in _error(capsys, ["eval", "approach", "--seed", "3", "--out", str(tmp_path / "b")])
     assert "--calib-dir" in _error(capsys, ["eval", "approach", "--calib-dir", str(tmp_path / "none_here"),
                                             "--out", str(tmp_path / "b")])
+
+
+@pytest.mark.sim
+def test_eval_pose_train_superres_and_wrist_calibration_smallest_invocations(tmp_path, capsys):
+    res = _run(capsys, ["eval", "pose", "--sockets", "rj45", "--angles", "0", "--trials", "1", "--positions", "1",
+                        "--out", str(tmp_path / "pose")])
+    assert (tmp_path / "pose" / "records.jsonl").read_text().count("\n") == 2 and "markdown" in res
+    res = _run(capsys, ["train", "superres", "--pairs", "1", "--test-pairs", "1", "--epochs", "1",
+                        "--out", str(tmp_path / "sr.pt")])
+    assert res["test_pairs"] == 1 and (tmp_path / "sr.pt").exists()
+    cal = tmp_path / "cal"
+    res = _run(capsys, ["calibrate", "intrinsics", "--views", "6", "--out", str(cal)])
+    assert res["views"] == 6 and json.loads((cal / "wrist_intrinsics.json").read_text())["provenance"]["hardware_seed"] == 7
+    res = _run(capsys, ["calibrate", "hand-eye", "--views", "6", "--out", str(cal)])
+    assert json.loads((cal / "wrist.json").read_text())["provenance"]["command"].startswith("vfi calibrate hand-eye")
+
+
+@pytest.mark.sim
+def test_force_commands_smallest_invocation(tmp_path, capsys):
+    """collect (train and held-out seeds) -> train -> eval, and a trial of
+    each force policy, on a couple of presses and one episode."""
+    tr, te = tmp_path / "tr.jsonl", tmp_path / "te.jsonl"
+    for seed, out in (("0", tr), ("1", tr), ("1000", te)):
+        res = _run(capsys, ["collect", "force", "--episodes", "1", "--presses", "3", "--seed", seed, "--out", str(out)])
+    assert res["samples"] == 3 and res["vision_label_err_mm_rms"] is not None
+    assert "training seeds only" in _error(capsys, ["train", "force", "--data", str(te), "--out", str(tmp_path / "x.pt")])
+    ck = tmp_path / "f.pt"
+    res = _run(capsys, ["train", "force", "--data", str(tr), "--out", str(ck), "--val-frac", "0.5"])
+    assert ck.exists() and set(res["val_vs_truth"]) == {"network", "linear", "knn"}
+    res = _run(capsys, ["eval", "force", "--checkpoint", str(ck), "--data", str(te), "--train-data", str(tr),
+                        "--out", str(tmp_path / "ev")])
+    assert res["split"] == "development" and res["inference_ms_per_correction"] > 0
+    assert "training seeds" in _error(capsys, ["eval", "force", "--checkpoint", str(ck), "--data", str(tr),
+                                               "--out", str(tmp_path / "ev2")])
