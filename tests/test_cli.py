@@ -141,9 +141,9 @@ def test_force_commands_smallest_invocation(tmp_path, capsys):
     """collect (train and held-out seeds) -> train -> eval, and a trial of
     each force policy, on a couple of presses and one episode."""
     tr, te = tmp_path / "tr.jsonl", tmp_path / "te.jsonl"
-    for seed, out in (("0", tr), ("1", tr), ("1000", te)):
-        res = _run(capsys, ["collect", "force", "--episodes", "1", "--presses", "3", "--seed", seed, "--out", str(out)])
-    assert res["samples"] == 3 and res["vision_label_err_mm_rms"] is not None
+    res = _run(capsys, ["collect", "force", "--episodes", "2", "--presses", "4", "--seed", "0", "--out", str(tr)])
+    assert res["samples"] == 8 and res["vision_label_err_mm_rms"] is not None
+    _run(capsys, ["collect", "force", "--episodes", "1", "--presses", "3", "--seed", "1000", "--out", str(te)])
     assert "training seeds only" in _error(capsys, ["train", "force", "--data", str(te), "--out", str(tmp_path / "x.pt")])
     ck = tmp_path / "f.pt"
     res = _run(capsys, ["train", "force", "--data", str(tr), "--out", str(ck), "--val-frac", "0.5"])
