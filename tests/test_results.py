@@ -110,3 +110,17 @@ def test_video_paths():
 
     assert video_path("out/v.mp4", 3, 1) == "out/v.mp4"
     assert video_path("out/v.mp4", 3, 2) == "out/v_ep3.mp4"
+
+
+def test_paired_comparisons_count_discordant_episodes_with_exact_mcnemar():
+    from vfi.eval.stats import mcnemar_exact, paired_comparisons
+
+    assert mcnemar_exact(0, 5) == pytest.approx(0.0625) and mcnemar_exact(3, 3) == 1.0 and mcnemar_exact(0, 0) == 1.0
+    recs = []
+    for seed in range(10):
+        for pol, ok in (("vision-approach", seed < 5), ("vision-force", seed < 9)):
+            recs.append(dict(episode=seed, seed=200000 + seed, success=ok, config=dict(policy=pol, socket="hdmi", perturb=[])))
+    recs.append(dict(episode=20, seed=200020, success=True, config=dict(policy="vision-force", socket="hdmi", perturb=[])))
+    (q,) = paired_comparisons(recs)
+    assert (q["a"], q["b"], q["n"], q["a_only"], q["b_only"]) == ("vision-approach", "vision-force", 10, 0, 4)
+    assert q["p"] == pytest.approx(0.125)

@@ -11,6 +11,7 @@ import numpy as np
 import tyro
 
 from vfi.eval.results import read_records
+from vfi.eval.stats import paired_comparisons
 from vfi.eval.trial import summarize, summary_table
 
 
@@ -51,9 +52,15 @@ def write_report(files: list[str], out: str) -> dict:
     fig.savefig(png, dpi=110)
     plt.close(fig)
     md = os.path.join(out, "report.md")
+    pairs = paired_comparisons(recs)
+    lines = ["", "## Paired comparisons (same episodes; exact McNemar)", "",
+             "| socket | perturb | A | B | paired episodes | only A seated | only B seated | p |", "|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {q['socket']} | {' '.join(q['perturb']) or '-'} | {q['a']} | {q['b']} | {q['n']} | {q['a_only']} | "
+              f"{q['b_only']} | {q['p']} |" for q in pairs]
     with open(md, "w") as f:
-        f.write("# vfi results\n\n" + summary_table(summary) + "\n\n![summary](summary.png)\n")
-    return dict(markdown=md, plot=png, summary=summary)
+        f.write("# vfi results\n\n" + summary_table(summary) + "\n" + ("\n".join(lines) if pairs else "")
+                + "\n\n![summary](summary.png)\n")
+    return dict(markdown=md, plot=png, summary=summary, paired=pairs)
 
 
 def results_paths(items: list[str]) -> list[str]:

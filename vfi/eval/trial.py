@@ -308,6 +308,9 @@ def summarize(records: list[dict]) -> dict:
             eps_ori_mean_deg=round(float(np.mean(eo)), 3) if eo else None,
             t_detect_mean_s=round(float(np.mean(td)), 4) if td else None,
             t_total_mean_s=round(float(np.mean(tt)), 3) if tt else None,
+            t_total_p95_s=round(float(np.percentile(tt, 95)), 3) if tt else None,
+            attempts_mean=round(float(np.mean([r.get("attempts", 1) for r in rs])), 2),
+            attempts_p95=round(float(np.percentile([r.get("attempts", 1) for r in rs], 95)), 2),
             wall_s_mean=round(float(np.mean([r["wall_s"] for r in rs])), 2), failures=fails,
         )
         cap = [r["approach_captured"] for r in rs if "approach_captured" in r]
@@ -322,11 +325,12 @@ def summarize(records: list[dict]) -> dict:
 
 def summary_table(summary: dict) -> str:
     """Markdown table of :func:`summarize`."""
-    lines = ["| policy/socket | n | success | 95% CI | t_insert mean / p95 (s) | peak force mean / p95 (N) | failures |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| policy/socket | n | success | 95% CI | T_total mean / p95 (s) | attempts mean / p95 | peak force mean / p95 (N) "
+             "| failures |", "|---|---|---|---|---|---|---|---|"]
     for key, s in summary.items():
         lines.append(f"| {key} | {s['n']} | {s['success']} ({100 * s['rate']:.1f}%) | "
-                     f"{100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f}% | {s['t_insert_mean_s']} / {s['t_insert_p95_s']} | "
+                     f"{100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f}% | {s['t_total_mean_s']} / {s['t_total_p95_s']} | "
+                     f"{s['attempts_mean']} / {s['attempts_p95']} | "
                      f"{s['peak_force_mean_n']} / {s['peak_force_p95_n']} | "
                      f"{', '.join(f'{k}: {v}' for k, v in s['failures'].items()) or '-'} |")
     return "\n".join(lines)
