@@ -14,7 +14,7 @@ out=${2:-out/force}
 runs=${3:-out/headline}
 vfi=.venv/bin/vfi
 if [ "$stage" = data ] || [ "$stage" = all ]; then
-  $vfi collect force --socket hdmi --episodes 20 --presses 30 --seed 0 --near-frac 0.5 --out "$out/hdmi_train.jsonl" | tail -n 1
+  $vfi collect force --socket hdmi --episodes 40 --presses 30 --seed 0 --near-frac 0.5 --out "$out/hdmi_train.jsonl" | tail -n 1
   $vfi train force --data "$out/hdmi_train.jsonl" --out checkpoints/force_hdmi.pt | tail -n 1
   $vfi train force --data "$out/hdmi_train.jsonl" --labels truth --out "$out/force_hdmi_truth.pt" | tail -n 1
 fi
