@@ -20,7 +20,7 @@ if [ "$stage" = data ] || [ "$stage" = all ]; then
 fi
 if [ "$stage" = eval ] || [ "$stage" = all ]; then
   $vfi collect force --socket hdmi --episodes 6 --presses 30 --seed 200000 --max-yaw-deg 2 --out "$out/hdmi_test.jsonl" | tail -n 1
-  $vfi eval force --checkpoint checkpoints/force_hdmi.pt --data "$out/hdmi_test.jsonl" --train-data "$out/hdmi_train.jsonl" --out "$out/eval_vision" | tail -n 1
+  $vfi eval force --checkpoint checkpoints/force_hdmi.pt --data "$out/hdmi_test.jsonl" --train-data "$out/hdmi_train.jsonl" --trials 40 --out "$out/eval_vision" | tail -n 1
   $vfi eval force --checkpoint "$out/force_hdmi_truth.pt" --data "$out/hdmi_test.jsonl" --out "$out/eval_truth" | tail -n 1
 fi
 if [ "$stage" = trials ] || [ "$stage" = all ]; then

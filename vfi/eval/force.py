@@ -281,10 +281,21 @@ class EvalForce:
     """Held-out dataset files (not training seeds)."""
     train_data: list[str] = field(default_factory=list)
     """The network's training files, to fit the baselines on (default: none, no baselines)."""
-    seed: int = 0
-    """Unused (every subcommand takes --seed)."""
+    trials: int = 0
+    """Also run this many press-and-correct sequences in the cell (episode
+    seeds seed, seed + 1, ...: a taught seat, a start uniform in
+    +-max_offset_mm and +-max_yaw_deg, up to max_corrections network
+    corrections) and report where each correction left the plug; 0 skips it."""
+    max_corrections: int = 4
+    """Corrections per sequence."""
+    max_offset_mm: float = 1.5
+    """Start offsets of the sequences, uniform per axis (mm)."""
+    max_yaw_deg: float = 2.0
+    """Start yaws of the sequences (degrees)."""
+    seed: int = 200_000
+    """First episode seed of the sequences (not a training seed)."""
     out: str = "out/force_eval"
-    """Output directory (eval.json, per-press residuals)."""
+    """Output directory (eval.json, per-press residuals, sequences.jsonl)."""
 
 
 def run_eval_force(a: EvalForce) -> dict:
@@ -295,6 +306,11 @@ def run_eval_force(a: EvalForce) -> dict:
     from vfi.force.dataset import load_force_data
     from vfi.force.network import fit_baselines, load_force_net, predict
 
+    if not 0 <= a.trials <= 10_000 or not 1 <= a.max_corrections <= 10:
+        raise ValueError(f"--trials {a.trials} / --max-corrections {a.max_corrections}: must be within [0, 10000] / [1, 10]")
+    if a.trials:
+        check_evaluation_seeds(a.seed, a.trials)
+    check_output_path(os.path.join(a.out, "eval.json"))
     torch.set_num_threads(1)
     net, meta = load_force_net(a.checkpoint)
     d = load_force_data(a.data, meta["labels"])
@@ -317,6 +333,8 @@ def run_eval_force(a: EvalForce) -> dict:
     res = dict(command="eval force", checkpoint=a.checkpoint, labels=meta["labels"], split=d.meta["seeds"]["split"],
                n=len(d.X), inference_ms_per_correction=round(single_ms, 3), batch_ms_per_press=round(per_ms, 4),
                figures={k: correction_figures(d.Y_truth, c, spec.capture_range) for k, c in corr.items()})
+    if a.trials:
+        res["sequences"] = _run_sequences(a, net, spec)
     os.makedirs(a.out, exist_ok=True)
     write_records(os.path.join(a.out, "residuals.jsonl"),
                   [dict(truth=list(map(float, y)), **{k: list(map(float, y + c[i])) for k, c in corr.items()})
@@ -324,3 +342,56 @@ def run_eval_force(a: EvalForce) -> dict:
     with open(os.path.join(a.out, "eval.json"), "w") as f:
         json.dump(res, f, indent=1)
     return res
+
+
+def _run_sequences(a: EvalForce, net, spec) -> dict:
+    """Press, correct, press again, in the cell from random starts about a
+    taught seat; the truth's offset before each press, and whether it went in."""
+    from tqdm import tqdm
+
+    from tasks import make_env
+    from tasks.interface import CellArm
+    from tasks.scripted import scripted_insert
+    from vfi.control.motion import move_linear
+    from vfi.control.probe import PROBE_HOVER_DZ, STALL_GAP, press_probe, probe_pose
+    from vfi.force.network import predict
+    from vfi.geometry import make_pose
+
+    env = make_env(spec.name)
+    seqs = []
+    for seed in tqdm(range(a.seed, a.seed + a.trials), desc="sequences"):
+        env.reset(seed=seed)
+        if not scripted_insert(env).success:
+            continue
+        arm = CellArm(env)
+        X_Ws = arm.tool_pose() @ make_pose(p=np.array([0.0, 0.0, spec.insertion_depth]))
+        move_linear(arm, probe_pose(X_Ws, 0, 0, 0, spec.insertion_depth + PROBE_HOVER_DZ), speed=0.01)
+        rng = np.random.default_rng([seed, 12])
+        off = np.r_[rng.uniform(-a.max_offset_mm, a.max_offset_mm, 2) * 1e-3, np.radians(rng.uniform(-a.max_yaw_deg, a.max_yaw_deg))]
+        steps = []
+        for _ in range(a.max_corrections + 1):
+            move_linear(arm, probe_pose(X_Ws, *off, PROBE_HOVER_DZ), speed=0.05)
+            truth = _truth_offset(env)
+            rd = press_probe(arm, X_Ws, *off, spec.insertion_depth, 40.0)
+            steps.append(dict(truth=truth, went_in=rd.went_in, failure=rd.failure))
+            if rd.went_in or rd.failure:
+                break
+            c = predict(net, rd.features(STALL_GAP * 900.0)[None])[0]
+            off = off + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
+        seqs.append(dict(seed=seed, steps=steps))
+    env.close()
+    write_records(os.path.join(a.out, "sequences.jsonl"), seqs)
+    cap = np.array(spec.capture_range) * 1e3
+
+    def in_zone(t):
+        return abs(t[0]) < cap[0] and abs(t[1]) < cap[1] and abs(t[2]) < YAW_SEATS_DEG
+
+    out = dict(n=len(seqs))
+    for k in range(a.max_corrections + 1):
+        # In after k corrections: a press among the first k + 1 went in, or
+        # the (k + 1)-th press started inside the capture range with a yaw that seats.
+        went = [any(st["went_in"] for st in s["steps"][:k + 1]) for s in seqs]
+        zone = [w or (len(s["steps"]) > k and in_zone(s["steps"][k]["truth"])) for w, s in zip(went, seqs)]
+        out[f"went_in_after_{k}"] = round(float(np.mean(went)), 4) if seqs else None
+        out[f"in_zone_after_{k}"] = round(float(np.mean(zone)), 4) if seqs else None
+    return out
