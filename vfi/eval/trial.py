@@ -188,7 +188,8 @@ def _force_score(env, outcome) -> dict:
     for st in steps:
         X = inv(env.target_socket_pose) @ np.asarray(st["X_WT"]) @ X_TP
         out.append([float(X[0, 3] * 1e3), float(X[1, 3] * 1e3), float(np.degrees(np.arctan2(X[1, 0], X[0, 0])))])
-    return dict(force_residuals=out)
+    # The policy's own account of each step (offset pressed at, depth, wrench, correction) beside the truth's.
+    return dict(force_residuals=out, force_steps=[{k: v for k, v in st.items() if k != "X_WT"} for st in steps])
 
 
 def _approach_score(env, outcome) -> dict:
