@@ -16,6 +16,8 @@ import sys
 
 import tyro
 
+from vfi.provenance import set_command
+
 COMMANDS: dict[tuple[str, ...], tuple[str, str, str]] = {
     ("demo",): ("vfi.eval.demo", "Demo", "run_demo"),
     ("trial",): ("vfi.eval.trial", "TrialConfig", "run_trial_cmd"),
@@ -52,6 +54,7 @@ def main(argv: list[str] | None = None) -> None:
             cls, runner = resolve(key)
             assert dataclasses.is_dataclass(cls), f"{cls.__name__} is not a config dataclass"
             cfg = tyro.cli(cls, args=argv[len(key):], prog="vfi " + " ".join(key))
+            set_command(argv)
             try:
                 if getattr(cfg, "seed", 0) < 0:
                     raise ValueError(f"--seed {cfg.seed}: must be >= 0")

@@ -41,8 +41,17 @@ def sha256(path: str) -> str:
     return h.hexdigest()
 
 
+_ARGV: list[str] | None = None
+
+
+def set_command(argv: list[str]) -> None:
+    """The ``vfi`` arguments being run (the CLI sets them; files record them)."""
+    global _ARGV
+    _ARGV = list(argv)
+
+
 def command_line() -> str:
-    return "vfi " + " ".join(shlex.quote(x) for x in sys.argv[1:])
+    return "vfi " + " ".join(shlex.quote(x) for x in (sys.argv[1:] if _ARGV is None else _ARGV))
 
 
 def provenance(cell_hardware: dict, command: str | None = None) -> dict:

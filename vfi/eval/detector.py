@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vfi.config import parse_perturb
+from vfi.provenance import command_line
 from vfi.seeds import check_evaluation_seeds, check_training_seeds
 
 
@@ -70,8 +71,6 @@ class TrainDetector:
 
 
 def run_train_detector(a: TrainDetector) -> dict:
-    import shlex
-    import sys
 
     import torch
     from tqdm import tqdm
@@ -82,7 +81,7 @@ def run_train_detector(a: TrainDetector) -> dict:
 
     torch.set_num_threads(a.threads)
     data = load_dataset(a.data)
-    command = "vfi " + " ".join(shlex.quote(x) for x in sys.argv[1:])
+    command = command_line()
     det, log = train_detector(data, TrainConfig(iters=a.iters, widths=a.widths), a.seed, command,
                               progress=lambda it: tqdm(it, desc="train"))
     path = save_detector(det, a.out)

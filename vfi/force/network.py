@@ -119,6 +119,7 @@ def fit_baselines(X: np.ndarray, Y: np.ndarray, train: np.ndarray, k: int = 5) -
     from sklearn.preprocessing import StandardScaler
 
     out = {}
+    k = min(k, int(np.sum(train)))
     for name, model in (("linear", Ridge(alpha=1.0)), ("knn", KNeighborsRegressor(n_neighbors=k))):
         out[name] = make_pipeline(StandardScaler(), model).fit(X[train], -Y[train])
     return out
