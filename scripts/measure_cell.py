@@ -34,11 +34,11 @@ class Args:
 
 
 def main(a: Args) -> None:
-    import os
+    from vfi.eval.results import ResultsWriter
 
-    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     summary = {}
-    with open(a.out, "a") as f:
+    config = dict(script="measure_cell", episodes=a.episodes, blocked_episodes=a.blocked_episodes, seed=a.seed)
+    with ResultsWriter(a.out, config, key="key") as f:
         for name, spec in CONNECTORS.items():
             env = make_env(name)
             ok = blocked_seated = 0
@@ -47,10 +47,8 @@ def main(a: Args) -> None:
                 env.reset(seed=a.seed + i)
                 r = scripted_insert(env.unwrapped)
                 ok += r.success
-                f.write(json.dumps(dict(type=name, case="aligned", seed=a.seed + i, success=r.success,
-                                        seat_depth_mm=r.seat_depth * 1e3, peak_force_n=r.peak_force,
-                                        reason=r.reason)) + "\n")
-                f.flush()
+                f.append(dict(key=f"{name}/aligned/{i}", type=name, case="aligned", seed=a.seed + i, success=r.success,
+                              seat_depth_mm=r.seat_depth * 1e3, peak_force_n=r.peak_force, reason=r.reason))
             wall = (time.time() - t0) / max(a.episodes, 1)
             cx, cy = spec.capture_range
             n_blocked = 0
@@ -60,11 +58,9 @@ def main(a: Args) -> None:
                     r = scripted_insert(env.unwrapped, off)
                     blocked_seated += r.success
                     n_blocked += 1
-                    f.write(json.dumps(dict(type=name, case=f"offset_{axis}", seed=a.seed + 10_000 + i,
-                                            offset_mm=[v * 1e3 for v in off], success=r.success,
-                                            seat_depth_mm=r.seat_depth * 1e3, peak_force_n=r.peak_force,
-                                            reason=r.reason)) + "\n")
-                    f.flush()
+                    f.append(dict(key=f"{name}/offset_{axis}/{i}", type=name, case=f"offset_{axis}",
+                                  seed=a.seed + 10_000 + i, offset_mm=[v * 1e3 for v in off], success=r.success,
+                                  seat_depth_mm=r.seat_depth * 1e3, peak_force_n=r.peak_force, reason=r.reason))
             env.close()
             summary[name] = dict(aligned_seated=ok, aligned_n=a.episodes, offset_seated=blocked_seated,
                                  offset_n=n_blocked, wall_s_per_episode=round(wall, 2))
