@@ -39,6 +39,8 @@ def main(a: Args) -> None:
     summary = {}
     config = dict(script="measure_cell", episodes=a.episodes, blocked_episodes=a.blocked_episodes, seed=a.seed)
     with ResultsWriter(a.out, config, key="key") as f:
+        if f.done:
+            raise SystemExit(f"{a.out} already holds {len(f.done)} records of this run; use another --out")
         for name, spec in CONNECTORS.items():
             env = make_env(name)
             ok = blocked_seated = 0
