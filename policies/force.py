@@ -27,14 +27,12 @@ from policies.base import EpisodeContext, PolicyOutcome
 from policies.bounds import INSERT_SPEED, MAX_REPRESS
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose
-from vfi.control.probe import STALL_GAP, press_probe, probe_pose
+from vfi.control.probe import SET_FORCE_N, press_probe, probe_pose
 from vfi.control.search import spiral_search
 from vfi.geometry import make_pose, rot_z
 from vfi.provenance import ROOT
 
 STEREO_FILE = "stereo.json"
-SET_FORCE_N = STALL_GAP * 900.0
-"""The press force the network's features carry (N)."""
 MAX_CORRECTION_MM = 3.0
 """A correction larger than this (mm, lateral) is outside the network's training
 range: the reading is refused, not followed."""

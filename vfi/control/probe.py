@@ -31,6 +31,9 @@ STALL_GAP = 0.003
 insertion stiffness along z (800 N/m, ~0.9 N/mm measured through the grasp)
 the press then pushes with about 2.7 N, enough for a yaw-jammed plug's moment
 about the socket axis to stand well above the sensor noise."""
+SET_FORCE_N = STALL_GAP * 900.0
+"""The press force at a stall (N): the stall gap times the ~0.9 N/mm measured
+through the grasp; the force network's features carry it."""
 DWELL_STEPS = 6
 """Control steps the press is held before the wrench is read (the last half averaged)."""
 

@@ -79,7 +79,7 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
     from vfi.control.motion import move_linear, pre_insertion_pose
-    from vfi.control.probe import PROBE_HOVER_DZ, STALL_GAP, press_probe, probe_pose
+    from vfi.control.probe import PROBE_HOVER_DZ, SET_FORCE_N, press_probe, probe_pose
     from vfi.geometry import make_pose
     from vfi.perception.approach_measure import approach_estimate
     from vfi.perception.approach_model import socket_frame_error
@@ -99,7 +99,6 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
         return [], f"look: {est.failure}"
     E_s = socket_frame_error(est.E_W, X_Ws)
     rng = np.random.default_rng([seed, 11])
-    set_force = STALL_GAP * 900.0
     out = []
     for k in range(presses):
         half = near if rng.random() < near_frac else max_offset
@@ -108,7 +107,7 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
         move_linear(arm, probe_pose(X_Ws, dx, dy, yaw, PROBE_HOVER_DZ), speed=0.05)
         truth = _truth_offset(env)
         rd = press_probe(arm, X_Ws, dx, dy, yaw, spec.insertion_depth, force_limit)
-        out.append(dict(key=f"{seed}/{k}", episode=seed, k=k, features=rd.features(set_force).tolist(),
+        out.append(dict(key=f"{seed}/{k}", episode=seed, k=k, features=rd.features(SET_FORCE_N).tolist(),
                         seated=rd.went_in, failure=rd.failure, depth_mm=rd.depth * 1e3,
                         commanded=[dx * 1e3, dy * 1e3, float(np.degrees(yaw))],
                         label_vision=[(E_s[0] + dx) * 1e3, (E_s[1] + dy) * 1e3, float(np.degrees(yaw))],
@@ -353,7 +352,7 @@ def _run_sequences(a: EvalForce, net, spec) -> dict:
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
     from vfi.control.motion import move_linear
-    from vfi.control.probe import PROBE_HOVER_DZ, STALL_GAP, press_probe, probe_pose
+    from vfi.control.probe import PROBE_HOVER_DZ, SET_FORCE_N, press_probe, probe_pose
     from vfi.force.network import predict
     from vfi.geometry import make_pose
 
@@ -376,7 +375,7 @@ def _run_sequences(a: EvalForce, net, spec) -> dict:
             steps.append(dict(truth=truth, went_in=rd.went_in, failure=rd.failure))
             if rd.went_in or rd.failure:
                 break
-            c = predict(net, rd.features(STALL_GAP * 900.0)[None])[0]
+            c = predict(net, rd.features(SET_FORCE_N)[None])[0]
             off = off + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
         seqs.append(dict(seed=seed, steps=steps))
     env.close()
