@@ -174,6 +174,12 @@ LIMITS: dict[str, tuple] = {
 """Allowed range of every CellConfig field: (low, high, unit)."""
 
 
+def check_range(option: str, value, lo, hi) -> None:
+    """A command-line option within [lo, hi] (and finite), or a ValueError naming it."""
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{option} {value}: must be within [{lo}, {hi}]")
+
+
 def parse_perturb(items: list[str], base: CellConfig | None = None) -> CellConfig:
     """Apply ``KEY=VALUE`` strings to a CellConfig, with clear errors."""
     cfg = base or CellConfig()

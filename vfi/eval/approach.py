@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 
 from tasks import make_env
-from vfi.config import parse_perturb
+from vfi.config import check_range, parse_perturb
 from vfi.connectors import get_spec
 from vfi.eval.results import ResultsWriter, write_records
 from vfi.eval.stats import wilson_interval
@@ -175,13 +175,10 @@ class EvalApproach:
 def _check(a: EvalApproach) -> tuple[str | None, dict, str]:
     """Every option checked before anything is built: (calib dir, hashes, seed range)."""
     get_spec(a.socket)
-    for name, v, hi in (("--points", a.points, 10_000), ("--incl-points", a.incl_points, 10_000),
-                        ("--capture-trials", a.capture_trials, 100_000)):
-        if not 0 <= v <= hi:
-            raise ValueError(f"{name} {v}: must be within [0, {hi}]")
-    for name, v in (("--acquisitions", a.acquisitions), ("--capture-acquisitions", a.capture_acquisitions)):
-        if not 1 <= v <= 20:
-            raise ValueError(f"{name} {v}: must be within [1, 20]")
+    for name, v, lo, hi in (("--points", a.points, 0, 10_000), ("--incl-points", a.incl_points, 0, 10_000),
+                            ("--capture-trials", a.capture_trials, 0, 100_000), ("--acquisitions", a.acquisitions, 1, 20),
+                            ("--capture-acquisitions", a.capture_acquisitions, 1, 20)):
+        check_range(name, v, lo, hi)
     for name, v, hi in (("--half-range-mm", a.half_range_mm, 3.0), ("--incl-deg", a.incl_deg, 5.0),
                         ("--capture-grasp-mm", a.capture_grasp_mm, 3.0)):
         if not (np.isfinite(v) and 0 <= v <= hi) or (name == "--half-range-mm" and v == 0):

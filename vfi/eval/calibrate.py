@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tasks import make_env
-from vfi.config import parse_perturb
+from vfi.config import check_range, parse_perturb
 from vfi.connectors import CONNECTORS, get_spec
 from vfi.eval.results import write_records
 from vfi.provenance import provenance
@@ -103,8 +103,7 @@ def _check(socket: str, seed: int, episodes: int, out: str, counts: dict[str, tu
     get_spec(socket)
     check_training_seeds(seed, episodes)
     for name, (v, lo, hi) in counts.items():
-        if not lo <= v <= hi:
-            raise ValueError(f"{name} {v}: must be within [{lo}, {hi}]")
+        check_range(name, v, lo, hi)
     if os.path.exists(out) and not os.path.isdir(out):
         raise ValueError(f"--out {out!r} is a file; give a directory")
 

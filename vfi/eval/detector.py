@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vfi.config import parse_perturb
+from vfi.config import check_range, parse_perturb
 from vfi.provenance import command_line
 from vfi.seeds import check_evaluation_seeds, check_training_seeds
 
@@ -36,8 +36,7 @@ def run_dataset_detector(a: DatasetDetector) -> dict:
 
     from tasks.datasets import render_dataset
 
-    if not 1 <= a.n <= 100_000:
-        raise ValueError(f"--n {a.n}: must be within [1, 100000]")
+    check_range("--n", a.n, 1, 100_000)
     check_training_seeds(a.seed, a.n)
     if os.path.exists(a.out) and not os.path.isdir(a.out):
         raise ValueError(f"--out {a.out!r} is a file; give a directory")
@@ -121,8 +120,7 @@ def run_eval_detector(a: EvalDetector) -> dict:
     from vfi.perception.detector_train import score_detections
 
     if a.data is None:
-        if not 1 <= a.n <= 100_000:
-            raise ValueError(f"--n {a.n}: must be within [1, 100000]")
+        check_range("--n", a.n, 1, 100_000)
         check_evaluation_seeds(a.seed, a.n)
     torch.set_num_threads(1)
     det = load_detector(a.checkpoint)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.config import check_range
 from vfi.connectors import get_spec
 from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
@@ -128,13 +129,10 @@ def run_collect_force(a: CollectForce) -> dict:
     from vfi.perception.approach_model import MonoCamera
 
     spec = get_spec(a.socket)
-    for name, v, hi in (("--episodes", a.episodes, 10_000), ("--presses", a.presses, 1000)):
-        if not 1 <= v <= hi:
-            raise ValueError(f"{name} {v}: must be within [1, {hi}]")
-    for name, v, hi in (("--max-offset-mm", a.max_offset_mm, 3.0), ("--max-yaw-deg", a.max_yaw_deg, 5.0),
-                        ("--near-frac", a.near_frac, 1.0), ("--near-mm", a.near_mm, 3.0)):
-        if not (np.isfinite(v) and 0 <= v <= hi):
-            raise ValueError(f"{name} {v}: must be within [0, {hi}]")
+    for name, v, lo, hi in (("--episodes", a.episodes, 1, 10_000), ("--presses", a.presses, 1, 1000),
+                            ("--max-offset-mm", a.max_offset_mm, 0, 3.0), ("--max-yaw-deg", a.max_yaw_deg, 0, 5.0),
+                            ("--near-frac", a.near_frac, 0, 1.0), ("--near-mm", a.near_mm, 0, 3.0)):
+        check_range(name, v, lo, hi)
     check_force_limit(a.force_limit)
     if a.seed >= TRAIN.stop:
         split = check_evaluation_seeds(a.seed, a.episodes)
@@ -211,8 +209,7 @@ def run_train_force(a: TrainForce) -> dict:
 
     if not 0 < a.val_frac < 1:
         raise ValueError(f"--val-frac {a.val_frac}: must be within (0, 1)")
-    if not 4 <= a.hidden <= 512:
-        raise ValueError(f"--hidden {a.hidden}: must be within [4, 512]")
+    check_range("--hidden", a.hidden, 4, 512)
     check_output_path(a.out)
     torch.set_num_threads(1)
     d = load_force_data(a.data, a.labels)
@@ -305,8 +302,8 @@ def run_eval_force(a: EvalForce) -> dict:
     from vfi.force.dataset import load_force_data
     from vfi.force.network import fit_baselines, load_force_net, predict
 
-    if not 0 <= a.trials <= 10_000 or not 1 <= a.max_corrections <= 10:
-        raise ValueError(f"--trials {a.trials} / --max-corrections {a.max_corrections}: must be within [0, 10000] / [1, 10]")
+    check_range("--trials", a.trials, 0, 10_000)
+    check_range("--max-corrections", a.max_corrections, 1, 10)
     if a.trials:
         check_evaluation_seeds(a.seed, a.trials)
     check_output_path(os.path.join(a.out, "eval.json"))

@@ -86,7 +86,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
     from tasks import make_env
     from tasks.interface import CellArm
     from tasks.truth_views import true_socket_boxes
-    from vfi.config import CellConfig
+    from vfi.config import CellConfig, check_range
     from vfi.connectors import get_spec
     from vfi.control.motion import move_linear
     from vfi.eval.trial import episode_context
@@ -98,8 +98,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
     for s in a.sockets:
         get_spec(s)
     for name, v in (("--trials", a.trials), ("--positions", a.positions)):
-        if not 0 <= v <= 10_000:
-            raise ValueError(f"{name} {v}: must be within [0, 10000]")
+        check_range(name, v, 0, 10_000)
     if not a.angles or not all(math.isfinite(x) and abs(x) <= 15 for x in a.angles):
         raise ValueError(f"--angles {a.angles}: give one or more finite angles within [-15, 15] degrees")
     frames = list(_frames(a, np.random.default_rng(a.seed)))

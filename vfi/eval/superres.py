@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tasks import make_env
+from vfi.config import check_range
 from vfi.seeds import check_training_seeds
 
 
@@ -37,12 +38,11 @@ def run_train_superres(a: TrainSuperres) -> dict:
     from vfi.perception.superres import psnr, save_espcn, train_espcn, upscale
 
     torch.set_num_threads(1)
-    env = make_env("hdmi")
     for name, v in (("--pairs", a.pairs), ("--test-pairs", a.test_pairs), ("--epochs", a.epochs)):
-        if not 1 <= v <= 10_000:
-            raise ValueError(f"{name} {v}: must be within [1, 10000]")
+        check_range(name, v, 1, 10_000)
     check_training_seeds(a.seed, a.pairs)
     check_training_seeds(a.seed + 50_000, a.test_pairs, "--seed (held-out pairs at seed + 50000)")
+    env = make_env("hdmi")
     rng = np.random.default_rng(a.seed)
     lo, hi = superres_pairs(env, tqdm(range(a.seed, a.seed + a.pairs), desc="render train"), rng)
     lo_t, hi_t = superres_pairs(env, tqdm(range(a.seed + 50_000, a.seed + 50_000 + a.test_pairs),

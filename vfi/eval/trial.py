@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vfi.config import CellConfig, parse_perturb
+from vfi.config import CellConfig, check_range, parse_perturb
 from vfi.connectors import get_spec
 from vfi.eval.results import ResultsWriter, check_output_path, normalise, read_records
 from vfi.eval.stats import wilson_interval
@@ -91,8 +91,7 @@ def prepare(cfg: TrialConfig) -> Prepared:
 
     policy = make_policy(cfg.policy)
     get_spec(cfg.socket)
-    if not 1 <= cfg.episodes <= 100_000:
-        raise ValueError(f"--episodes {cfg.episodes}: must be within [1, 100000]")
+    check_range("--episodes", cfg.episodes, 1, 100_000)
     split = check_evaluation_seeds(cfg.seed, cfg.episodes)
     check_force_limit(cfg.force_limit)
     cell = parse_perturb(cfg.perturb)
