@@ -4,7 +4,8 @@
 #   1. a Vulkan software driver SAPIEN can render with (Mesa >= 25 lavapipe from
 #      bookworm-backports; stock Mesa 22.3 lacks VK_KHR_external_semaphore_fd),
 #   2. torch 2.13.0 CPU (before the rest, so nothing pulls a CUDA build),
-#   3. the project with its dev extras.
+#   3. the project with its dev extras and Ray (the optional distributed
+#      backend of `vfi campaign`, which the tests exercise).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -42,9 +43,9 @@ if ! $py -c "import torch, sys; sys.exit(0 if torch.__version__.startswith('2.13
   $py -m pip install -q --upgrade pip
   $py -m pip install -q torch==2.13.0
 fi
-if ! $py -c "import vfi, sapien, mani_skill, pinocchio, filterpy, pytest, ruff" 2>/dev/null \
+if ! $py -c "import vfi, sapien, mani_skill, pinocchio, filterpy, pytest, ruff, ray" 2>/dev/null \
    || [ pyproject.toml -nt .venv/.vfi-installed ]; then
-  $py -m pip install -q -e ".[dev]"
+  $py -m pip install -q -e ".[dev,ray]"
   # sapien pins the GUI OpenCV build; the design asks for headless. Both provide
   # the same cv2 package: keep them at one version so neither half-overwrites.
   cvv=$($py -c "import importlib.metadata as m; print(m.version('opencv-python'))" 2>/dev/null || true)

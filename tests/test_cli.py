@@ -23,7 +23,7 @@ def _error(capsys, argv) -> str:
 
 @pytest.mark.parametrize("key", sorted(COMMANDS), ids=lambda k: " ".join(k))
 def test_help_of_every_command(key, capsys):
-    cls, runner = resolve(key)
+    cls, runner, _ = resolve(key)
     assert callable(runner)
     with pytest.raises(SystemExit) as e:
         main([*key, "--help"])

@@ -21,6 +21,7 @@ from vfi.provenance import set_command
 COMMANDS: dict[tuple[str, ...], tuple[str, str, str]] = {
     ("demo",): ("vfi.eval.demo", "Demo", "run_demo"),
     ("trial",): ("vfi.eval.trial", "TrialConfig", "run_trial_cmd"),
+    ("campaign",): ("vfi.eval.campaign", "Campaign", "run_campaign_cmd"),
     ("report",): ("vfi.eval.report", "Report", "run_report"),
     ("bench",): ("vfi.eval.bench", "Bench", "run_bench"),
     ("calibrate", "ft"): ("vfi.eval.calibrate", "CalibrateFt", "run_calibrate_ft"),
@@ -41,21 +42,35 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str, str]] = {
 
 
 def resolve(key: tuple[str, ...]):
-    """(config class, runner) of a command."""
+    """(config class, runner, defaults loader or None) of a command: a module
+    with ``load_defaults(path)`` takes its options from a file named by
+    ``--config``, the command line overriding it."""
     mod, cls, run = COMMANDS[key]
     m = importlib.import_module(mod)
-    return getattr(m, cls), getattr(m, run)
+    return getattr(m, cls), getattr(m, run), getattr(m, "load_defaults", None)
+
+
+def _config_file(args: list[str]) -> str | None:
+    for i, a in enumerate(args):
+        if a == "--config" and i + 1 < len(args):
+            return args[i + 1]
+        if a.startswith("--config="):
+            return a.split("=", 1)[1]
+    return None
 
 
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     for key in sorted(COMMANDS, key=lambda k: -len(k)):
         if tuple(argv[: len(key)]) == key:
-            cls, runner = resolve(key)
+            cls, runner, load_defaults = resolve(key)
             assert dataclasses.is_dataclass(cls), f"{cls.__name__} is not a config dataclass"
-            cfg = tyro.cli(cls, args=argv[len(key):], prog="vfi " + " ".join(key))
+            args = argv[len(key):]
             set_command(argv)
             try:
+                path = _config_file(args) if load_defaults else None
+                default = load_defaults(path) if path else None
+                cfg = tyro.cli(cls, args=args, prog="vfi " + " ".join(key), default=default)
                 if getattr(cfg, "seed", 0) < 0:
                     raise ValueError(f"--seed {cfg.seed}: must be >= 0")
                 res = runner(cfg)

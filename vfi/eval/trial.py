@@ -27,7 +27,7 @@ from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 RECORD_FIELDS = ("success", "eps_pos_mm", "eps_ori_deg", "t_detect_s", "t_insert_s", "t_total_s", "attempts",
                  "peak_force_n", "failure")
-WALL_CLOCK_FIELDS = ("t_detect_s", "wall_s")
+WALL_CLOCK_FIELDS = ("t_detect_s", "t_total_s", "wall_s")
 """Fields measured in wall-clock time: they differ between identical runs."""
 
 
@@ -205,27 +205,39 @@ def _approach_score(env, outcome) -> dict:
                 approach_captured=bool(abs(r[0]) < cap[0] and abs(r[1]) < cap[1]))
 
 
+def run_episode(env, policy, episode: int, seed: int, seed_split: str, calib_dir: str | None, force_limit: float,
+                video: bool = False) -> tuple[dict, list | None]:
+    """One episode on a built ``env``: reset to ``seed``, the policy's run, the
+    truth-side score. The record depends on the seed and the trial's inputs
+    only, never on what the env ran before (a campaign's workers rely on it).
+    Returns (record without ``config``, overview frames if ``video``)."""
+    from tasks.interface import CellArm, on_arm_step
+
+    t_wall = time.time()
+    env.reset(seed=seed)
+    arm = CellArm(env)
+    frames = _attach_video(env, arm, on_arm_step) if video else None
+    outcome = policy.run(episode_context(env, arm, policy, calib_dir, force_limit))
+    rec = dict(episode=episode, seed=seed, seed_split=seed_split, uses_truth=bool(getattr(policy, "uses_truth", False)),
+               ports=list(env.layout.types), panel_offset=env.panel_offset, grasp_error=env.grasp_error,
+               **score_episode(env, outcome))
+    rec["wall_s"] = time.time() - t_wall
+    return rec, frames
+
+
 def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
     """Run (or resume) a campaign; returns the summary of its results file."""
     from tqdm import tqdm
 
     from tasks import make_env
-    from tasks.interface import CellArm, on_arm_step
 
     p = prepare(cfg)
     with ResultsWriter(cfg.out, p.config) as out:
         todo = [i for i in range(cfg.episodes) if i not in out.done]
         env = make_env(cfg.socket, p.cell) if todo else None
         for i in tqdm(todo, desc=f"{cfg.policy}/{cfg.socket}", disable=not progress):
-            t_wall = time.time()
-            env.reset(seed=cfg.seed + i)
-            arm = CellArm(env)
-            frames = _attach_video(env, arm, on_arm_step) if (cfg.video and i in cfg.video_episodes) else None
-            outcome = p.policy.run(episode_context(env, arm, p.policy, p.calib_dir, cfg.force_limit))
-            rec = dict(episode=i, seed=cfg.seed + i, seed_split=p.seed_split,
-                       uses_truth=bool(getattr(p.policy, "uses_truth", False)), ports=list(env.layout.types),
-                       panel_offset=env.panel_offset, grasp_error=env.grasp_error, **score_episode(env, outcome))
-            rec["wall_s"] = time.time() - t_wall
+            video = bool(cfg.video) and i in cfg.video_episodes
+            rec, frames = run_episode(env, p.policy, i, cfg.seed + i, p.seed_split, p.calib_dir, cfg.force_limit, video)
             out.append(rec)
             if frames is not None:
                 _write_video(video_path(cfg.video, i, len(cfg.video_episodes)), frames)
@@ -279,15 +291,22 @@ def _write_video(path: str, frames: list) -> None:
     vw.release()
 
 
+def group_key(config: dict) -> str:
+    """``policy/socket``, with the condition's perturbations in brackets when
+    the cell is not the default one: the key of a summary row."""
+    pert = " ".join(config.get("perturb", []))
+    return f"{config['policy']}/{config['socket']}" + (f" [{pert}]" if pert else "")
+
+
 def summarize(records: list[dict]) -> dict:
-    """Per (policy, socket): success with 95% Wilson interval, t_insert mean
+    """Per (policy, socket, condition): success with 95% Wilson interval, t_insert mean
     and 95th percentile, peak force, mean eps_pos / eps_ori, T_detect and
     T_total (eq. 9), failure reasons."""
-    groups: dict[tuple[str, str], list[dict]] = {}
+    groups: dict[str, list[dict]] = {}
     for r in records:
-        groups.setdefault((r["config"]["policy"], r["config"]["socket"]), []).append(r)
+        groups.setdefault(group_key(r["config"]), []).append(r)
     out = {}
-    for (pol, sock), rs in sorted(groups.items()):
+    for key, rs in sorted(groups.items()):
         k, n = sum(r["success"] for r in rs), len(rs)
         lo, hi = wilson_interval(k, n)
         ti = np.array([r["t_insert_s"] for r in rs])
@@ -300,7 +319,7 @@ def summarize(records: list[dict]) -> dict:
         for r in rs:
             if r["failure"]:
                 fails[r["failure"]] = fails.get(r["failure"], 0) + 1
-        out[f"{pol}/{sock}"] = dict(
+        out[key] = dict(
             n=n, success=k, rate=k / n, ci95=[round(lo, 4), round(hi, 4)],
             t_insert_mean_s=round(float(ti.mean()), 3), t_insert_p95_s=round(float(np.percentile(ti, 95)), 3),
             peak_force_mean_n=round(float(pf.mean()), 2), peak_force_p95_n=round(float(np.percentile(pf, 95)), 2),
@@ -317,7 +336,7 @@ def summarize(records: list[dict]) -> dict:
         if cap:
             lo, hi = wilson_interval(sum(cap), len(cap))
             res = np.abs([r["approach_residual_mm"] for r in rs if "approach_residual_mm" in r])
-            out[f"{pol}/{sock}"].update(approach_captured=int(sum(cap)), approach_n=len(cap),
+            out[key].update(approach_captured=int(sum(cap)), approach_n=len(cap),
                                         approach_ci95=[round(lo, 4), round(hi, 4)],
                                         approach_residual_p95_mm=[round(float(v), 3) for v in np.percentile(res, 95, axis=0)])
     return out

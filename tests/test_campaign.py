@@ -1,0 +1,217 @@
+"""`vfi campaign`: conditions and config files, bad input, and on the cell:
+records independent of the number of workers and of the backend, a killed
+driver resumed and a killed worker replaced with every episode exactly once."""
+
+import json
+import os
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import tyro
+
+from vfi.cli import main
+from vfi.eval.campaign import Campaign, check, conditions, load_defaults, run_campaign
+from vfi.eval.results import read_records
+from vfi.eval.trial import WALL_CLOCK_FIELDS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _error(capsys, argv) -> str:
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_conditions_from_condition_and_sweep():
+    c = Campaign(condition=["default", "grasp_slip=0.5 hand_eye_drift=0.001"], sweep=["arm_joint_offset_deg=0.02,0.05"])
+    assert conditions(c) == [("default", []), ("grasp_slip=0.5 hand_eye_drift=0.001", ["grasp_slip=0.5", "hand_eye_drift=0.001"]),
+                             ("arm_joint_offset_deg=0.02", ["arm_joint_offset_deg=0.02"]),
+                             ("arm_joint_offset_deg=0.05", ["arm_joint_offset_deg=0.05"])]
+    assert conditions(Campaign()) == [("default", [])]
+
+
+def test_a_toml_file_gives_the_fields_and_the_command_line_overrides_it(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text('policies = ["oracle", "blind"]\nsockets = ["rj45", "usb-a"]\nepisodes = 7\nsweep = ["grasp_slip=0,0.5"]\n')
+    c = tyro.cli(Campaign, args=["--config", str(p), "--episodes", "3"], default=load_defaults(str(p)))
+    assert (c.policies, c.sockets, c.episodes, c.sweep) == (["oracle", "blind"], ["rj45", "usb-a"], 3, ["grasp_slip=0,0.5"])
+
+
+CAMPAIGN_BAD = [
+    (["--workers", "0"], "--workers 0: must be within [1, 64]"),
+    (["--episodes", "0"], "--episodes 0: must be within [1, 100000]"),
+    (["--policies", "oracle", "oracle"], "--policies oracle: given more than once"),
+    (["--sweep", "grasp_slip"], "--sweep 'grasp_slip': must be KEY=V1,V2"),
+    (["--sweep", "grasp_slip=9"], "grasp_slip=9.0: must be within"),
+    (["--condition", "default", "default"], "condition 'default' given more than once"),
+    (["--policies", "magic"], "unknown policy 'magic'"),
+    (["--seed", "5"], "overlap the training seeds"),
+    (["--policies", "vision-approach", "--condition", "approach_cameras=false"], "no trial of this campaign can run"),
+]
+
+
+@pytest.mark.parametrize("args,msg", CAMPAIGN_BAD, ids=[a[-1] for a, _ in CAMPAIGN_BAD])
+def test_bad_campaign_input_is_refused_before_anything_is_written(args, msg, tmp_path, capsys):
+    out = tmp_path / "c"
+    assert msg in _error(capsys, ["campaign", "--policies", "blind", "--sockets", "rj45", "--out", str(out), *args])
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("text,msg", [("episodes = 'ten'\n", "episodes must be an integer"),
+                                      ("polices = ['oracle']\n", "unknown field 'polices'"),
+                                      ("policies = 'oracle'\n", "policies must be a list of strings"),
+                                      ("episodes = \n", "not a TOML file")])
+def test_bad_config_files_are_refused(text, msg, tmp_path, capsys):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    assert msg in _error(capsys, ["campaign", "--config", str(p), "--out", str(tmp_path / "c")])
+    assert msg and "does not exist" in _error(capsys, ["campaign", "--config", str(tmp_path / "none.toml")])
+
+
+def test_an_out_that_is_a_file_is_refused(tmp_path, capsys):
+    f = tmp_path / "f"
+    f.write_text("keep")
+    assert "is a file; give a directory" in _error(capsys, ["campaign", "--policies", "blind", "--out", str(f)])
+    assert f.read_text() == "keep"
+
+
+def test_policies_that_need_the_fixed_cameras_are_left_out_where_they_are_lost(tmp_path):
+    plan, skipped = check(Campaign(policies=["vision-approach", "blind"], condition=["default", "approach_cameras=false"],
+                                   out=str(tmp_path / "c")))
+    assert [(t.policy, t.perturb) for t, _ in plan] == [("vision-approach", []), ("blind", []),
+                                                         ("blind", ["approach_cameras=false"])]
+    assert skipped == ["vision-approach/hdmi [approach_cameras=false]: needs the fixed cameras"]
+
+
+# ---------------------------------------------------------------- on the cell
+
+SEED = 1000
+
+
+def _campaign(out, **kw) -> Campaign:
+    return Campaign(**dict(dict(policies=["blind", "oracle"], sockets=["rj45"], episodes=2, seed=SEED, out=str(out)), **kw))
+
+
+def _argv(c: Campaign) -> list[str]:
+    return ["campaign", "--policies", *c.policies, "--sockets", *c.sockets, "--episodes", str(c.episodes),
+            "--seed", str(c.seed), "--workers", str(c.workers), "--out", c.out]
+
+
+def _records(out) -> dict:
+    """(policy, episode) -> record without its wall-clock fields; asserts each episode once."""
+    got = {}
+    for pol in ("blind", "oracle"):
+        for r in read_records(os.path.join(out, "default", f"{pol}_rj45.jsonl")):
+            assert (pol, r["episode"]) not in got, f"{pol} episode {r['episode']} written twice"
+            got[pol, r["episode"]] = {k: v for k, v in r.items() if k not in WALL_CLOCK_FIELDS}
+    return got
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory):
+    out = tmp_path_factory.mktemp("one") / "c"
+    run_campaign(_campaign(out), progress=False)
+    recs = _records(out)
+    assert sorted(recs) == [(p, i) for p in ("blind", "oracle") for i in range(2)]
+    assert all(recs["oracle", i]["success"] for i in range(2)) and not any(recs["blind", i]["success"] for i in range(2))
+    return recs
+
+
+def _start(c: Campaign) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "vfi.cli", *_argv(c)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def _wait_records(out, n: int, proc, timeout: float = 300) -> None:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        files = [os.path.join(out, "default", f"{p}_rj45.jsonl") for p in ("blind", "oracle")]
+        if sum(len(read_records(f)) for f in files) >= n:
+            return
+        assert proc.poll() is None, "the campaign ended early"
+        time.sleep(0.5)
+    raise AssertionError("no records in time")
+
+
+def _workers(pid: int) -> list[int]:
+    """The pool processes of a driver (not the multiprocessing resource tracker)."""
+    out = []
+    for d in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{d}/cmdline", "rb") as f:
+                cmd = f.read()
+        except (FileNotFoundError, ProcessLookupError, ValueError, IndexError, PermissionError):
+            continue
+        if ppid == pid and b"spawn_main" in cmd:
+            out.append(int(d))
+    return out
+
+
+def _gone(pids, timeout: float = 15) -> bool:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if not [p for p in pids if os.path.exists(f"/proc/{p}") and "Z" not in open(f"/proc/{p}/stat").read().split()[2]]:
+            return True
+        time.sleep(0.3)
+    return False
+
+
+@pytest.mark.sim
+def test_two_workers_give_the_same_records_and_a_killed_driver_resumes_exactly_once(one_worker, tmp_path):
+    c = _campaign(tmp_path / "c", workers=2)
+    proc = _start(c)
+    _wait_records(c.out, 1, proc)
+    workers = _workers(proc.pid)
+    assert len(workers) == 2
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert _gone(workers), "pool processes outlived their driver"
+    assert len(_records(c.out)) < 4
+    run_campaign(c, progress=False)  # the same command again: resumes
+    assert _records(c.out) == one_worker
+
+
+@pytest.mark.sim
+def test_a_killed_worker_is_replaced_and_every_episode_runs_once(one_worker, tmp_path):
+    c = _campaign(tmp_path / "c", workers=2)
+    proc = _start(c)
+    _wait_records(c.out, 1, proc)
+    os.kill(_workers(proc.pid)[0], signal.SIGKILL)
+    assert proc.wait(timeout=600) == 0
+    assert _records(c.out) == one_worker
+
+
+@pytest.mark.sim
+def test_the_ray_backend_gives_the_process_pool_records(one_worker, tmp_path):
+    pytest.importorskip("ray", reason="Ray is the optional extra: pip install -e '.[ray]'")
+    ray_bin = shutil.which("ray", path=os.path.dirname(sys.executable))
+    port = 20000 + secrets.randbelow(20000)
+    env = dict(os.environ, RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(16))
+    # A head started as a cluster would be; --block keeps it ours to stop.
+    head = subprocess.Popen([ray_bin, "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+                             "--include-dashboard=false", "--disable-usage-stats"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        c = _campaign(tmp_path / "c", workers=2, backend="ray", ray_address=f"127.0.0.1:{port}")
+        argv = [*_argv(c), "--backend", "ray", "--ray-address", c.ray_address]
+        t0 = time.time()
+        while True:
+            r = subprocess.run([sys.executable, "-m", "vfi.cli", *argv], cwd=ROOT, env=env, capture_output=True, text=True)
+            if r.returncode == 0 or time.time() - t0 > 120 or "Could not" not in r.stderr + r.stdout:
+                break
+            time.sleep(2)  # the head is still starting
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert json.loads(r.stdout.strip().splitlines()[-1])["episodes"] == 4
+        assert _records(c.out) == one_worker
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        head.wait(timeout=60)

@@ -1,0 +1,327 @@
+"""`vfi campaign`: policies x socket types x conditions x episodes, paired,
+on a local process pool or a Ray cluster.
+
+A campaign is a set of trials (one per policy, socket type and condition),
+each exactly what `vfi trial` would run and with the same records and resume
+key, in ``OUT/CONDITION/POLICY_SOCKET.jsonl``. Every policy sees the same
+episode seeds in the same condition (episode ``i`` uses ``seed + i``), so any
+two policies can be compared episode by episode (`vfi report`).
+
+Only the driver writes: a worker (a pool process or a Ray task) builds its
+environments once, runs one episode per call and returns its record, which
+has no side effect but itself. The driver appends each record through
+:mod:`vfi.eval.results` as it arrives, so a killed driver loses only the
+episodes in flight and a re-run of the same command runs exactly those. A
+worker that dies has its episodes re-run in a fresh pool (Ray retries its
+tasks itself); an episode is written once, when its record arrives.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Literal
+
+from vfi.config import check_range, parse_perturb
+from vfi.eval.results import ResultsWriter, read_records
+from vfi.eval.trial import TrialConfig, check_force_limit, prepare, run_episode, summarize, summary_table
+from vfi.seeds import DEVELOPMENT
+
+DEFAULT_CONDITION = "default"
+"""Name (and directory) of the condition that adds no perturbation."""
+
+
+@dataclass
+class Campaign:
+    """A paired comparison: every policy on every socket type in every
+    condition, on the same episode seeds. A TOML file (--config) may hold any
+    of these fields; options given on the command line override it."""
+
+    policies: list[str] = field(default_factory=lambda: ["vision-only", "vision-approach"])
+    """Policies to compare (see policies.POLICIES)."""
+    sockets: list[str] = field(default_factory=lambda: ["hdmi"])
+    """Target connector types."""
+    episodes: int = 10
+    """Episodes per policy, socket type and condition (1 to 100000)."""
+    seed: int = DEVELOPMENT.start
+    """Campaign seed: episode i uses seed + i in every trial (development seeds
+    by default; headline figures use test seeds, vfi.seeds.TEST)."""
+    perturb: list[str] = field(default_factory=list)
+    """Cell settings as KEY=VALUE applied in every condition."""
+    condition: list[str] = field(default_factory=list)
+    """Conditions, each a space-separated set of KEY=VALUE on top of --perturb
+    ('default' for none). Neither --condition nor --sweep: the one default condition."""
+    sweep: list[str] = field(default_factory=list)
+    """KEY=V1,V2,...: one condition per magnitude of KEY (each sweep on its own,
+    on top of --perturb)."""
+    workers: int = 1
+    """Episodes run at once (1 to 64): local processes, or Ray tasks in flight."""
+    backend: Literal["process", "ray"] = "process"
+    """'process': a local process pool; 'ray': Ray tasks (pip install -e '.[ray]')."""
+    ray_address: str | None = None
+    """Ray cluster to join ('auto' for the one `ray start --head` started on
+    this machine); none starts a private local one."""
+    force_limit: float = 40.0
+    """Wrench bound that stops a motion and fails the episode (N, in (0, 100])."""
+    calib_dir: str = "calibration/data"
+    """Directory of the calibration files ('none' for the data-sheet values)."""
+    out: str = "out/campaign"
+    """Output directory (one results file per trial; a re-run resumes)."""
+    config: str | None = None
+    """TOML file holding any of the fields above."""
+
+
+FIELDS = tuple(f.name for f in dataclasses.fields(Campaign) if f.name != "config")
+
+
+def load_defaults(path: str) -> Campaign:
+    """The campaign a TOML file describes (unknown keys and wrong types are errors)."""
+    import tomllib
+
+    if not os.path.isfile(path):
+        raise ValueError(f"--config {path!r} does not exist")
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"--config {path}: not a TOML file ({e})") from None
+    unknown = sorted(set(data) - set(FIELDS))
+    if unknown:
+        raise ValueError(f"--config {path}: unknown field {unknown[0]!r}; fields: {', '.join(FIELDS)}")
+    defaults = Campaign()
+    for k, v in data.items():
+        want = type(getattr(defaults, k))
+        if want is list and not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
+            raise ValueError(f"--config {path}: {k} must be a list of strings")
+        if want is int and (not isinstance(v, int) or isinstance(v, bool)):
+            raise ValueError(f"--config {path}: {k} must be an integer")
+        if want is float and not isinstance(v, int | float):
+            raise ValueError(f"--config {path}: {k} must be a number")
+        if want is str and not isinstance(v, str):
+            raise ValueError(f"--config {path}: {k} must be a string")
+    return dataclasses.replace(defaults, **data, config=path)
+
+
+def conditions(c: Campaign) -> list[tuple[str, list[str]]]:
+    """(name, perturbations) of every condition, in the order given."""
+    out: list[tuple[str, list[str]]] = []
+    for cond in c.condition:
+        extra = [] if cond.strip() == DEFAULT_CONDITION else cond.split()
+        out.append((" ".join(extra) or DEFAULT_CONDITION, extra))
+    for sw in c.sweep:
+        key, sep, values = sw.partition("=")
+        vals = [v for v in values.split(",") if v]
+        if not sep or not key or not vals:
+            raise ValueError(f"--sweep {sw!r}: must be KEY=V1,V2,... (e.g. grasp_slip=0,0.25,0.5)")
+        out += [(f"{key}={v}", [f"{key}={v}"]) for v in vals]
+    out = out or [(DEFAULT_CONDITION, [])]
+    names = [n for n, _ in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"condition {dup[0]!r} given more than once")
+    return out
+
+
+def condition_dir(name: str) -> str:
+    """A directory name for a condition (its perturbations, filesystem-safe)."""
+    return re.sub(r"[^A-Za-z0-9._=,+-]+", "_", name)
+
+
+def trials(c: Campaign) -> list[TrialConfig]:
+    """Every trial of the campaign, one results file each."""
+    return [TrialConfig(policy=pol, socket=sock, episodes=c.episodes, seed=c.seed, perturb=c.perturb + extra,
+                        force_limit=c.force_limit, calib_dir=c.calib_dir,
+                        out=os.path.join(c.out, condition_dir(name), f"{pol}_{sock}.jsonl"))
+            for name, extra in conditions(c) for sock in c.sockets for pol in c.policies]
+
+
+def check(c: Campaign) -> tuple[list, list[str]]:
+    """Every option and every trial's inputs checked; nothing built or written
+    yet. Returns the (trial, prepared inputs) to run, and the trials left out
+    because their policy needs the fixed cameras in a condition without them."""
+    check_range("--episodes", c.episodes, 1, 100_000)
+    check_range("--workers", c.workers, 1, 64)
+    check_force_limit(c.force_limit)
+    if not c.policies or not c.sockets:
+        raise ValueError("--policies and --sockets: give at least one of each")
+    for opt, xs in (("--policies", c.policies), ("--sockets", c.sockets)):
+        dup = sorted({x for x in xs if xs.count(x) > 1})
+        if dup:
+            raise ValueError(f"{opt} {dup[0]}: given more than once")
+    if os.path.exists(c.out) and not os.path.isdir(c.out):
+        raise ValueError(f"--out {c.out!r} is a file; give a directory")
+    if c.backend == "ray":
+        _import_ray()
+    from policies import make_policy
+
+    plan, skipped = [], []
+    for t in trials(c):
+        if getattr(make_policy(t.policy), "needs_approach_cameras", False) and not parse_perturb(t.perturb).approach_cameras:
+            skipped.append(f"{t.policy}/{t.socket} [{' '.join(t.perturb)}]: needs the fixed cameras")
+            continue
+        plan.append((t, prepare(t)))
+    if not plan:
+        raise ValueError("no trial of this campaign can run: " + "; ".join(skipped))
+    return plan, skipped
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("--backend ray needs Ray: pip install -e '.[ray]'") from None
+    return ray
+
+
+# ---------------------------------------------------------------- the worker
+
+_ENVS: OrderedDict = OrderedDict()
+_POLICIES: dict = {}
+MAX_ENVS = 3
+"""Environments a worker keeps built (least recently used closed first)."""
+
+
+def episode_record(unit: dict) -> tuple[int, dict]:
+    """Run one episode of a campaign: ``unit`` names the trial (its index, the
+    policy, socket type, cell settings, calibration, force limit) and the
+    episode. The worker's environment for that socket type and cell is built
+    on first use and kept; the record depends only on ``unit``."""
+    from policies import make_policy
+    from tasks import make_env
+
+    cell = parse_perturb(unit["perturb"])
+    key = (unit["socket"], repr(cell.to_dict()))
+    if key not in _ENVS:
+        if len(_ENVS) >= MAX_ENVS:
+            _ENVS.popitem(last=False)[1].close()
+        _ENVS[key] = make_env(unit["socket"], cell)
+    _ENVS.move_to_end(key)
+    pkey = (unit["policy"], unit["socket"])
+    if pkey not in _POLICIES:
+        _POLICIES[pkey] = make_policy(unit["policy"])
+    rec, _ = run_episode(_ENVS[key], _POLICIES[pkey], unit["episode"], unit["seed"], unit["seed_split"],
+                         unit["calib_dir"], unit["force_limit"])
+    return unit["trial"], rec
+
+
+def _worker_init(parent: int) -> None:
+    """A pool process: one thread for torch, and gone when the driver is."""
+    import torch
+
+    torch.set_num_threads(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+# ---------------------------------------------------------------- the driver
+
+def _units(plan, writers) -> list[dict]:
+    """The episodes not yet in any results file, episode-major so that every
+    policy's record of an episode comes in close together."""
+    units = []
+    for i in range(plan[0][0].episodes):
+        for k, (t, p) in enumerate(plan):
+            if i not in writers[k].done:
+                units.append(dict(trial=k, policy=t.policy, socket=t.socket, perturb=t.perturb, episode=i, seed=t.seed + i,
+                                  seed_split=p.seed_split, calib_dir=p.calib_dir, force_limit=t.force_limit))
+    # Group by environment so a worker mostly reuses the one it has built.
+    return sorted(units, key=lambda u: (u["socket"], tuple(u["perturb"]), u["episode"]))
+
+
+def _run_local(units, record, workers: int) -> None:
+    if workers == 1:
+        for u in units:
+            record(*episode_record(u))
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    todo = {(u["trial"], u["episode"]): u for u in units}
+    restarts = 0
+    while todo:
+        try:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                     initargs=(os.getpid(),)) as pool:
+                futs = [pool.submit(episode_record, u) for u in todo.values()]
+                for f in as_completed(futs):
+                    k, rec = f.result()
+                    record(k, rec)
+                    todo.pop((k, rec["episode"]))
+        except BrokenProcessPool:
+            # A worker died (killed, out of memory): the episodes it and the
+            # others had not returned run again in a fresh pool.
+            restarts += 1
+            if restarts > 3:
+                raise RuntimeError(f"campaign workers died {restarts} times; {len(todo)} episodes not run") from None
+
+
+def _run_ray(units, record, workers: int, address: str | None) -> None:
+    ray = _import_ray()
+    ray.init(address=address, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=3)(episode_record)
+        pending, queue = [], list(units)
+        while queue or pending:
+            while queue and len(pending) < workers:
+                pending.append(remote.remote(queue.pop(0)))
+            ready, pending = ray.wait(pending, num_returns=1)
+            record(*ray.get(ready[0]))
+    finally:
+        ray.shutdown()
+
+
+def run_campaign(c: Campaign, progress: bool = True) -> dict:
+    """Run (or resume) a campaign; returns its summary and paired comparisons."""
+    from contextlib import ExitStack
+
+    from tqdm import tqdm
+
+    from vfi.eval.stats import paired_comparisons
+
+    plan, skipped = check(c)
+    for s in skipped:
+        print(f"campaign: left out {s}")
+    total = len(plan) * c.episodes
+    with ExitStack() as stack:
+        writers = [stack.enter_context(ResultsWriter(t.out, p.config)) for t, p in plan]
+        units = _units(plan, writers)
+        seated = {pol: [0, 0] for pol in c.policies}
+        for k, w in enumerate(writers):
+            for rec in w.done.values():
+                seated[plan[k][0].policy][0] += bool(rec["success"])
+                seated[plan[k][0].policy][1] += 1
+        bar = tqdm(total=total, initial=total - len(units), desc="campaign", disable=not progress, smoothing=0.1)
+
+        def record(k: int, rec: dict) -> None:
+            writers[k].append(rec)
+            s = seated[plan[k][0].policy]
+            s[0] += bool(rec["success"])
+            s[1] += 1
+            bar.set_postfix_str(" ".join(f"{pol} {a}/{n}" for pol, (a, n) in seated.items()), refresh=False)
+            bar.update(1)
+
+        if c.backend == "ray":
+            _run_ray(units, record, c.workers, c.ray_address)
+        else:
+            _run_local(units, record, c.workers)
+        bar.close()
+    recs = [r for t, _ in plan for r in read_records(t.out)]
+    return dict(summary=summarize(recs), paired=paired_comparisons(recs), files=[t.out for t, _ in plan], skipped=skipped)
+
+
+def run_campaign_cmd(c: Campaign) -> dict:
+    res = run_campaign(c)
+    print(summary_table(res["summary"]))
+    return dict(command="campaign", out=c.out, episodes=len(res["files"]) * c.episodes, **res)
