@@ -1,7 +1,6 @@
 """The one results module, summaries and the report (which never writes its inputs)."""
 
 import json
-import pathlib
 
 import pytest
 
@@ -98,7 +97,9 @@ def test_report_reads_a_directory_with_a_torn_file_and_leaves_it_byte_identical(
     assert {p.name: p.read_bytes() for p in d.iterdir()} == before and before["b.jsonl"] == torn
     md = open(out["markdown"]).read()
     assert "oracle/hdmi | 6 | 3 (50.0%)" in md and "blind/hdmi | 3 |" in md
-    assert pathlib.Path(out["plot"]).stat().st_size > 1000
+    page = open(out["html"]).read()
+    assert page.count("data:image/png;base64,") == 2 and "<td>oracle/hdmi</td>" in page and "src=\"success.png" not in page
+    assert "| oracle/hdmi | not_seated: 3 |" in md
     with pytest.raises(ValueError, match="does not exist"):
         write_report([str(tmp_path / "none.jsonl")], str(tmp_path / "rep"))
     with pytest.raises(ValueError, match="would overwrite the input"):
@@ -124,3 +125,23 @@ def test_paired_comparisons_count_discordant_episodes_with_exact_mcnemar():
     (q,) = paired_comparisons(recs)
     assert (q["a"], q["b"], q["n"], q["a_only"], q["b_only"]) == ("vision-approach", "vision-force", 10, 0, 4)
     assert q["p"] == pytest.approx(0.125)
+
+
+def test_report_draws_a_sweep_and_sets_the_papers_figures_beside_ours(tmp_path):
+    from vfi.eval.report import write_report
+
+    recs = []
+    for slip, k_vf, k_vo in ((0.0, 10, 7), (0.25, 9, 4), (0.5, 8, 1)):
+        for pol, k in (("vision-force", k_vf), ("vision-only", k_vo)):
+            pert = [] if slip == 0 else [f"grasp_slip={slip}"]
+            cfg = dict(policy=pol, socket="hdmi", perturb=pert, cell=dict(grasp_slip=slip))
+            recs += [dict(_rec(i, cfg), success=i < k, attempts=2 if i < 5 else 4, seed=1000 + i) for i in range(10)]
+    write_records(str(tmp_path / "r.jsonl"), recs)
+    out = write_report([str(tmp_path / "r.jsonl")], str(tmp_path / "rep"))
+    assert out["plots"] == ["distributions.png", "success.png", "sweep_grasp_slip.png"]
+    md = open(out["markdown"]).read()
+    assert "vision-only/hdmi [grasp_slip=0.5] | 10 | 1 (10.0%)" in md
+    # Paired: in the default cell only vision-force seated episodes 7-9.
+    assert "| hdmi | default | vision-force | vision-only | 10 | 3 | 0 | 0.25 |" in md
+    # The two-step figure: seated within 2 corrections (attempts <= 3) is episodes 0-4.
+    assert "| 77 % | vision-only/hdmi: 7/10 (70 %) |" in md and "vision-force/hdmi: 5/10 (50 %)" in md

@@ -1,9 +1,21 @@
-"""`vfi report`: markdown report and PNG plots of results files. It only
-reads its inputs (through :mod:`vfi.eval.results`, which never writes them)."""
+"""`vfi report`: one self-contained HTML page (plots embedded) and a markdown
+summary with its PNGs, from any set of results files or directories of them.
+It only reads its inputs (through :mod:`vfi.eval.results`, which never
+writes them); its outputs are new files in ``--out``.
+
+Contents: success with Wilson 95 % intervals per policy x socket x
+condition; the exact McNemar test for every pair of policies on paired
+episodes; success against magnitude for every swept cell setting (all
+policies on one axis); distributions of T_detect, T_insert, T_total, attempts
+and peak force; failure reasons; and the papers' own figures beside ours.
+"""
 
 from __future__ import annotations
 
+import base64
 import glob
+import html
+import io
 import os
 from dataclasses import dataclass
 
@@ -11,56 +23,27 @@ import numpy as np
 import tyro
 
 from vfi.eval.results import read_records
-from vfi.eval.stats import paired_comparisons
-from vfi.eval.trial import summarize, summary_table
+from vfi.eval.stats import paired_comparisons, wilson_interval
+from vfi.eval.trial import group_key, summarize, summary_table
 
+OUTPUTS = ("report.html", "report.md", "success.png", "distributions.png")
+METRICS = (("t_detect_s", "T_detect (s)"), ("t_insert_s", "T_insert (s)"), ("t_total_s", "T_total (s)"),
+           ("attempts", "attempts"), ("peak_force_n", "peak force (N)"))
 
-def write_report(files: list[str], out: str) -> dict:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    recs = []
-    paths = results_paths(files)
-    outputs = {os.path.realpath(os.path.join(out, n)) for n in ("summary.png", "report.md")}
-    clash = [p for p in paths if os.path.realpath(p) in outputs]
-    if clash:
-        raise ValueError(f"--out {out!r} would overwrite the input {clash[0]!r}")
-    for p in paths:
-        recs += read_records(p, required=("config", "episode", "success"))
-    if not recs:
-        raise ValueError("no result records in " + ", ".join(files))
-    os.makedirs(out, exist_ok=True)
-    summary = summarize(recs)
-    keys = list(summary)
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    rates = [summary[k]["rate"] * 100 for k in keys]
-    err = np.array([[summary[k]["rate"] - summary[k]["ci95"][0], summary[k]["ci95"][1] - summary[k]["rate"]]
-                    for k in keys]).T * 100
-    ax[0].bar(range(len(keys)), rates, yerr=err, capsize=4, color="tab:blue")
-    ax[0].set_xticks(range(len(keys)), keys, rotation=30, ha="right")
-    ax[0].set_ylabel("success (%) with 95% Wilson CI")
-    for k in keys:
-        pol, sock = k.split("/")
-        ti = [r["t_insert_s"] for r in recs if r["config"]["policy"] == pol and r["config"]["socket"] == sock]
-        ax[1].hist(ti, bins=20, alpha=0.5, label=k)
-    ax[1].set_xlabel("t_insert (s)")
-    ax[1].legend(fontsize=7)
-    fig.tight_layout()
-    png = os.path.join(out, "summary.png")
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
-    md = os.path.join(out, "report.md")
-    pairs = paired_comparisons(recs)
-    lines = ["", "## Paired comparisons (same episodes; exact McNemar)", "",
-             "| socket | perturb | A | B | paired episodes | only A seated | only B seated | p |", "|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {q['socket']} | {' '.join(q['perturb']) or '-'} | {q['a']} | {q['b']} | {q['n']} | {q['a_only']} | "
-              f"{q['b_only']} | {q['p']} |" for q in pairs]
-    with open(md, "w") as f:
-        f.write("# vfi results\n\n" + summary_table(summary) + "\n" + ("\n".join(lines) if pairs else "")
-                + "\n\n![summary](summary.png)\n")
-    return dict(markdown=md, plot=png, summary=summary, paired=pairs)
+PAPER_FIGURES = (
+    ("Zhang et al., vision-only insertion success, RJ45", "94 %", "vision-only", "rj45", "rate"),
+    ("Zhang et al., vision-only insertion success, HDMI", "77 %", "vision-only", "hdmi", "rate"),
+    ("Zhang et al., Table I mean ε_ori, RJ45 (ours: these episodes' estimates, not the Table I grid)", "1.57°",
+     "vision-only", "rj45", "eps_ori"),
+    ("Zhang et al., Table I mean ε_ori, HDMI (ours: these episodes' estimates, not the Table I grid)", "1.60°",
+     "vision-only", "hdmi", "eps_ori"),
+    ("Two-camera paper, insertion in two steps (ours: vision-force seated within 2 corrections)", "70–90 %",
+     "vision-force", "*", "two_steps"),
+)
+"""(figure, the paper's value, our policy, socket type ('*': each), what of ours)
+for the papers' figures our records can stand beside. Zhang et al.: "Vision-based
+Six-Dimensional Peg-in-Hole for Practical Connector Insertion"; the two-camera
+paper: "An integrated vision-force system for peg-in-hole assembly operations"."""
 
 
 def results_paths(items: list[str]) -> list[str]:
@@ -79,9 +62,223 @@ def results_paths(items: list[str]) -> list[str]:
     return paths
 
 
+def _sweeps(recs: list[dict]) -> dict[str, list[dict]]:
+    """For each numeric cell setting that takes two or more values over
+    conditions alike in everything else, the records of those conditions
+    (one where it is not set counts at the cell's default value)."""
+    from collections import Counter
+
+    def rest(r, k):
+        return tuple(sorted(p for p in r["config"].get("perturb", []) if p.split("=", 1)[0] != k))
+
+    keys = {p.split("=", 1)[0] for r in recs for p in r["config"].get("perturb", [])}
+    out = {}
+    for k in sorted(keys):
+        base = Counter(rest(r, k) for r in recs if any(p.startswith(k + "=") for p in r["config"]["perturb"])).most_common(1)
+        sel = [r for r in recs if rest(r, k) == base[0][0]]
+        vals = {r["config"]["cell"].get(k) for r in sel}
+        if len(vals) >= 2 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
+            out[k] = sel
+    return out
+
+
+def _paper_rows(recs: list[dict]) -> list[tuple[str, str, str]]:
+    rows = []
+    default = [r for r in recs if not r["config"].get("perturb")]
+    for what, paper, pol, sock, kind in PAPER_FIGURES:
+        socks = sorted({r["config"]["socket"] for r in default if r["config"]["policy"] == pol}) if sock == "*" else [sock]
+        for s in socks:
+            rs = [r for r in default if r["config"]["policy"] == pol and r["config"]["socket"] == s]
+            if not rs:
+                continue
+            if kind == "rate":
+                k = sum(r["success"] for r in rs)
+                ours = f"{pol}/{s}: {k}/{len(rs)} ({100 * k / len(rs):.0f} %)"
+            elif kind == "eps_ori":
+                e = [r["eps_ori_deg"] for r in rs if r.get("eps_ori_deg") is not None]
+                if not e:
+                    continue
+                ours = f"{pol}/{s}: {np.mean(e):.2f}° over {len(e)} episodes"
+            else:
+                k = sum(bool(r["success"]) and r.get("attempts", 1) - 1 <= 2 for r in rs)
+                ours = f"{pol}/{s}: {k}/{len(rs)} ({100 * k / len(rs):.0f} %)"
+            rows.append((what.replace("RJ45", s.upper()) if sock == "*" else what, paper, ours))
+    return rows
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    return buf.getvalue()
+
+
+def _plots(recs: list[dict], summary: dict) -> dict[str, bytes]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = list(summary)
+    out = {}
+    fig, ax = plt.subplots(figsize=(8, 0.6 + 0.32 * len(keys)))
+    rate = np.array([summary[k]["rate"] for k in keys]) * 100
+    lo = np.array([summary[k]["ci95"][0] for k in keys]) * 100
+    hi = np.array([summary[k]["ci95"][1] for k in keys]) * 100
+    y = np.arange(len(keys))[::-1]
+    pols = sorted({k.split("/")[0] for k in keys})
+    colour = {p: f"C{i % 10}" for i, p in enumerate(pols)}
+    ax.barh(y, rate, xerr=[rate - lo, hi - rate], capsize=3, color=[colour[k.split("/")[0]] for k in keys], alpha=0.85)
+    ax.set_yticks(y, keys, fontsize=8)
+    ax.set_xlim(0, 100)
+    ax.set_xlabel("success (%), 95 % Wilson interval")
+    fig.tight_layout()
+    out["success.png"] = _png(fig)
+    plt.close(fig)
+
+    by = {k: [r for r in recs if group_key(r["config"]) == k] for k in keys}
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(3.2 * len(METRICS), 0.9 + 0.32 * len(keys)), sharey=True)
+    for ax, (m, label) in zip(axes, METRICS):
+        data = [[r[m] for r in by[k] if r.get(m) is not None] or [np.nan] for k in keys]
+        ax.boxplot(data[::-1], orientation="horizontal", widths=0.6, flierprops=dict(markersize=3))
+        ax.set_xlabel(label)
+    axes[0].set_yticks(np.arange(1, len(keys) + 1), keys[::-1], fontsize=8)
+    fig.tight_layout()
+    out["distributions.png"] = _png(fig)
+    plt.close(fig)
+
+    for key, sel in _sweeps(recs).items():
+        socks = sorted({r["config"]["socket"] for r in sel})
+        fig, axes = plt.subplots(1, len(socks), figsize=(5 * len(socks), 3.6), squeeze=False)
+        for ax, s in zip(axes[0], socks):
+            for pol in sorted({r["config"]["policy"] for r in sel if r["config"]["socket"] == s}):
+                pts: dict[float, list[bool]] = {}
+                for r in sel:
+                    if r["config"]["socket"] == s and r["config"]["policy"] == pol:
+                        pts.setdefault(float(r["config"]["cell"][key]), []).append(bool(r["success"]))
+                xs = sorted(pts)
+                ks = [sum(pts[x]) for x in xs]
+                ns = [len(pts[x]) for x in xs]
+                ci = np.array([wilson_interval(k, n) for k, n in zip(ks, ns)]) * 100
+                p = np.array(ks) / np.array(ns) * 100
+                ax.errorbar(xs, p, yerr=[p - ci[:, 0], ci[:, 1] - p], marker="o", capsize=3, label=pol)
+            ax.set_title(s)
+            ax.set_xlabel(key)
+            ax.set_ylabel("success (%)")
+            ax.set_ylim(-3, 103)
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        out[f"sweep_{key}.png"] = _png(fig)
+        plt.close(fig)
+    return out
+
+
+def _failures(summary: dict) -> list[str]:
+    lines = ["| policy/socket [condition] | failure reasons |", "|---|---|"]
+    lines += [f"| {k} | {', '.join(f'{r}: {n}' for r, n in sorted(s['failures'].items())) or '-'} |"
+              for k, s in summary.items()]
+    return lines
+
+
+def _markdown(summary, pairs, papers, sources, images) -> str:
+    lines = ["# vfi results", "", f"From {len(sources)} results files ({sum(s['n'] for s in summary.values())} episodes).",
+             "", "## Success per policy, socket type and condition", "", summary_table(summary), "",
+             "![success](success.png)", "", "## Paired comparisons (same episodes; exact McNemar)", ""]
+    if pairs:
+        lines += ["| socket | condition | A | B | paired episodes | only A seated | only B seated | p |",
+                  "|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {q['socket']} | {' '.join(q['perturb']) or 'default'} | {q['a']} | {q['b']} | {q['n']} | "
+                  f"{q['a_only']} | {q['b_only']} | {q['p']} |" for q in pairs]
+    else:
+        lines.append("No two policies ran on the same episodes.")
+    sweeps = [n for n in images if n.startswith("sweep_")]
+    if sweeps:
+        lines += ["", "## Success against magnitude", ""] + [f"![{n}]({n})" for n in sweeps]
+    lines += ["", "## Distributions", "", "![distributions](distributions.png)", "", "## Failure reasons", ""]
+    lines += _failures(summary)
+    lines += ["", "## The papers' figures beside ours", ""]
+    if papers:
+        lines += ["| figure | paper | ours |", "|---|---|---|"] + [f"| {a} | {b} | {c} |" for a, b, c in papers]
+    else:
+        lines.append("None of these records has a counterpart in the papers.")
+    lines += ["", "## Sources", ""] + [f"- `{s}`" for s in sources]
+    return "\n".join(lines) + "\n"
+
+
+_CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:1em 0;font-size:13px}th,td{border:1px solid #ccc;padding:4px 8px;text-align:left}
+th{background:#f0f0f0}tr:nth-child(even){background:#fafafa}img{max-width:100%}code{font-size:12px}h1{margin-bottom:.2em}"""
+
+
+def _html(md: str, images: dict[str, bytes]) -> str:
+    """The markdown summary as HTML, its images embedded: tables, headings,
+    images, lists and paragraphs are all it uses."""
+    body, table = [], []
+
+    def flush():
+        if table:
+            head, rows = table[0], table[2:]
+            cells = [c.strip() for c in head.strip("|").split("|")]
+            body.append("<table><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cells) + "</tr>")
+            for r in rows:
+                body.append("<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in r.strip("|").split("|")) + "</tr>")
+            body.append("</table>")
+            table.clear()
+
+    for line in md.splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        flush()
+        if line.startswith("!["):
+            name = line[line.index("(") + 1:-1]
+            b64 = base64.b64encode(images[name]).decode()
+            body.append(f'<p><img alt="{html.escape(name)}" src="data:image/png;base64,{b64}"></p>')
+        elif line.startswith("#"):
+            n = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{n}>{html.escape(line[n:].strip())}</h{n}>")
+        elif line.startswith("- "):
+            body.append(f"<li>{html.escape(line[2:].strip('`'))}</li>")
+        elif line.strip():
+            body.append(f"<p>{html.escape(line)}</p>")
+    flush()
+    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>vfi results</title>"
+            f"<style>{_CSS}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+
+
+def write_report(files: list[str], out: str) -> dict:
+    paths = results_paths(files)
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"--out {out!r} is a file; give a directory")
+    inputs = {os.path.realpath(p) for p in paths}
+    clash = [n for n in OUTPUTS if os.path.realpath(os.path.join(out, n)) in inputs]
+    if clash:
+        raise ValueError(f"--out {out!r} would overwrite the input {os.path.join(out, clash[0])!r}")
+    recs = []
+    for p in paths:
+        recs += read_records(p, required=("config", "episode", "success"))
+    if not recs:
+        raise ValueError("no result records in " + ", ".join(files))
+    summary = summarize(recs)
+    pairs = paired_comparisons(recs)
+    images = _plots(recs, summary)
+    if any(os.path.realpath(os.path.join(out, n)) in inputs for n in images):
+        raise ValueError(f"--out {out!r} would overwrite an input")
+    md = _markdown(summary, pairs, _paper_rows(recs), paths, images)
+    os.makedirs(out, exist_ok=True)
+    for name, data in images.items():
+        with open(os.path.join(out, name), "wb") as f:
+            f.write(data)
+    with open(os.path.join(out, "report.md"), "w") as f:
+        f.write(md)
+    page = os.path.join(out, "report.html")
+    with open(page, "w") as f:
+        f.write(_html(md, images))
+    return dict(html=page, markdown=os.path.join(out, "report.md"), plots=sorted(images), summary=summary, paired=pairs)
+
+
 @dataclass
 class Report:
-    """Markdown report and PNG plots of one or more results files."""
+    """An HTML page and a markdown summary of one or more results files."""
 
     files: tyro.conf.Positional[list[str]]
     """Results files (JSON lines), or directories of them."""

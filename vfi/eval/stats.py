@@ -46,5 +46,5 @@ def paired_comparisons(records: list[dict]) -> list[dict]:
     for (sock, pert), pairs in sorted(groups.items()):
         for (a, b), (n, a_only, b_only) in sorted(pairs.items()):
             out.append(dict(socket=sock, perturb=list(pert), a=a, b=b, n=n, a_only=a_only, b_only=b_only,
-                            p=round(mcnemar_exact(a_only, b_only), 4)))
+                            p=float(f"{mcnemar_exact(a_only, b_only):.3g}")))
     return out
