@@ -247,8 +247,20 @@ class PanelInsertEnv(BaseEnv):
     @property
     def _default_human_render_camera_configs(self):
         X = look_at(np.array([0.38, -0.28, 0.30]), np.asarray(self.cell.panel_xyz) + np.array([0.0, 0.0, 0.04]))
+        # "insertion" is aimed at the target socket each episode (_aim_insertion_view).
         return [CameraConfig("overview", pose=_pose(cv_cam_to_sapien(X)), width=640, height=480,
-                             fov=np.radians(45), near=0.05, far=5.0, shader_pack="default")]
+                             fov=np.radians(45), near=0.05, far=5.0, shader_pack="default"),
+                CameraConfig("insertion", pose=sapien.Pose(), width=640, height=480, fov=np.radians(24), near=0.02,
+                             far=2.0, shader_pack="default")]
+
+    def _aim_insertion_view(self) -> None:
+        """Point the "insertion" camera at the target socket from beside it,
+        level with its face: the view in which the plug going in is visible
+        (the overview camera sees the hand, not the opening)."""
+        X_Ws = self.target_socket_pose
+        eye = X_Ws[:3, :3] @ np.array([0.0, -0.2, 0.06]) + X_Ws[:3, 3]
+        X = look_at(eye, X_Ws[:3, :3] @ np.array([0.0, 0.0, 0.012]) + X_Ws[:3, 3], up=X_Ws[:3, 2])
+        self.scene.human_render_cameras["insertion"].camera._render_cameras[0].set_local_pose(_pose(cv_cam_to_sapien(X)))
 
     # ------------------------------------------------------------------ hooks
     def _rng(self, stream: int) -> np.random.Generator:
@@ -434,6 +446,7 @@ class PanelInsertEnv(BaseEnv):
         self.image_model = ImageNoiseModel()
         self.ft_buffer: list[np.ndarray] = []
         self._disturbance = None
+        self._aim_insertion_view()
 
     # ---------------------------------------------------------- truth (scoring)
     def socket_poses(self) -> list[np.ndarray]:

@@ -14,6 +14,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -56,11 +57,14 @@ class TrialConfig:
     run: present, schema, taught on this cell); 'none' for the data-sheet
     values (the ablation)."""
     video: str | None = None
-    """Record chosen episodes (overview camera) to this path: an MP4, or a PNG
+    """Record chosen episodes (--video-camera) to this path: an MP4, or a PNG
     strip of six frames if it ends in .png; with several episodes the episode
     index is appended to the name."""
     video_episodes: list[int] = field(default_factory=lambda: [0])
     """Episode indices to record with --video."""
+    video_camera: Literal["insertion", "overview"] = "insertion"
+    """'insertion': beside the target socket, level with its face (the plug
+    going in); 'overview': the whole cell (the hand hides the opening)."""
 
 
 FORCE_LIMIT_MAX = 100.0
@@ -206,17 +210,18 @@ def _approach_score(env, outcome) -> dict:
 
 
 def run_episode(env, policy, episode: int, seed: int, seed_split: str, calib_dir: str | None, force_limit: float,
-                video: bool = False) -> tuple[dict, list | None]:
+                video: str | None = None) -> tuple[dict, list | None]:
     """One episode on a built ``env``: reset to ``seed``, the policy's run, the
     truth-side score. The record depends on the seed and the trial's inputs
     only, never on what the env ran before (a campaign's workers rely on it).
-    Returns (record without ``config``, overview frames if ``video``)."""
+    Returns (record without ``config``, the frames of the camera named by
+    ``video`` if given)."""
     from tasks.interface import CellArm, on_arm_step
 
     t_wall = time.time()
     env.reset(seed=seed)
     arm = CellArm(env)
-    frames = _attach_video(env, arm, on_arm_step) if video else None
+    frames = _attach_video(env, arm, on_arm_step, video) if video else None
     outcome = policy.run(episode_context(env, arm, policy, calib_dir, force_limit))
     rec = dict(episode=episode, seed=seed, seed_split=seed_split, uses_truth=bool(getattr(policy, "uses_truth", False)),
                ports=list(env.layout.types), panel_offset=env.panel_offset, grasp_error=env.grasp_error,
@@ -236,7 +241,7 @@ def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
         todo = [i for i in range(cfg.episodes) if i not in out.done]
         env = make_env(cfg.socket, p.cell) if todo else None
         for i in tqdm(todo, desc=f"{cfg.policy}/{cfg.socket}", disable=not progress):
-            video = bool(cfg.video) and i in cfg.video_episodes
+            video = cfg.video_camera if cfg.video and i in cfg.video_episodes else None
             rec, frames = run_episode(env, p.policy, i, cfg.seed + i, p.seed_split, p.calib_dir, cfg.force_limit, video)
             out.append(rec)
             if frames is not None:
@@ -260,9 +265,9 @@ def video_path(path: str, episode: int, n_recorded: int) -> str:
     return f"{stem}_ep{episode}{ext}"
 
 
-def _attach_video(env, arm, on_arm_step, every: int = 3) -> list:
+def _attach_video(env, arm, on_arm_step, camera: str, every: int = 3) -> list:
     frames: list = []
-    cam = env.scene.human_render_cameras["overview"].camera._render_cameras[0]
+    cam = env.scene.human_render_cameras[camera].camera._render_cameras[0]
 
     def grab(steps: int):
         if steps % every == 0:
