@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from mani_skill.agents.controllers.base_controller import BaseController, ControllerConfig
 
-from vfi.control.impedance import cartesian_impedance_torque, pose_error_twist
+from vfi.control.impedance import cartesian_impedance_torque, pose_error_twist, stiffness_sqrt
 from vfi.control.robot_model import ARM_DOF, HOME_Q, TAU_MAX, PandaModel
 from vfi.geometry import R_to_rotvec, make_pose, rotvec_to_R
 
@@ -40,6 +40,17 @@ class CartesianImpedanceController(BaseController):
         self._X_from = None
         self._k = 0
         self._px = self.articulation._objs[0]
+
+    @property
+    def K(self) -> np.ndarray:
+        """Stiffness, diagonal (6) or 6x6 in world axes; its square root for the
+        damping is computed when it is set, not at every simulation step."""
+        return self._K
+
+    @K.setter
+    def K(self, K: np.ndarray) -> None:
+        self._K = K
+        self._K_sqrt = stiffness_sqrt(K)
 
     def set_drive_property(self):
         for joint in self.joints:
@@ -112,7 +123,7 @@ class CartesianImpedanceController(BaseController):
         e = pose_error_twist(st.X_WT, self.X_WD)
         tau = cartesian_impedance_torque(
             st.J, st.M, st.h, e, dq[:ARM_DOF], self.K, q[:ARM_DOF], self.q_null,
-            zeta=self.zeta, k_null=self.config.k_null, tau_max=TAU_MAX, v_d=self.v_d,
+            zeta=self.zeta, k_null=self.config.k_null, tau_max=TAU_MAX, v_d=self.v_d, K_sqrt=self._K_sqrt,
         )
         qf = np.zeros(len(q))
         qf[:ARM_DOF] = tau

@@ -498,19 +498,30 @@ class PanelInsertEnv(BaseEnv):
     def _sim_time(self) -> float:
         return self._elapsed_steps[0].item() / CONTROL_FREQ
 
+    def _ft_links(self) -> tuple:
+        """(articulation, index of the sensor's link, its joint frame X_HJ,
+        flange and hand links): looked up once per scene, as ft_true runs at
+        the simulation rate."""
+        cache = getattr(self, "_ft_cache", None)
+        arti = self.agent.robot._objs[0]
+        if cache is None or cache[0] is not arti:
+            link = self.agent.robot.links_map[FT_LINK]._objs[0]
+            cache = (arti, arti.get_links().index(link), _mat(link.joint.get_pose_in_child()),
+                     self.agent.robot.links_map[FLANGE_LINK]._objs[0], link)
+            self._ft_cache = cache
+        return cache
+
     def ft_true(self) -> np.ndarray:
         """Ideal wrench the hand (tool side) exerts on the sensor, in F."""
-        arti = self.agent.robot._objs[0]
-        link = self.agent.robot.links_map[FT_LINK]._objs[0]
-        w = arti.get_link_incoming_joint_forces()[arti.get_links().index(link)]
-        joint = link.joint
-        X_HJ = _mat(joint.get_pose_in_child())
-        X_WF = _mat(self.agent.robot.links_map[FLANGE_LINK].pose)
-        X_WH = _mat(self.agent.robot.links_map[FT_LINK].pose)
+        arti, index, X_HJ, flange, hand = self._ft_links()
+        w = arti.get_link_incoming_joint_forces()[index]
+        X_WF = _mat(flange.entity_pose)
+        X_WH = _mat(hand.entity_pose)
         X_FJ = inv(X_WF) @ X_WH @ X_HJ
         R, p = X_FJ[:3, :3], X_FJ[:3, 3]
         f = R @ w[:3]
-        tau = R @ w[3:] + np.cross(p, f)
+        # p x f written out: np.cross costs more than the rest of this function.
+        tau = R @ w[3:] + np.array([p[1] * f[2] - p[2] * f[1], p[2] * f[0] - p[0] * f[2], p[0] * f[1] - p[1] * f[0]])
         # Joint force is parent -> child; the sensor carries its negative.
         return -np.concatenate([f, tau])
 

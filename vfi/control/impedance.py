@@ -24,6 +24,11 @@ def _sqrtm_spd(A: np.ndarray) -> np.ndarray:
     return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
 
 
+def stiffness_sqrt(K: np.ndarray) -> np.ndarray:
+    """K^1/2 of a diagonal (6) or symmetric (6x6) stiffness, as the damping uses it."""
+    return _sqrtm_spd(np.diag(K) if np.ndim(K) == 1 else np.asarray(K))
+
+
 def pose_error_twist(X_WT: np.ndarray, X_WD: np.ndarray) -> np.ndarray:
     """6-D error [p_d - p; rotvec(R_d R^T)] in world axes."""
     e = np.empty(6)
@@ -45,19 +50,22 @@ def cartesian_impedance_torque(
     k_null: float = 10.0,
     tau_max: np.ndarray | None = None,
     v_d: np.ndarray | None = None,
+    K_sqrt: np.ndarray | None = None,
 ) -> np.ndarray:
     """Joint torques of the Cartesian impedance law (eq. 7).
 
     J (6xn), M (nxn), h (n) non-linear effects, e (6) pose error, dq (n),
     K (6) diagonal or (6x6) symmetric stiffness [N/m, N m/rad] in world axes
     (a stiffness given in another frame k is R_Wk K R_Wk^T), q/q_null (n) for the
-    null-space posture term, tau_max (n) symmetric torque limits.
+    null-space posture term, tau_max (n) symmetric torque limits. K_sqrt is
+    :func:`stiffness_sqrt` of K, for a caller that runs the law at the
+    simulation rate with a stiffness that seldom changes.
     """
     Minv = np.linalg.inv(M)
     Lam = np.linalg.inv(J @ Minv @ J.T + 1e-6 * np.eye(6))
     Ls = _sqrtm_spd(Lam)
     K = np.diag(K) if np.ndim(K) == 1 else np.asarray(K)
-    Ks = _sqrtm_spd(K)
+    Ks = stiffness_sqrt(K) if K_sqrt is None else K_sqrt
     D = zeta * (Ls @ Ks + Ks @ Ls)
     v = J @ dq
     dv = v if v_d is None else v - v_d

@@ -1,4 +1,11 @@
-"""`vfi demo`: the cell's views and a short paired comparison on shipped files."""
+"""`vfi demo`: the mission on shipped checkpoints and calibration, no training.
+
+A short paired campaign of `vision-only`, `vision-approach` and
+`vision-force` on two socket types, in the default cell and in one condition
+vision alone cannot fix, on a process pool; its report (HTML and markdown);
+the cell's three camera views; and one vision-force episode filmed from the
+camera beside the target socket (MP4 and a PNG strip).
+"""
 
 from __future__ import annotations
 
@@ -8,30 +15,32 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tasks import make_env
-from vfi.config import parse_perturb
-from vfi.connectors import CONNECTORS, get_spec
-from vfi.eval.results import read_records
-from vfi.eval.trial import TrialConfig, prepare, run_trial, summarize, summary_table
 from vfi.seeds import TEST
+
+POLICIES = ("vision-only", "vision-approach", "vision-force")
 
 
 @dataclass
 class Demo:
-    """The main job on shipped defaults: the cell's three camera views as a
-    montage, then a few oracle and blind episodes per socket type with their
-    results files, a summary table and a PNG strip of one episode."""
+    """vision-only against vision-approach against vision-force, paired, on
+    shipped files; the report, the camera views and a filmed insertion."""
 
-    socket: str = "hdmi"
-    """Connector type of the camera montage."""
-    episodes: int = 2
-    """Episodes per policy and socket type."""
+    sockets: list[str] = field(default_factory=lambda: ["hdmi", "usb-a"])
+    """Connector types compared (each needs its shipped force network)."""
+    condition: str = "hand_eye_drift_deg=0.5"
+    """The condition beside the default cell, as space-separated KEY=VALUE: by
+    default the wrist camera knocked by 0.5 deg after calibration, which
+    tilts every wrist-camera pose and which no camera in the cell sees."""
+    episodes: int = 4
+    """Episodes per policy, socket type and condition."""
+    workers: int = 2
+    """Episodes run at once (local processes)."""
     seed: int = TEST.start
     """First episode seed (test seeds: vfi.seeds)."""
     out: str = "out/demo"
-    """Output directory."""
+    """Output directory (a re-run resumes the campaign)."""
     perturb: list[str] = field(default_factory=list)
-    """Cell settings as KEY=VALUE (see vfi.config.CellConfig)."""
+    """Cell settings as KEY=VALUE applied everywhere (see vfi.config.CellConfig)."""
 
 
 def _montage(frames: dict) -> np.ndarray:
@@ -50,51 +59,75 @@ def _montage(frames: dict) -> np.ndarray:
     return np.concatenate(tiles, axis=1)
 
 
-def run_demo(a: Demo) -> dict:
+def write_views(socket: str, cell, seed: int, path: str) -> dict:
+    """The wrist RGB, its depth and the two fixed cameras, the plug hovering
+    over the panel's nominal centre (no truth used)."""
     import cv2
 
+    from tasks import make_env
     from tasks.interface import CellArm
     from vfi.control.motion import move_linear, pre_insertion_pose
 
-    get_spec(a.socket)
-    if os.path.exists(a.out) and not os.path.isdir(a.out):
-        raise ValueError(f"--out {a.out!r} is a file; give a directory")
-    trials = [TrialConfig(policy=pol, socket=name, episodes=a.episodes, seed=a.seed, perturb=a.perturb,
-                          out=os.path.join(a.out, f"{pol}_{name}.jsonl"),
-                          video=os.path.join(a.out, "episode_strip.png") if (pol, name) == ("oracle", a.socket) else None)
-              for name in CONNECTORS for pol in ("oracle", "blind")]
-    for cfg in trials:
-        prepare(cfg)  # every option checked before anything is built or written
-    os.makedirs(a.out, exist_ok=True)
-    u = make_env(a.socket, parse_perturb(a.perturb))
-    u.reset(seed=a.seed)
-    arm = CellArm(u)
-    # Show the plug hovering above the panel's nominal centre (no truth used):
-    # the view the approach cameras are aimed at.
+    env = make_env(socket, cell)
+    env.reset(seed=seed)
+    arm = CellArm(env)
     X_nom = np.eye(4)
-    X_nom[:3, 3] = np.asarray(u.cell.panel_xyz)
+    X_nom[:3, 3] = np.asarray(env.cell.panel_xyz)
     X_nom[:3, :3] = arm.tool_pose()[:3, :3]
     move_linear(arm, pre_insertion_pose(X_nom, 0.2))
-    t = time.time()
-    frames = u.render_cameras()
-    t_render = time.time() - t
+    frames = env.render_cameras()
     d = frames["wrist"].depth
     dvis = cv2.applyColorMap(np.clip((d - 0.15) / 0.35 * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
     dvis[d == 0] = 0
     frames = dict(frames, depth=cv2.cvtColor(dvis, cv2.COLOR_BGR2RGB))
-    path = os.path.join(a.out, "views.png")
     cv2.imwrite(path, cv2.cvtColor(_montage(frames), cv2.COLOR_RGB2BGR))
-    u.close()
-    records = []
-    for cfg in trials:
-        run_trial(cfg)
-        records += read_records(cfg.out)
-    summary = summarize(records)
-    table = summary_table(summary)
-    with open(os.path.join(a.out, "summary.md"), "w") as f:
-        f.write(table + "\n")
-    print(table)
-    return dict(command="demo", socket=a.socket, seed=a.seed, ports=list(u.layout.types), montage=path,
-                render_s=round(t_render, 3), depth_valid_fraction=round(float((d > 0).mean()), 3),
-                strip=os.path.join(a.out, "episode_strip.png"),
-                success={k: f"{v['success']}/{v['n']}" for k, v in summary.items()})
+    env.close()
+    return dict(path=path, depth_valid_fraction=round(float((d > 0).mean()), 3))
+
+
+def film_episode(socket: str, perturb: list[str], seed: int, out: str) -> dict:
+    """One vision-force episode filmed from the insertion camera: MP4, PNG
+    strip and its record (in ``out``)."""
+    from tasks import make_env
+    from vfi.eval.results import write_records
+    from vfi.eval.trial import TrialConfig, _write_video, prepare, run_episode
+
+    p = prepare(TrialConfig(policy="vision-force", socket=socket, episodes=1, seed=seed, perturb=perturb,
+                            out=os.path.join(out, "filmed_episode.jsonl")))
+    env = make_env(socket, p.cell)
+    rec, frames = run_episode(env, p.policy, 0, seed, p.seed_split, p.calib_dir, 40.0, video="insertion")
+    env.close()
+    mp4, png = os.path.join(out, "insertion.mp4"), os.path.join(out, "insertion_strip.png")
+    _write_video(mp4, frames)
+    _write_video(png, frames)
+    write_records(os.path.join(out, "filmed_episode.jsonl"), [dict(rec, config=p.config)])
+    return dict(video=mp4, strip=png, seated=bool(rec["success"]), seed=seed, socket=socket, perturb=perturb)
+
+
+def run_demo(a: Demo) -> dict:
+    from vfi.config import parse_perturb
+    from vfi.eval.campaign import Campaign, check, run_campaign
+    from vfi.eval.report import write_report
+
+    t0 = time.time()
+    c = Campaign(policies=list(POLICIES), sockets=a.sockets, episodes=a.episodes, seed=a.seed, perturb=a.perturb,
+                 condition=["default", a.condition], workers=a.workers, out=os.path.join(a.out, "campaign"))
+    if os.path.exists(a.out) and not os.path.isdir(a.out):
+        raise ValueError(f"--out {a.out!r} is a file; give a directory")
+    n = len(POLICIES) * len(a.sockets) * 2 * a.episodes
+    print(f"vfi demo: {n} paired episodes ({', '.join(POLICIES)} on {', '.join(a.sockets)}; default cell and "
+          f"{a.condition}) with {a.workers} workers, then the report and a filmed vision-force episode, into {a.out}",
+          flush=True)
+    check(c)  # every option and file checked before anything is built or written
+    os.makedirs(a.out, exist_ok=True)
+    views = write_views(a.sockets[0], parse_perturb(a.perturb), a.seed, os.path.join(a.out, "views.png"))
+    res = run_campaign(c)
+    rep = write_report([c.out], os.path.join(a.out, "report"))
+    film = film_episode(a.sockets[0], a.perturb + a.condition.split(), a.seed, a.out)
+    with open(os.path.join(rep["markdown"])) as f:
+        table = f.read().split("## Success per policy", 1)[1].split("![success]", 1)[0]
+    print(table.strip().split("\n", 2)[2])
+    return dict(command="demo", out=a.out, report=rep["html"], views=views["path"], video=film["video"],
+                strip=film["strip"], filmed_seated=film["seated"], wall_s=round(time.time() - t0, 1),
+                success={k: f"{v['success']}/{v['n']}" for k, v in res["summary"].items()},
+                paired=[q for q in res["paired"] if q["b"] == "vision-force" or q["a"] == "vision-force"])
