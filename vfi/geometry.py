@@ -14,9 +14,12 @@ import numpy as np
 R_SAPIENCAM_CV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
+_EYE4 = np.eye(4)
+
+
 def make_pose(R: np.ndarray | None = None, p: np.ndarray | None = None) -> np.ndarray:
     """4x4 homogeneous transform from a rotation and a translation."""
-    X = np.eye(4)
+    X = _EYE4.copy()  # np.eye is slow enough to show in the simulation step
     if R is not None:
         X[:3, :3] = R
     if p is not None:

@@ -18,6 +18,15 @@ import numpy as np
 
 from vfi.geometry import R_to_rotvec
 
+_REG6 = 1e-6 * np.eye(6)
+"""Regulariser of the task-space inertia's inverse (near singular poses)."""
+
+
+def _eye(n: int, _cache: dict = {}) -> np.ndarray:  # noqa: B006 (a cache of constants, never mutated)
+    if n not in _cache:
+        _cache[n] = np.eye(n)
+    return _cache[n]
+
 
 def _sqrtm_spd(A: np.ndarray) -> np.ndarray:
     w, V = np.linalg.eigh(0.5 * (A + A.T))
@@ -62,7 +71,7 @@ def cartesian_impedance_torque(
     simulation rate with a stiffness that seldom changes.
     """
     Minv = np.linalg.inv(M)
-    Lam = np.linalg.inv(J @ Minv @ J.T + 1e-6 * np.eye(6))
+    Lam = np.linalg.inv(J @ Minv @ J.T + _REG6)
     Ls = _sqrtm_spd(Lam)
     K = np.diag(K) if np.ndim(K) == 1 else np.asarray(K)
     Ks = stiffness_sqrt(K) if K_sqrt is None else K_sqrt
@@ -73,7 +82,7 @@ def cartesian_impedance_torque(
     tau = J.T @ F + h
     # Null-space posture: dynamically consistent projector N = I - J^T Jbar^T.
     Jbar = Minv @ J.T @ Lam
-    N = np.eye(len(q)) - J.T @ Jbar.T
+    N = _eye(len(q)) - J.T @ Jbar.T
     d_null = 2.0 * np.sqrt(k_null)
     tau += N @ (k_null * (q_null - q) - d_null * dq)
     if tau_max is not None:
