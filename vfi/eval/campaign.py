@@ -290,6 +290,7 @@ def run_campaign(c: Campaign, progress: bool = True) -> dict:
 
     from vfi.eval.stats import paired_comparisons
 
+    t0 = time.time()
     plan, skipped = check(c)
     for s in skipped:
         print(f"campaign: left out {s}")
@@ -317,8 +318,10 @@ def run_campaign(c: Campaign, progress: bool = True) -> dict:
         else:
             _run_local(units, record, c.workers)
         bar.close()
+    wall = time.time() - t0
     recs = [r for t, _ in plan for r in read_records(t.out)]
-    return dict(summary=summarize(recs), paired=paired_comparisons(recs), files=[t.out for t, _ in plan], skipped=skipped)
+    return dict(summary=summarize(recs), paired=paired_comparisons(recs), files=[t.out for t, _ in plan], skipped=skipped,
+                ran=len(units), wall_s=round(wall, 1), episodes_per_hour=round(3600 * len(units) / wall, 1) if units else None)
 
 
 def run_campaign_cmd(c: Campaign) -> dict:
