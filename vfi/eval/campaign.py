@@ -184,6 +184,8 @@ _ENVS: OrderedDict = OrderedDict()
 _POLICIES: dict = {}
 MAX_ENVS = 3
 """Environments a worker keeps built (least recently used closed first)."""
+BLOCK = 10
+"""Episodes of one socket type and condition run together."""
 
 
 def episode_record(unit: dict) -> tuple[int, dict]:
@@ -226,16 +228,17 @@ def _worker_init(parent: int) -> None:
 # ---------------------------------------------------------------- the driver
 
 def _units(plan, writers) -> list[dict]:
-    """The episodes not yet in any results file, episode-major so that every
-    policy's record of an episode comes in close together."""
+    """The episodes not yet in any results file."""
     units = []
     for i in range(plan[0][0].episodes):
         for k, (t, p) in enumerate(plan):
             if i not in writers[k].done:
                 units.append(dict(trial=k, policy=t.policy, socket=t.socket, perturb=t.perturb, episode=i, seed=t.seed + i,
                                   seed_split=p.seed_split, calib_dir=p.calib_dir, force_limit=t.force_limit))
-    # Group by environment so a worker mostly reuses the one it has built.
-    return sorted(units, key=lambda u: (u["socket"], tuple(u["perturb"]), u["episode"]))
+    # Blocks of BLOCK episodes per environment: a worker mostly reuses the
+    # one it has built, and a campaign stopped early has every socket type and
+    # condition about equally far along.
+    return sorted(units, key=lambda u: (u["episode"] // BLOCK, u["socket"], tuple(u["perturb"]), u["episode"]))
 
 
 def _run_local(units, record, workers: int) -> None:
