@@ -75,6 +75,15 @@ def test_bad_config_files_are_refused(text, msg, tmp_path, capsys):
     assert msg and "does not exist" in _error(capsys, ["campaign", "--config", str(tmp_path / "none.toml")])
 
 
+@pytest.mark.parametrize("args,msg", [(["--sockets", "vga"], "unknown socket type"),
+                                      (["--condition", "grasp_slip=9"], "grasp_slip=9.0: must be within"),
+                                      (["--workers", "0"], "--workers 0: must be within [1, 64]")])
+def test_bad_demo_input_is_refused_before_anything_is_written(args, msg, tmp_path, capsys):
+    out = tmp_path / "d"
+    assert msg in _error(capsys, ["demo", "--out", str(out), *args])
+    assert not out.exists()
+
+
 def test_an_out_that_is_a_file_is_refused(tmp_path, capsys):
     f = tmp_path / "f"
     f.write_text("keep")

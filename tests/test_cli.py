@@ -55,7 +55,6 @@ TRIAL_BAD = [
     (["--policy", "vision-only", "--calib-dir", "no/such/dir"], "--calib-dir 'no/such/dir' does not exist"),
     (["--video", "v.gif"], "--video 'v.gif': must end in .mp4 or .png"),
     (["--policy", "vision-approach", "--perturb", "approach_cameras=false"], "needs the fixed cameras; this cell has none"),
-    (["--policy", "wrist-force", "--socket", "usb-a"], "force_usb-a.pt, which does not exist"),
 ]
 
 
@@ -64,6 +63,15 @@ def test_trial_bad_input_is_refused_before_anything_is_written(argv, msg, tmp_pa
     out = tmp_path / "sub" / "r.jsonl"
     assert msg in _error(capsys, ["trial", "--out", str(out), *argv])
     assert not (tmp_path / "sub").exists()
+
+
+def test_a_missing_force_network_is_refused(tmp_path, capsys, monkeypatch):
+    import policies.force
+
+    monkeypatch.setattr(policies.force, "ROOT", str(tmp_path))
+    out = tmp_path / "r.jsonl"
+    err = _error(capsys, ["trial", "--policy", "wrist-force", "--socket", "usb-a", "--out", str(out)])
+    assert "force_usb-a.pt, which does not exist" in err and not out.exists()
 
 
 def test_calibration_that_is_missing_corrupt_or_of_another_cell_is_refused(tmp_path, capsys):
