@@ -102,10 +102,13 @@ def test_policies_that_need_the_fixed_cameras_are_left_out_where_they_are_lost(t
 # ---------------------------------------------------------------- on the cell
 
 SEED = 1000
+POLICIES = ("blind", "oracle", "vision-only")
+"""vision-only for the perception in the loop: its records must not depend on
+the process either (torch's thread count would change them)."""
 
 
 def _campaign(out, **kw) -> Campaign:
-    return Campaign(**dict(dict(policies=["blind", "oracle"], sockets=["rj45"], episodes=2, seed=SEED, out=str(out)), **kw))
+    return Campaign(**dict(dict(policies=list(POLICIES), sockets=["rj45"], episodes=2, seed=SEED, out=str(out)), **kw))
 
 
 def _argv(c: Campaign) -> list[str]:
@@ -116,7 +119,7 @@ def _argv(c: Campaign) -> list[str]:
 def _records(out) -> dict:
     """(policy, episode) -> record without its wall-clock fields; asserts each episode once."""
     got = {}
-    for pol in ("blind", "oracle"):
+    for pol in POLICIES:
         for r in read_records(os.path.join(out, "default", f"{pol}_rj45.jsonl")):
             assert (pol, r["episode"]) not in got, f"{pol} episode {r['episode']} written twice"
             got[pol, r["episode"]] = {k: v for k, v in r.items() if k not in WALL_CLOCK_FIELDS}
@@ -128,7 +131,7 @@ def one_worker(tmp_path_factory):
     out = tmp_path_factory.mktemp("one") / "c"
     run_campaign(_campaign(out), progress=False)
     recs = _records(out)
-    assert sorted(recs) == [(p, i) for p in ("blind", "oracle") for i in range(2)]
+    assert sorted(recs) == [(p, i) for p in sorted(POLICIES) for i in range(2)]
     assert all(recs["oracle", i]["success"] for i in range(2)) and not any(recs["blind", i]["success"] for i in range(2))
     return recs
 
@@ -141,7 +144,7 @@ def _start(c: Campaign) -> subprocess.Popen:
 def _wait_records(out, n: int, proc, timeout: float = 300) -> None:
     t0 = time.time()
     while time.time() - t0 < timeout:
-        files = [os.path.join(out, "default", f"{p}_rj45.jsonl") for p in ("blind", "oracle")]
+        files = [os.path.join(out, "default", f"{p}_rj45.jsonl") for p in POLICIES]
         if sum(len(read_records(f)) for f in files) >= n:
             return
         assert proc.poll() is None, "the campaign ended early"
@@ -184,7 +187,7 @@ def test_two_workers_give_the_same_records_and_a_killed_driver_resumes_exactly_o
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert _gone(workers), "pool processes outlived their driver"
-    assert len(_records(c.out)) < 4
+    assert len(_records(c.out)) < 6
     run_campaign(c, progress=False)  # the same command again: resumes
     assert _records(c.out) == one_worker
 
@@ -219,7 +222,7 @@ def test_the_ray_backend_gives_the_process_pool_records(one_worker, tmp_path):
                 break
             time.sleep(2)  # the head is still starting
         assert r.returncode == 0, r.stderr[-2000:]
-        assert json.loads(r.stdout.strip().splitlines()[-1])["episodes"] == 4
+        assert json.loads(r.stdout.strip().splitlines()[-1])["episodes"] == 6
         assert _records(c.out) == one_worker
     finally:
         os.killpg(head.pid, signal.SIGTERM)

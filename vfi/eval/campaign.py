@@ -212,10 +212,9 @@ def episode_record(unit: dict) -> tuple[int, dict]:
 
 
 def _worker_init(parent: int) -> None:
-    """A pool process: one thread for torch, and gone when the driver is."""
-    import torch
-
-    torch.set_num_threads(1)
+    """A pool process: one render thread (N workers share N cores; set before
+    the renderer loads), and gone when the driver is."""
+    os.environ.setdefault("LP_NUM_THREADS", "1")
 
     def watch():
         while os.getppid() == parent:
@@ -272,7 +271,7 @@ def _run_local(units, record, workers: int) -> None:
 def _run_ray(units, record, workers: int, address: str | None) -> None:
     ray = _import_ray()
     ray.init(address=address, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+             runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}})
     try:
         remote = ray.remote(num_cpus=1, max_retries=3)(episode_record)
         pending, queue = [], list(units)

@@ -216,8 +216,13 @@ def run_episode(env, policy, episode: int, seed: int, seed_split: str, calib_dir
     only, never on what the env ran before (a campaign's workers rely on it).
     Returns (record without ``config``, the frames of the camera named by
     ``video`` if given)."""
+    import torch
+
     from tasks.interface import CellArm, on_arm_step
 
+    # One torch thread wherever an episode runs: the thread count changes the
+    # detector's float sums and, through RANSAC, a pose estimate.
+    torch.set_num_threads(1)
     t_wall = time.time()
     env.reset(seed=seed)
     arm = CellArm(env)
