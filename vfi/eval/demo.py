@@ -3,8 +3,8 @@
 A short paired campaign of `vision-only`, `vision-approach` and
 `vision-force` on two socket types, in the default cell and in one condition
 vision alone cannot fix, on a process pool; its report (HTML and markdown);
-the cell's three camera views; and one vision-force episode filmed from the
-camera beside the target socket (MP4 and a PNG strip).
+the cell's three camera views; and the first vision-force episode of the
+default cell filmed from the camera beside the target socket (MP4 and a PNG strip).
 """
 
 from __future__ import annotations
@@ -123,7 +123,7 @@ def run_demo(a: Demo) -> dict:
     views = write_views(a.sockets[0], parse_perturb(a.perturb), a.seed, os.path.join(a.out, "views.png"))
     res = run_campaign(c)
     rep = write_report([c.out], os.path.join(a.out, "report"))
-    film = film_episode(a.sockets[0], a.perturb + a.condition.split(), a.seed, a.out)
+    film = film_episode(a.sockets[0], a.perturb, a.seed, a.out)
     with open(os.path.join(rep["markdown"])) as f:
         table = f.read().split("## Success per policy", 1)[1].split("![success]", 1)[0]
     print(table.strip().split("\n", 2)[2])
