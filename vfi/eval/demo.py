@@ -27,10 +27,10 @@ class Demo:
 
     sockets: list[str] = field(default_factory=lambda: ["hdmi", "usb-a"])
     """Connector types compared (each needs its shipped force network)."""
-    condition: str = "hand_eye_drift_deg=0.5"
+    condition: str = "grasp_slip=0.0005"
     """The condition beside the default cell, as space-separated KEY=VALUE: by
-    default the wrist camera knocked by 0.5 deg after calibration, which
-    tilts every wrist-camera pose and which no camera in the cell sees."""
+    default the plug slipping up to 0.5 mm in the fingers at first contact,
+    after every look (no camera can see it)."""
     episodes: int = 4
     """Episodes per policy, socket type and condition."""
     workers: int = 2
