@@ -93,6 +93,19 @@ def test_calibration_that_is_missing_corrupt_or_of_another_cell_is_refused(tmp_p
     assert not out.exists()
 
 
+def test_the_fixed_cameras_are_part_of_the_stereo_calibrations_identity_only():
+    from vfi.config import CellConfig
+    from vfi.provenance import ProvenanceError, check_calibration
+
+    wrist = ("wrist.json", "wrist_intrinsics.json")
+    for cell in (CellConfig(approach_cameras=False), CellConfig(mono_mount_err=0.002)):
+        assert set(check_calibration("calibration/data", wrist, cell.hardware())) == set(wrist)
+        with pytest.raises(ProvenanceError, match="stereo.json' was taught on another cell"):
+            check_calibration("calibration/data", ("stereo.json",), cell.hardware())
+    with pytest.raises(ProvenanceError, match="wrist.json' was taught on another cell .camera_mount_err"):
+        check_calibration("calibration/data", wrist, CellConfig(camera_mount_err=0.001).hardware())
+
+
 def test_report_smallest_invocation(tmp_path, capsys):
     p = tmp_path / "r.jsonl"
     rec = dict(episode=0, config=dict(policy="oracle", socket="hdmi"), success=True, t_insert_s=1.0, peak_force_n=2.0,

@@ -145,6 +145,9 @@ class CellConfig:
 CALIBRATION_IDENTITY = ("hardware_seed", "camera_mount_err", "camera_mount_rot_err_deg", "intrinsics_err",
                         "mono_mount_err", "mono_mount_rot_err_deg", "approach_cameras")
 """CellConfig fields a calibration file records and is checked against."""
+FIXED_CAMERA_IDENTITY = ("mono_mount_err", "mono_mount_rot_err_deg", "approach_cameras")
+"""Those of them only the fixed cameras' calibration (stereo.json) depends on:
+a wrist or F/T calibration holds in a cell whose fixed cameras differ or are gone."""
 
 LIMITS: dict[str, tuple] = {
     "n_ports": (3, 8, "ports"),

@@ -73,13 +73,18 @@ def parse_calib_dir(value: str | None) -> str | None:
     return value
 
 
+STEREO_FILE = "stereo.json"
+"""The fixed cameras' calibration: the one file whose identity includes them."""
+
+
 def check_calibration(calib_dir: str | None, files: tuple[str, ...], cell_hardware: dict) -> dict[str, str]:
     """Check, before anything is built, that each of ``files`` is in
     ``calib_dir``, is a JSON object that records its provenance, and was
     taught on a cell with this hardware (``CellConfig.hardware()``: the
-    hardware seed and error magnitudes); returns {file: sha256}. With
+    hardware seed and error magnitudes; the fixed cameras' fields count for
+    stereo.json only); returns {file: sha256}. With
     ``calib_dir`` None (the data-sheet ablation) nothing is read."""
-    from vfi.config import CellConfig
+    from vfi.config import FIXED_CAMERA_IDENTITY, CellConfig
 
     hardware_seed = cell_hardware["hardware_seed"]
     default_hardware = CellConfig().hardware()
@@ -108,7 +113,8 @@ def check_calibration(calib_dir: str | None, files: tuple[str, ...], cell_hardwa
                                   f"{prov['hardware_seed']}, this cell {hardware_seed}); re-teach it on this cell")
         # A field the file does not name had its default then (it did not exist yet).
         taught = dict(default_hardware, **prov.get("cell_hardware", {}))
-        differ = [k for k, v in cell_hardware.items() if taught.get(k) != v]
+        relevant = {k: v for k, v in cell_hardware.items() if name == STEREO_FILE or k not in FIXED_CAMERA_IDENTITY}
+        differ = [k for k, v in relevant.items() if taught.get(k) != v]
         if differ:
             k = differ[0]
             raise ProvenanceError(f"calibration file {path!r} was taught on another cell ({k} {taught[k]}, this cell "
