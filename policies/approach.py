@@ -17,8 +17,8 @@ from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
 from vfi.perception.approach_measure import ApproachEstimate, TaughtZero, approach_estimate
 from vfi.perception.approach_model import MonoCamera
+from vfi.provenance import STEREO_FILE
 
-STEREO_FILE = "stereo.json"
 APPROACH_DZ = 0.015
 """Hover height of the plug tip above the face while the cameras look (m):
 high enough that the plug hides none of the opening from camera 1 over the

@@ -30,9 +30,8 @@ from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_in
 from vfi.control.probe import SET_FORCE_N, press_probe, probe_pose
 from vfi.control.search import spiral_search
 from vfi.geometry import make_pose, rot_z
-from vfi.provenance import ROOT
+from vfi.provenance import ROOT, STEREO_FILE
 
-STEREO_FILE = "stereo.json"
 MAX_CORRECTION_MM = 3.0
 """A correction larger than this (mm, lateral) is outside the network's training
 range: the reading is refused, not followed."""

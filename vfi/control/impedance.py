@@ -14,6 +14,8 @@ a plain D = 2 sqrt(K) diverged in rotation (docs/cell.md).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from vfi.geometry import R_to_rotvec
@@ -22,10 +24,10 @@ _REG6 = 1e-6 * np.eye(6)
 """Regulariser of the task-space inertia's inverse (near singular poses)."""
 
 
-def _eye(n: int, _cache: dict = {}) -> np.ndarray:  # noqa: B006 (a cache of constants, never mutated)
-    if n not in _cache:
-        _cache[n] = np.eye(n)
-    return _cache[n]
+@functools.cache
+def _eye(n: int) -> np.ndarray:
+    """np.eye(n), built once (never mutated)."""
+    return np.eye(n)
 
 
 def _sqrtm_spd(A: np.ndarray) -> np.ndarray:

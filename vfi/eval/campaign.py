@@ -157,11 +157,13 @@ def check(c: Campaign) -> tuple[list, list[str]]:
         raise ValueError(f"--out {c.out!r} is a file; give a directory")
     if c.backend == "ray":
         _import_ray()
-    from policies import make_policy
+    from policies import POLICIES
 
     plan, skipped = [], []
     for t in trials(c):
-        if getattr(make_policy(t.policy), "needs_approach_cameras", False) and not parse_perturb(t.perturb).approach_cameras:
+        # The class's flag: prepare() builds the policy (and refuses unknown names).
+        needs = getattr(POLICIES.get(t.policy), "needs_approach_cameras", False)
+        if needs and not parse_perturb(t.perturb).approach_cameras:
             skipped.append(f"{t.policy}/{t.socket} [{' '.join(t.perturb)}]: needs the fixed cameras")
             continue
         plan.append((t, prepare(t)))

@@ -92,10 +92,11 @@ def film_episode(socket: str, perturb: list[str], seed: int, out: str) -> dict:
     from vfi.eval.results import write_records
     from vfi.eval.trial import TrialConfig, _write_video, prepare, run_episode
 
-    p = prepare(TrialConfig(policy="vision-force", socket=socket, episodes=1, seed=seed, perturb=perturb,
-                            out=os.path.join(out, "filmed_episode.jsonl")))
+    cfg = TrialConfig(policy="vision-force", socket=socket, episodes=1, seed=seed, perturb=perturb,
+                      out=os.path.join(out, "filmed_episode.jsonl"))
+    p = prepare(cfg)
     env = make_env(socket, p.cell)
-    rec, frames = run_episode(env, p.policy, 0, seed, p.seed_split, p.calib_dir, 40.0, video="insertion")
+    rec, frames = run_episode(env, p.policy, 0, seed, p.seed_split, p.calib_dir, cfg.force_limit, video="insertion")
     env.close()
     mp4, png = os.path.join(out, "insertion.mp4"), os.path.join(out, "insertion_strip.png")
     _write_video(mp4, frames)
@@ -108,6 +109,7 @@ def run_demo(a: Demo) -> dict:
     from vfi.config import parse_perturb
     from vfi.eval.campaign import Campaign, check, run_campaign
     from vfi.eval.report import write_report
+    from vfi.eval.trial import summary_table
 
     t0 = time.time()
     c = Campaign(policies=list(POLICIES), sockets=a.sockets, episodes=a.episodes, seed=a.seed, perturb=a.perturb,
@@ -124,9 +126,7 @@ def run_demo(a: Demo) -> dict:
     res = run_campaign(c)
     rep = write_report([c.out], os.path.join(a.out, "report"))
     film = film_episode(a.sockets[0], a.perturb, a.seed, a.out)
-    with open(os.path.join(rep["markdown"])) as f:
-        table = f.read().split("## Success per policy", 1)[1].split("![success]", 1)[0]
-    print(table.strip().split("\n", 2)[2])
+    print(summary_table(res["summary"]))
     return dict(command="demo", out=a.out, report=rep["html"], views=views["path"], video=film["video"],
                 strip=film["strip"], filmed_seated=film["seated"], wall_s=round(time.time() - t0, 1),
                 success={k: f"{v['success']}/{v['n']}" for k, v in res["summary"].items()},
