@@ -459,7 +459,10 @@ class PanelInsertEnv(BaseEnv):
 
     def plug_pose(self) -> np.ndarray:
         """True X_WP (plug frame at the tip)."""
-        return _mat(self.plug.pose)
+        # The PhysX body's own pose (what ManiSkill's batched Pose is built
+        # from, the same float32 values) without the torch round trip: the
+        # success check runs at every control step.
+        return _mat(self.plug._objs[0].pose)
 
     def seating(self) -> list[tuple[float, np.ndarray]]:
         """Per port of the target type: (tip depth below the face, lateral xy
@@ -518,10 +521,12 @@ class PanelInsertEnv(BaseEnv):
         X_WF = _mat(flange.entity_pose)
         X_WH = _mat(hand.entity_pose)
         X_FJ = inv(X_WF) @ X_WH @ X_HJ
-        R, p = X_FJ[:3, :3], X_FJ[:3, 3]
+        R = X_FJ[:3, :3]
         f = R @ w[:3]
-        # p x f written out: np.cross costs more than the rest of this function.
-        tau = R @ w[3:] + np.array([p[1] * f[2] - p[2] * f[1], p[2] * f[0] - p[0] * f[2], p[0] * f[1] - p[1] * f[0]])
+        # p x f written out in Python floats (the same arithmetic): np.cross
+        # costs more than the rest of this function.
+        (px, py, pz), (fx, fy, fz) = X_FJ[:3, 3].tolist(), f.tolist()
+        tau = R @ w[3:] + np.array([py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx])
         # Joint force is parent -> child; the sensor carries its negative.
         return -np.concatenate([f, tau])
 

@@ -7,6 +7,8 @@ point q expressed in A. All functions are pure and take/return numpy arrays.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # OpenCV camera axes (x right, y down, z forward) expressed in SAPIEN's camera
@@ -15,6 +17,7 @@ R_SAPIENCAM_CV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
 _EYE4 = np.eye(4)
+_EYE3 = np.eye(3)
 
 
 def make_pose(R: np.ndarray | None = None, p: np.ndarray | None = None) -> np.ndarray:
@@ -40,7 +43,9 @@ def transform_points(X_AB: np.ndarray, p_Bq: np.ndarray) -> np.ndarray:
 
 def quat_wxyz_to_R(q: np.ndarray) -> np.ndarray:
     """Rotation matrix from a unit quaternion (w, x, y, z) as SAPIEN stores it."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    # Python floats: the same IEEE arithmetic as numpy scalars at a fraction
+    # of their cost (this runs several times per simulation step).
+    w, x, y, z = (np.asarray(q, dtype=float) / np.linalg.norm(q)).tolist()
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -52,21 +57,22 @@ def quat_wxyz_to_R(q: np.ndarray) -> np.ndarray:
 
 def R_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    m = R
-    t = np.trace(m)
+    # Python floats, as in quat_wxyz_to_R (sqrt is correctly rounded in both).
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(R, dtype=float)[:3, :3].tolist()
+    t = m00 + m11 + m22
     if t > 0:
-        s = 2.0 * np.sqrt(t + 1.0)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+        s = 2.0 * math.sqrt(t + 1.0)
+        q = [0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s]
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = [(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s]
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = [(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s]
     else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q)
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s]
+    q = np.array(q)
     return q if q[0] >= 0 else -q
 
 
@@ -104,9 +110,9 @@ def rotvec_to_R(w: np.ndarray) -> np.ndarray:
     th = float(np.linalg.norm(w))
     if th < 1e-12:
         return np.eye(3)
-    k = np.asarray(w) / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+    kx, ky, kz = (np.asarray(w) / th).tolist()
+    K = np.array([[0.0, -kz, ky], [kz, 0.0, -kx], [-ky, kx, 0.0]])
+    return _EYE3 + np.sin(th) * K + (1 - np.cos(th)) * K @ K
 
 
 def R_to_rotvec(R: np.ndarray) -> np.ndarray:

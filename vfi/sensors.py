@@ -7,6 +7,7 @@ Generator, so the same seed gives the same noise. The simulator side
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -110,9 +111,10 @@ class FTSensorModel:
 
     def measure(self, wrench: np.ndarray, dt: float) -> np.ndarray:
         """One reading of the true wrench after ``dt`` seconds since the last."""
-        self.drift = self.drift + self.scale * self.drift_sigma * np.sqrt(max(dt, 0.0)) * self.rng.standard_normal(6)
+        self.drift = self.drift + self.scale * self.drift_sigma * math.sqrt(max(dt, 0.0)) * self.rng.standard_normal(6)
         w = np.asarray(wrench, float) + self.bias + self.drift + self.scale * self.noise_sigma * self.rng.standard_normal(6)
-        return np.clip(np.round(w / self.resolution) * self.resolution, -FT_RANGE, FT_RANGE)
+        # np.clip without its wrapper's cost: this runs at the simulation rate.
+        return np.minimum(np.maximum(np.round(w / self.resolution) * self.resolution, -FT_RANGE), FT_RANGE)
 
 
 def make_ft_filter(dt: float, process_sigma: float = 50.0, meas_sigma: float = 0.1) -> KalmanFilter:

@@ -17,8 +17,16 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 
 from vfi.geometry import R_to_rotvec
+
+# The LAPACK kernels np.linalg.inv / eigh call, without their wrappers'
+# checks and error-state context (over half their cost on a 7x7, and the law
+# runs at the simulation rate); the same results bit for bit. The matrices
+# here are symmetric positive definite by construction.
+_inv = functools.partial(_umath_linalg.inv, signature="d->d")
+_eigh = functools.partial(_umath_linalg.eigh_lo, signature="d->dd")
 
 _REG6 = 1e-6 * np.eye(6)
 """Regulariser of the task-space inertia's inverse (near singular poses)."""
@@ -31,8 +39,8 @@ def _eye(n: int) -> np.ndarray:
 
 
 def _sqrtm_spd(A: np.ndarray) -> np.ndarray:
-    w, V = np.linalg.eigh(0.5 * (A + A.T))
-    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+    w, V = _eigh(0.5 * (A + A.T))
+    return (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
 
 
 def stiffness_sqrt(K: np.ndarray) -> np.ndarray:
@@ -72,8 +80,8 @@ def cartesian_impedance_torque(
     :func:`stiffness_sqrt` of K, for a caller that runs the law at the
     simulation rate with a stiffness that seldom changes.
     """
-    Minv = np.linalg.inv(M)
-    Lam = np.linalg.inv(J @ Minv @ J.T + _REG6)
+    Minv = _inv(M)
+    Lam = _inv(J @ Minv @ J.T + _REG6)
     Ls = _sqrtm_spd(Lam)
     K = np.diag(K) if np.ndim(K) == 1 else np.asarray(K)
     Ks = stiffness_sqrt(K) if K_sqrt is None else K_sqrt
@@ -85,8 +93,10 @@ def cartesian_impedance_torque(
     # Null-space posture: dynamically consistent projector N = I - J^T Jbar^T.
     Jbar = Minv @ J.T @ Lam
     N = _eye(len(q)) - J.T @ Jbar.T
+    # np.sqrt, not math.sqrt: a float64 scalar keeps d_null * dq in double
+    # precision (dq is PhysX's float32 velocity).
     d_null = 2.0 * np.sqrt(k_null)
     tau += N @ (k_null * (q_null - q) - d_null * dq)
     if tau_max is not None:
-        tau = np.clip(tau, -tau_max, tau_max)
+        tau = np.minimum(np.maximum(tau, -tau_max), tau_max)  # np.clip, without its wrapper's cost
     return tau

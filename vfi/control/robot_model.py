@@ -16,6 +16,8 @@ import numpy as np
 import pinocchio as pin
 
 ARM_DOF = 7
+_LOWER = np.tril_indices(ARM_DOF, -1)
+"""Index of the mass matrix's strict lower triangle."""
 TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 """Franka Emika Panda joint torque limits (N m), data sheet."""
 HOME_Q = np.array([0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.785 - np.pi / 2])
@@ -86,7 +88,9 @@ class PandaModel:
         J = pin.getFrameJacobian(self.model, self.data, self.tool_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         R = self.X_WB[:3, :3]
         J = np.vstack([R @ J[:3, :ARM_DOF], R @ J[3:, :ARM_DOF]])
+        # pinocchio fills the upper triangle of M: mirror it (index copies,
+        # not np.triu's two temporaries; this runs at the simulation rate).
         M = self.data.M[:ARM_DOF, :ARM_DOF].copy()
-        M = np.triu(M) + np.triu(M, 1).T
+        M[_LOWER] = M[_LOWER[::-1]]
         X_WT = self.X_WB @ self.data.oMf[self.tool_frame].homogeneous
         return RobotState(X_WT=X_WT, J=J, M=M, h=self.data.nle[:ARM_DOF].copy())
