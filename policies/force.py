@@ -26,8 +26,9 @@ from policies.approach import approach_step, load_stereo, nominal_cameras
 from policies.base import EpisodeContext, PolicyOutcome
 from policies.bounds import INSERT_SPEED, MAX_REPRESS
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
+from vfi.connectors import ConnectorSpec
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose
-from vfi.control.probe import SET_FORCE_N, press_probe, probe_pose
+from vfi.control.probe import SET_FORCE_N, ProbeReading, press_probe, probe_pose
 from vfi.control.search import spiral_search
 from vfi.geometry import make_pose, rot_z
 from vfi.provenance import ROOT, STEREO_FILE
@@ -47,11 +48,30 @@ def force_checkpoint(socket: str) -> str:
     return os.path.join(ROOT, "checkpoints", f"force_{socket}.pt")
 
 
+def press_correction(net, rd: ProbeReading, spec: ConnectorSpec) -> tuple[np.ndarray, bool]:
+    """The correction (dx, dy mm, yaw deg; socket frame) a stalled press asks
+    for, and whether its lateral part was held at zero.
+
+    A press that stalled past the lead-in chamfer has its tip inside the
+    opening: the lateral offset is within the body's clearance and what jams
+    is the yaw, so only the network's yaw is taken; its lateral output (its
+    error is larger than the clearance) would put the plug back on the face.
+    That holds where nothing recessed lies ahead: with one
+    (``spec.inner_stop``: USB-A's tongue, RJ45's stepped latch) the lateral
+    tolerance that binds is the feature's, and the lateral correction is
+    taken (docs/force.md, "Inside the opening")."""
+    from vfi.force.network import predict
+
+    c = predict(net, rd.features(SET_FORCE_N)[None])[0]
+    held = bool(spec.inner_stop is None and rd.depth > spec.chamfer and np.all(np.isfinite(c)))
+    if held:
+        c[:2] = 0.0
+    return c, held
+
+
 def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: int) -> PolicyOutcome:
     """Presses at the estimated socket, network corrections between them,
     then the compliant insertion; every step recorded in ``extra``."""
-    from vfi.force.network import predict
-
     arm, spec = ctx.arm, ctx.spec
     t0 = arm.t
     r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))
@@ -75,8 +95,9 @@ def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: in
         if attempt == max_corrections:
             failure = "not_seated_after_corrections"
             break
-        c = predict(net, rd.features(SET_FORCE_N)[None])[0]
+        c, held = press_correction(net, rd, spec)
         step["correction"] = [float(v) for v in c]
+        step["lateral_held"] = held
         if not np.all(np.isfinite(c)) or np.hypot(c[0], c[1]) > MAX_CORRECTION_MM:
             failure = "ft_implausible"
             break

@@ -129,3 +129,25 @@ def test_a_press_seats_an_aligned_plug_and_reads_a_yaw_jam():
     rd = press_probe(arm, X_Ws, 0.0, 0.0, 0.0, env.connector.insertion_depth, 40.0)
     assert rd.went_in and rd.failure is None
     env.close()
+
+
+def test_a_press_stalled_inside_the_opening_keeps_its_lateral_offset():
+    """HDMI past the chamfer: only the yaw is corrected; on the face, or in a
+    socket with a recessed feature ahead (USB-A's tongue), the network's
+    lateral correction is taken as it is."""
+    from policies.force import force_checkpoint, press_correction
+    from vfi.connectors import get_spec
+    from vfi.control.probe import SET_FORCE_N, ProbeReading
+
+    w = np.array([0.05, -0.1, 2.3, -0.012, 0.015, -0.006])
+    for socket, depth_mm, held in (("hdmi", 0.1, False), ("hdmi", 0.45, True), ("hdmi", 1.7, True),
+                                   ("usb-a", 0.5, False), ("usb-a", 1.0, False)):
+        spec = get_spec(socket)
+        net = load_force_net(force_checkpoint(socket))[0]
+        rd = ProbeReading(w, depth_mm * 1e-3, False, None, 2.5, 1.0, np.zeros(6))
+        raw = predict(net, rd.features(SET_FORCE_N)[None])[0]
+        c, was_held = press_correction(net, rd, spec)
+        assert was_held == held, (socket, depth_mm)
+        assert c[2] == raw[2]
+        assert np.array_equal(c[:2], [0.0, 0.0] if held else raw[:2]), (socket, depth_mm, c, raw)
+        assert np.hypot(*raw[:2]) > 0.01  # the network did ask for a lateral move

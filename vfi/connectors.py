@@ -118,6 +118,14 @@ class ConnectorSpec:
         return ((self.body_w - pw) / 2, (self.body_h - ph) / 2)
 
     @property
+    def inner_stop(self) -> float | None:
+        """Depth (m) at which the first recessed feature engages (a
+        receptacle tongue, a plug's stepped latch), or None: a plug that stalls
+        there may still be off laterally by more than the body's clearance."""
+        z = [b.z0 for b in self.fills + self.plug if b.z0 > 0]
+        return min(z) * MM if z else None
+
+    @property
     def capture_range(self) -> tuple[float, float]:
         """Lateral offset (x, y) a compliant plug can still recover from: the
         chamfer plus the clearance (the two-camera paper, section 2)."""

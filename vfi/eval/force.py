@@ -345,12 +345,12 @@ def _run_sequences(a: EvalForce, net, spec) -> dict:
     taught seat; the truth's offset before each press, and whether it went in."""
     from tqdm import tqdm
 
+    from policies.force import press_correction
     from tasks import make_env
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
     from vfi.control.motion import move_linear
-    from vfi.control.probe import PROBE_HOVER_DZ, SET_FORCE_N, press_probe, probe_pose
-    from vfi.force.network import predict
+    from vfi.control.probe import PROBE_HOVER_DZ, press_probe, probe_pose
     from vfi.geometry import make_pose
 
     env = make_env(spec.name)
@@ -372,7 +372,7 @@ def _run_sequences(a: EvalForce, net, spec) -> dict:
             steps.append(dict(truth=truth, went_in=rd.went_in, failure=rd.failure))
             if rd.went_in or rd.failure:
                 break
-            c = predict(net, rd.features(SET_FORCE_N)[None])[0]
+            c, _ = press_correction(net, rd, spec)
             off = off + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
         seqs.append(dict(seed=seed, steps=steps))
     env.close()
