@@ -65,6 +65,14 @@ def test_trial_bad_input_is_refused_before_anything_is_written(argv, msg, tmp_pa
     assert not (tmp_path / "sub").exists()
 
 
+@pytest.mark.parametrize("perturb,msg", [("panel_pos_range=0.01", "the panel's randomization is the calibration's own"),
+                                          ("mono_mount_err=0.5", "must be within [0.0, 0.02] m")])
+def test_calibrate_stereo_bad_cell_is_refused_before_anything_is_built(perturb, msg, tmp_path, capsys):
+    out = tmp_path / "cal"
+    assert msg in _error(capsys, ["calibrate", "stereo", "--perturb", perturb, "--out", str(out)])
+    assert not out.exists()
+
+
 def test_a_missing_force_network_is_refused(tmp_path, capsys, monkeypatch):
     import policies.force
 

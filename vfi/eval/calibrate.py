@@ -227,11 +227,20 @@ class CalibrateStereo:
     """Grid points per axis."""
     acquisitions: int = 3
     """Image pairs averaged per displacement."""
+    perturb: list[str] = field(default_factory=list)
+    """The cell's conditions (``K=V``, the keys of `vfi trial --perturb`): a
+    stereo calibration belongs to its cell, e.g. one whose fixed cameras are
+    mounted off the drawing (``mono_mount_err``, ``mono_mount_rot_err_deg``).
+    The panel's randomization keys are the routine's own."""
     out: str = "out/calib"
     """Output directory."""
 
 
-def _taught_hover(socket: str, seed: int, drawing_pose: bool = True):
+_PANEL_PINS = ("panel_rot_range_deg=0", "panel_pos_range=0", "panel_z_range=0")
+"""The panel at its drawing pose, for the displacement grid."""
+
+
+def _taught_hover(socket: str, seed: int, drawing_pose: bool = True, perturb: tuple[str, ...] = ()):
     """An env of ``socket`` with the plug taught into the target port and
     lifted straight out to the approach height, as an integrator jogs it.
     ``drawing_pose``: the panel at its drawing pose and the socket pose the
@@ -246,7 +255,7 @@ def _taught_hover(socket: str, seed: int, drawing_pose: bool = True):
     from vfi.control.motion import move_linear
     from vfi.geometry import make_pose
 
-    env = make_env(socket, parse_perturb(["panel_rot_range_deg=0", "panel_pos_range=0", "panel_z_range=0"] if drawing_pose else []))
+    env = make_env(socket, parse_perturb([*perturb, *(_PANEL_PINS if drawing_pose else ())]))
     env.reset(seed=seed)
     u = env
     taught = scripted_insert(u)
@@ -279,8 +288,15 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
         get_spec(t)
     if not (np.isfinite(a.half_range_mm) and 0 < a.half_range_mm <= 3):
         raise ValueError(f"--half-range-mm {a.half_range_mm}: must be within (0, 3]")
+    pinned = [p for p in a.perturb if p.split("=")[0] in {q.split("=")[0] for q in _PANEL_PINS}]
+    if pinned:
+        raise ValueError(f"--perturb {pinned[0]}: the panel's randomization is the calibration's own "
+                         "(drawing pose for the grid, the episodes' for the zeros)")
+    parse_perturb(a.perturb)
+    perturb = tuple(a.perturb)
+    # The drawing's cameras: what the calibration is fitted against, whatever the mounts.
     cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
-    env, arm, X_Ws, X0 = _taught_hover(a.socket, a.seed)
+    env, arm, X_Ws, X0 = _taught_hover(a.socket, a.seed, perturb=perturb)
     u = env
     d, dx, _, ang, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0,
                                            calibration_displacements(a.half_range_mm * 1e-3, a.grid), a.acquisitions)
@@ -295,7 +311,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
         skipped[t] = []
         for seed in range(a.seed, a.seed + a.offset_episodes):
             try:
-                e, arm_t, X_Ws_t, X0_t = _taught_hover(t, seed, drawing_pose=False)
+                e, arm_t, X_Ws_t, X0_t = _taught_hover(t, seed, drawing_pose=False, perturb=perturb)
             except ValueError as err:
                 skipped[t].append(str(err))
                 continue
