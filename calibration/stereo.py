@@ -22,7 +22,7 @@ Sees images and the robot's kinematics only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.stats import theilslopes
@@ -52,6 +52,10 @@ class StereoCalibration:
     n_samples: int
     socket_type: str
     """The type whose displacements gave G."""
+    image_shift_px: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    """Per camera, where its image of the taught hover lies against the
+    drawing's (du, dv px): the mounts' error, which the windows the drawing
+    predicts are moved by (`teach_image_shift`)."""
 
     def zero(self, socket_type: str) -> TaughtZero | None:
         """What was taught for ``socket_type`` (None if it was not)."""
@@ -82,6 +86,7 @@ class StereoCalibration:
             rms_px=[float(v) for v in self.rms_px],
             **{f: {t: v.tolist() for t, v in per_type.items()} for f, per_type in self.zero_fields().items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
+            image_shift_px=[[float(v) for v in r] for r in self.image_shift_px],
             factor_m_per_px=[float(v) for v in self.factor_m_per_px],
             axis_deg=[float(v) for v in self.axis_deg]), provenance=provenance)
 
@@ -98,7 +103,21 @@ class StereoCalibration:
         if abs(np.linalg.det(G)) < 1e3:
             raise CalibrationError(f"{path!r}: G is singular (the two cameras see the same axis): {d['G']}")
         zeros = {t: TaughtZero(v, slopes.get(t, np.zeros(2)), angles.get(t, np.zeros(2))) for t, v in offsets.items()}
-        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), zeros, d["n_samples"], d["socket_type"])
+        # Files taught before the mounts' shift was taught have none: zero.
+        shift = np.zeros((2, 2))
+        if "image_shift_px" in d:
+            try:
+                shift = np.array(d["image_shift_px"], float).reshape(2, 2)
+            except (TypeError, ValueError) as e:
+                raise CalibrationError(f"{path!r}: image_shift_px must be 2 x 2 numbers: {d['image_shift_px']!r}") from e
+            if not np.all(np.isfinite(shift)) or np.abs(shift).max() > MAX_IMAGE_SHIFT_PX:
+                raise CalibrationError(f"{path!r}: image_shift_px {d['image_shift_px']} is not within "
+                                       f"+-{MAX_IMAGE_SHIFT_PX} px")
+        return cls(G, np.array(d["residual_px"]), np.array(d["rms_px"]), zeros, d["n_samples"], d["socket_type"], shift)
+
+    def cameras(self, cams: list) -> list:
+        """The drawing's cameras (`MonoCamera`) with the taught image shifts."""
+        return [c.shifted(s) for c, s in zip(cams, self.image_shift_px)]
 
 
 def _per_type_pairs(path: str, d: dict, name: str, per_rim: bool = False) -> dict[str, np.ndarray]:
@@ -178,6 +197,48 @@ def taught_zero(dx_px: np.ndarray, yaw_deg: np.ndarray, angle_deg: np.ndarray) -
             raise ValueError(f"taught_zero: camera {i + 1} found neither rim in any episode")
         offset[i, lost], slope[i, lost] = offset[i, ~lost][0], slope[i, ~lost][0]
     return TaughtZero(offset, slope, np.median(angle_deg, axis=0))
+
+
+MAX_IMAGE_SHIFT_PX = 200.0
+"""Largest image shift a file may hold (px): a mount 3 deg off the drawing at
+the cameras' 1 m is ~165 px."""
+
+
+def teach_image_shift(img: np.ndarray, cam, X_WT: np.ndarray, X_Ws: np.ndarray, spec, visible_mm: float,
+                      search_px: float = 90.0) -> np.ndarray:
+    """Where the camera's image of the taught hover lies against the drawing's
+    (du, dv px). The edge windows the drawing predicts are a few pixels wide,
+    so a mount off the drawing by more than a millimetre or a tenth of a
+    degree puts the plug and the opening outside them. With the plug at the
+    taught hover (on the socket's axis) the windows are moved over a 6 px grid
+    within ``search_px``, then a 1 px grid about the best: the best is where
+    the most edge points are found, the windows lying along the edges (a
+    shift along the near-vertical edges still finds some of them, fewer). The
+    opening's remaining shift across the image then refines du. Raises
+    CalibrationError if nothing is found."""
+    from vfi.perception.approach_measure import measure_view
+    from vfi.perception.edges import EdgeError
+
+    def best(centre, half, step):
+        top = (-1, None, None)
+        g = np.arange(-half, half + 1e-9, step)
+        for du in g:
+            for dv in g:
+                d = centre + (du, dv)
+                try:
+                    m = measure_view(img, cam.shifted(d), X_WT, X_Ws, spec, visible_mm)
+                except EdgeError:
+                    continue
+                if m.n_points > top[0]:
+                    top = (m.n_points, d, m)
+        return top
+
+    n, d, _ = best(np.zeros(2), search_px, 6.0)
+    if d is None:
+        raise CalibrationError(f"stereo calibration: the plug and the opening are not within +-{search_px:.0f} px "
+                               "of where the drawing puts them (a camera mounted too far off)")
+    _, d, m = best(d, 5.0, 1.0)
+    return d + (m.opening_shift_px, 0.0)
 
 
 def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarray:

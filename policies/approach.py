@@ -30,14 +30,15 @@ def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
     return [MonoCamera(mono_K(), X) for X in mono_camera_poses(ctx.cell.panel_xyz)]
 
 
-def load_stereo(ctx: EpisodeContext) -> tuple[np.ndarray | None, TaughtZero | None]:
-    """G and, for the socket type when it was taught, its zero from
+def load_stereo(ctx: EpisodeContext) -> tuple[list[MonoCamera], np.ndarray | None, TaughtZero | None]:
+    """The cameras (the drawing's, moved by the taught image shifts), G and,
+    for the socket type when it was taught, its zero from
     ``calib_dir/stereo.json`` (a missing or corrupt file is an error), or with
-    ``calib_dir`` None the drawing's G and no zero (the ablation)."""
+    ``calib_dir`` None the drawing's cameras and G and no zero (the ablation)."""
     if ctx.calib_dir is None:
-        return None, None
+        return nominal_cameras(ctx), None, None
     cal = StereoCalibration.load(os.path.join(ctx.calib_dir, STEREO_FILE))
-    return cal.G, cal.zero(ctx.spec.name)
+    return cal.cameras(nominal_cameras(ctx)), cal.G, cal.zero(ctx.spec.name)
 
 
 @dataclass
@@ -139,8 +140,8 @@ class VisionApproachPolicy:
         X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        G, zero = load_stereo(ctx)
-        res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero, self.acquisitions, self.max_iters)
+        cams, G, zero = load_stereo(ctx)
+        res = approach_step(ctx, X_Ws, cams, G, zero, self.acquisitions, self.max_iters)
         # A failed look corrects nothing (never a guess): insert where the
         # looks that measured put the socket, or at the coarse pose; say why.
         target = res.X_Ws_corrected if res.measured else X_Ws

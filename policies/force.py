@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from policies.approach import approach_step, load_stereo, nominal_cameras
+from policies.approach import approach_step, load_stereo
 from policies.base import EpisodeContext, PolicyOutcome
 from policies.bounds import INSERT_SPEED, MAX_REPRESS
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
@@ -147,8 +147,8 @@ class VisionForcePolicy(_ForcePolicy):
         X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        G, zero = load_stereo(ctx)
-        res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero)
+        cams, G, zero = load_stereo(ctx)
+        res = approach_step(ctx, X_Ws, cams, G, zero)
         target = res.X_Ws_corrected if res.measured else X_Ws
         out = force_insert(ctx, target, net, self.max_corrections)
         out.t_detect_s = t_detect + res.wall_s
@@ -191,8 +191,8 @@ class SpiralPolicy:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
         start = "coarse"
         if ctx.cell.approach_cameras and ctx.calib_dir is not None and os.path.exists(os.path.join(ctx.calib_dir, STEREO_FILE)):
-            G, zero = load_stereo(ctx)
-            res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero)
+            cams, G, zero = load_stereo(ctx)
+            res = approach_step(ctx, X_Ws, cams, G, zero)
             t_detect += res.wall_s
             if res.measured:
                 X_Ws, start = res.X_Ws_corrected, "approach"

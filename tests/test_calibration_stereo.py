@@ -101,6 +101,59 @@ def test_file_round_trip_and_bad_files(tmp_path):
         StereoCalibration.load(str(tmp_path / "old.json"))
 
 
+def test_the_image_shift_round_trips_moves_the_cameras_and_bad_values_are_refused(tmp_path):
+    import dataclasses
+
+    from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach_model import MonoCamera
+
+    G, d, dx = synthetic()
+    cal = dataclasses.replace(fit_stereo(d, dx, "hdmi", np.full(dx.shape, 1.5)),
+                              image_shift_px=np.array([[12.5, -3.0], [-40.0, 7.25]]))
+    path = cal.save(str(tmp_path / "stereo.json"))
+    back = StereoCalibration.load(path)
+    assert np.array_equal(back.image_shift_px, cal.image_shift_px)
+    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses((0.55, 0.0, 0.08))]
+    p = np.array([[0.55, 0.01, 0.1]])
+    for c0, c1, s in zip(cams, back.cameras(cams), cal.image_shift_px):
+        assert c1.project(p)[0] - c0.project(p)[0] == pytest.approx(s)
+    data = json.loads(open(path).read())
+    del data["image_shift_px"]  # a file taught before the shift was: no shift
+    (tmp_path / "old.json").write_text(json.dumps(data))
+    assert np.array_equal(StereoCalibration.load(str(tmp_path / "old.json")).image_shift_px, np.zeros((2, 2)))
+    for bad, msg in (([[1.0, 2.0]], "2 x 2"), ([[1.0, 2.0], [3.0, 500.0]], "not within"), ([[1.0, "x"], [3.0, 4.0]], "2 x 2")):
+        data["image_shift_px"] = bad
+        (tmp_path / "bad.json").write_text(json.dumps(data))
+        with pytest.raises(CalibrationError, match=msg):
+            StereoCalibration.load(str(tmp_path / "bad.json"))
+
+
+@pytest.mark.sim
+def test_a_camera_mounted_off_the_drawing_is_found_where_it_sees_the_taught_hover():
+    """2 mm and 0.25 deg off the drawing move the image by 6-18 px, more than
+    the edge windows' slack; the taught shift is the true one (the tool point
+    projected by the true and the drawn camera) within 2 px, and near zero in
+    the drawing's cell."""
+    from calibration.stereo import teach_image_shift
+    from vfi.config import parse_perturb
+    from vfi.eval.calibrate import _taught_hover
+    from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach_measure import PLUG_VISIBLE_MM
+    from vfi.perception.approach_model import MonoCamera
+
+    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
+    for perturb in (("mono_mount_err=0.002", "mono_mount_rot_err_deg=0.25"), ()):
+        env, arm, X_Ws, _ = _taught_hover("rj45", 0, perturb=perturb)
+        obs, X_WT = arm.observe(("mono1", "mono2")), arm.tool_pose()
+        for i, (name, cam) in enumerate(zip(("mono1", "mono2"), cams)):
+            true_cam = MonoCamera(env.hw["K_mono"][i], env.true_camera_pose(name))
+            truth = true_cam.project(X_WT[:3, 3])[0] - cam.project(X_WT[:3, 3])[0]
+            taught = teach_image_shift(obs.cameras[name].image, cam, X_WT, X_Ws, env.connector, PLUG_VISIBLE_MM[i])
+            assert np.abs(taught - truth).max() < 2.0, (perturb, name, taught, truth)
+            assert (np.abs(truth).max() > 4.0) == bool(perturb), truth
+        env.close()
+
+
 def test_taught_zero_follows_the_view_yaw_and_ignores_an_odd_episode():
     """Twenty episodes on panels yawed +-10 deg: camera 2's zero moves 0.07
     px per degree, camera 1's not; one episode's lighting moves an edge by

@@ -281,7 +281,7 @@ def capture_trial(env, seed: int, grasp_mm: float, acquisitions: int, max_iters:
     plug's x) within ``grasp_mm``; Zhang et al.'s coarse pose, the approach step;
     scored by where the plug hangs at hand-over against the true opening of
     the port of the type nearest the coarse pose."""
-    from policies.approach import approach_step, load_stereo, nominal_cameras
+    from policies.approach import approach_step, load_stereo
     from policies.vision import VisionOnlyPolicy
     from tasks.interface import CellArm
     from vfi.eval.trial import episode_context
@@ -318,8 +318,8 @@ def capture_trial(env, seed: int, grasp_mm: float, acquisitions: int, max_iters:
     from vfi.control.motion import pre_insertion_pose
 
     rec["coarse_residual_mm"] = [float(v * 1e3) for v in residual(pre_insertion_pose(X_Ws, 0.015))]
-    G, zero = load_stereo(ctx)
-    res = approach_step(ctx, X_Ws, nominal_cameras(ctx), G, zero, acquisitions, max_iters)
+    cams, G, zero = load_stereo(ctx)
+    res = approach_step(ctx, X_Ws, cams, G, zero, acquisitions, max_iters)
     rec["looks"] = len(res.estimates)
     rec["E_mm"] = [[float(v * 1e3) for v in e.E_W] for e in res.estimates if e.E_W is not None]
     rec["failure"] = res.failure

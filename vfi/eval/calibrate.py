@@ -5,6 +5,7 @@ truth (the CMM reference)."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 
@@ -276,10 +277,18 @@ def _taught_hover(socket: str, seed: int, drawing_pose: bool = True, perturb: tu
 
 
 def run_calibrate_stereo(a: CalibrateStereo) -> dict:
-    from calibration.stereo import calibration_displacements, collect_stereo, fit_stereo, measure_offset, taught_zero
+    from calibration.stereo import (
+        calibration_displacements,
+        collect_stereo,
+        fit_stereo,
+        measure_offset,
+        taught_zero,
+        teach_image_shift,
+    )
     from vfi.calib_io import CalibrationError
     from vfi.config import parse_perturb
     from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.perception.approach_measure import PLUG_VISIBLE_MM
     from vfi.perception.approach_model import MonoCamera, view_yaw_deg
 
     _check(a.socket, a.seed, a.offset_episodes, a.out, {"--offset-episodes": (a.offset_episodes, 1, 500),
@@ -298,9 +307,15 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
     env, arm, X_Ws, X0 = _taught_hover(a.socket, a.seed, perturb=perturb)
     u = env
+    # First where each camera sees the taught hover against the drawing (its
+    # mount's error); every window after is moved by it.
+    obs = arm.observe(("mono1", "mono2"))
+    shift = np.array([teach_image_shift(obs.cameras[n].image, cam, arm.tool_pose(), X_Ws, u.connector, vis)
+                      for n, cam, vis in zip(("mono1", "mono2"), cams, PLUG_VISIBLE_MM)])
+    cams = [c.shifted(s) for c, s in zip(cams, shift)]
     d, dx, _, ang, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0,
                                            calibration_displacements(a.half_range_mm * 1e-3, a.grid), a.acquisitions)
-    cal = fit_stereo(d, dx, a.socket, ang)
+    cal = dataclasses.replace(fit_stereo(d, dx, a.socket, ang), image_shift_px=shift)
     G_true, prov = u.true_mono_G(), _provenance(u)
     env.close()
     skipped, spread, episodes = {}, {}, []
@@ -341,6 +356,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     f_true = 1.0 / np.linalg.norm(G_true, axis=1)
     zf = cal.zero_fields()
     return dict(command="calibrate stereo", file=path, samples=cal.n_samples, failed=len(failed),
+                image_shift_px=np.round(shift, 1).tolist(),
                 factor_um_per_px=[round(float(v) * 1e6, 3) for v in cal.factor_m_per_px],
                 factor_true_um_per_px=[round(float(v) * 1e6, 3) for v in f_true],
                 factor_err_pct=[round(float(v), 3) for v in (cal.factor_m_per_px / f_true - 1) * 100],

@@ -42,6 +42,14 @@ class MonoCamera:
         uv = p_C @ self.K.T
         return uv[:, :2] / uv[:, 2:3]
 
+    def shifted(self, d_uv) -> MonoCamera:
+        """The same camera with its image moved by ``d_uv`` (px): a mount
+        turned by a small angle, or moved by a small distance, off the
+        drawing's, as seen over the few millimetres the plug works in."""
+        K = np.array(self.K, float, copy=True)
+        K[:2, 2] += np.asarray(d_uv, float)
+        return MonoCamera(K, self.X_WC)
+
 
 @dataclass(frozen=True)
 class Outline:
