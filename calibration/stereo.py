@@ -233,7 +233,7 @@ def teach_image_shift(img: np.ndarray, cam, X_WT: np.ndarray, X_Ws: np.ndarray, 
                     top = (m.n_points, d, m)
         return top
 
-    n, d, _ = best(np.zeros(2), search_px, 6.0)
+    _, d, _ = best(np.zeros(2), search_px, 6.0)
     if d is None:
         raise CalibrationError(f"stereo calibration: the plug and the opening are not within +-{search_px:.0f} px "
                                "of where the drawing puts them (a camera mounted too far off)")

@@ -1,5 +1,7 @@
 """ManiSkill tasks of the cell. Importing registers them (and the agent)."""
 
+import functools
+
 from tasks.panel_insert import PanelInsertEnv
 from vfi.config import CellConfig
 
@@ -15,9 +17,7 @@ def make_env(socket: str, cell: CellConfig | None = None) -> PanelInsertEnv:
     return gym.make(ENV_ID, socket_type=socket, cell=cell or CellConfig(), obs_mode="none", reward_mode="sparse").unwrapped
 
 
-_FROZEN = []
-
-
+@functools.cache
 def _freeze_long_lived() -> None:
     """Once per process, before the first env: move what the interpreter holds
     for good (the modules of torch, ManiSkill, SAPIEN: ~3e5 objects) out of the
@@ -28,10 +28,8 @@ def _freeze_long_lived() -> None:
     made before (a calibration that builds 60 envs ran out of memory)."""
     import gc
 
-    if not _FROZEN:
-        gc.collect()
-        gc.freeze()
-        _FROZEN.append(True)
+    gc.collect()
+    gc.freeze()
 
 
 __all__ = ["ENV_ID", "PanelInsertEnv", "make_env"]
