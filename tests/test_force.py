@@ -151,3 +151,29 @@ def test_a_press_stalled_inside_the_opening_keeps_its_lateral_offset():
         assert c[2] == raw[2]
         assert np.array_equal(c[:2], [0.0, 0.0] if held else raw[:2]), (socket, depth_mm, c, raw)
         assert np.hypot(*raw[:2]) > 0.01  # the network did ask for a lateral move
+
+
+@pytest.mark.sim
+def test_a_second_press_reaches_its_hover_when_the_kinematic_model_is_off():
+    """With joint zero offsets the software's model (and its gravity
+    compensation) is slightly wrong; after a stalled press, the move to the
+    next press's hover is made at the free-space stiffness and converges,
+    instead of creeping at the soft insertion stiffness forever."""
+    from tasks import make_env
+    from tasks.interface import CellArm
+    from tasks.scripted import scripted_insert
+    from vfi.config import parse_perturb
+    from vfi.control.motion import move_linear
+    from vfi.control.probe import press_probe, probe_pose
+    from vfi.geometry import make_pose
+
+    env = make_env("hdmi", parse_perturb(["arm_joint_offset_deg=0.05"]))
+    env.reset(seed=1001)
+    assert scripted_insert(env).success
+    arm = CellArm(env)
+    X_Ws = arm.tool_pose() @ make_pose(p=np.array([0.0, 0.0, env.connector.insertion_depth]))
+    move_linear(arm, probe_pose(X_Ws, 0, 0, 0, 0.003), speed=0.01)
+    for yaw in (2.0, -2.0):
+        rd = press_probe(arm, X_Ws, 0.0, 0.0, np.radians(yaw), env.connector.insertion_depth, 40.0)
+        assert not rd.went_in and rd.failure is None, rd
+    env.close()

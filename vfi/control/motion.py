@@ -32,7 +32,8 @@ class Arm(Protocol):
         """Rotation of the F/T sensor frame in the world (kinematics)."""
 
     def set_stiffness(self, K, R_Wk=None) -> None:
-        """Diagonal impedance stiffness (6) in frame k (default world)."""
+        """Diagonal impedance stiffness (6) in frame k (default world); None:
+        the controller's free-space stiffness."""
 
 
 @dataclass

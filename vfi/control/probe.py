@@ -88,6 +88,10 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
     t0 = arm.t
     X_hover = probe_pose(X_Ws, dx, dy, yaw, hover_dz)
     watch = ForceWatch(np.zeros(6), force_limit)
+    # To the hover in free space at the free-space stiffness: at the soft
+    # insertion stiffness a kinematic model slightly off (joint zero offsets)
+    # leaves a gravity-compensation error the arm cannot close to tolerance.
+    arm.set_stiffness(None)
     r = move_linear(arm, X_hover, speed=0.05, watch=watch)
     if not r.ok:
         return ProbeReading(np.zeros(6), 0.0, False, r.reason, watch.peak, arm.t - t0, np.zeros(6))
