@@ -5,6 +5,7 @@ force), so the step's contribution is measured on the same episodes."""
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +16,7 @@ from policies.bounds import insert_at
 from policies.vision import CHECKPOINTS, WRIST_FILE
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
-from vfi.perception.approach_measure import ApproachEstimate, TaughtZero, approach_estimate
+from vfi.perception.approach_measure import ApproachEstimate, TaughtZero, approach_estimate, find_opening
 from vfi.perception.approach_model import MonoCamera
 from vfi.provenance import STEREO_FILE
 
@@ -52,6 +53,9 @@ class ApproachResult:
     failure: str | None = None
     wall_s: float = 0.0
     """Wall-clock of the image processing (not the rendering or the motion)."""
+    opening_searched: bool = False
+    """Whether the first look found the opening only by searching around the
+    coarse pose (`find_opening`)."""
 
     @property
     def measured(self) -> bool:
@@ -80,12 +84,14 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
     correct while |E| exceeds the chamfer (the two-camera paper, section 2), at most
     ``max_iters`` times, each time to the mean of the socket positions the
     looks so far measured; the last correction is checked by one more look.
-    A failed look (no edge) ends the step with its reason: with no correction
+    A first look that finds no opening where the coarse pose puts it looks
+    for it around there (`find_opening`) and measures against what it
+    found. A failed look (no edge) ends the step with its reason: with no correction
     if it was the first, else at the mean of the looks that measured (the
     plug already hovers there; a later look that sees no edge measures
     nothing against them)."""
     arm, spec = ctx.arm, ctx.spec
-    target = X_Ws.copy()
+    target, X_look = X_Ws.copy(), X_Ws
     res = ApproachResult(target)
     seen = []
     for it in range(max_iters + 1):
@@ -98,7 +104,18 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
         shots = [[obs.cameras["mono1"].image, obs.cameras["mono2"].image]
                  for obs in (arm.observe(("mono1", "mono2")) for _ in range(acquisitions))]
         # The opening is looked for where the coarse pose puts it; the plug where the robot holds it.
-        est = approach_estimate(shots, cams, X_WT, X_Ws, spec, G, zero)
+        est = approach_estimate(shots, cams, X_WT, X_look, spec, G, zero)
+        if est.failure is not None and it == 0:
+            # No edge where the coarse pose puts the opening (a wrist camera
+            # knocked since its calibration): look for it around there, on
+            # the same images; later looks draw it where it was found.
+            t0 = time.perf_counter()
+            X_found = find_opening(shots[0], cams, X_WT, X_Ws, spec)
+            res.wall_s += time.perf_counter() - t0
+            if X_found is not None:
+                X_look = X_found
+                res.opening_searched = True
+                est = approach_estimate(shots, cams, X_WT, X_look, spec, G, zero)
         res.estimates.append(est)
         res.wall_s += est.time_s
         res.X_WT_final = X_WT

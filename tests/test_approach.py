@@ -360,3 +360,29 @@ def test_a_later_look_that_sees_no_edge_keeps_the_earlier_measurement(monkeypatc
         assert res.measured == first_ok
         expect = X_true if first_ok else X_coarse
         assert res.X_Ws_corrected[:2, 3] == pytest.approx(expect[:2, 3], abs=1e-9)
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("socket, off_mm", [("hdmi", (2.6, -1.1)), ("rj45", (-1.9, 2.4))])
+def test_approach_step_finds_an_opening_the_coarse_pose_misses_by_3_mm(socket, off_mm):
+    """A coarse pose ~3 mm off (a wrist camera knocked since its calibration)
+    puts the rim windows where no rim is; the first look searches around it,
+    measures, and hands the plug over inside the capture range."""
+    import tasks  # noqa: F401
+    from policies.approach import approach_step, nominal_cameras
+    from policies.base import EpisodeContext
+    from tasks.interface import CellArm
+
+    cell = CellConfig()
+    env = make_env(socket, cell).unwrapped
+    env.reset(seed=3, options=dict(panel_pose=dict(dxyz=(0.01, -0.02, 0), abg_deg=(0, 0, 0)),
+                                   grasp_error=dict(dxy=(0.0, 0.0), rotvec=(0, 0, 0))))
+    arm = CellArm(env)
+    ctx = EpisodeContext(arm=arm, spec=env.connector, cell=cell, X_panel_s_cad=[], port_types=[])
+    X_coarse = env.target_socket_pose @ make_pose(p=np.array([off_mm[0] * 1e-3, off_mm[1] * 1e-3, 0.0]))
+    res = approach_step(ctx, X_coarse, nominal_cameras(ctx), None, acquisitions=1)
+    assert res.opening_searched and res.measured, res.failure
+    X_TP = np.linalg.inv(env.X_HP_nominal) @ env.X_HP_true
+    r = (np.linalg.inv(env.target_socket_pose) @ res.X_WT_final @ X_TP)[:2, 3]
+    assert np.all(np.abs(r) < np.array(env.connector.capture_range)), r
+    env.close()

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vfi.connectors import ConnectorSpec
+from vfi.geometry import make_pose
 from vfi.perception.approach_model import (
     MonoCamera,
     Outline,
@@ -48,6 +49,15 @@ PLUG_MARGIN_PX = 7
 must catch (up to 1.5 mm, ~5 px at 0.31 mm/px) plus the robot's."""
 OPENING_MARGIN_PX = 3
 """Half-width of an opening rim window: the coarse (wrist) pose error (~1 mm)."""
+OPENING_SEARCH_MM = 4.5
+"""How far from the coarse pose a first look that finds no opening looks for
+it, each way in the socket plane (mm): a wrist camera knocked by 1 mm / 0.5
+deg after its hand-eye calibration puts the coarse pose ~3 mm off, where the
+rim windows (`OPENING_MARGIN_PX`) hold no edge; a neighbouring port's rim
+lies about 10 mm beyond the target's."""
+OPENING_SEARCH_STEP_MM = 1.5
+"""The search's grid step (mm): under twice a rim window's half-width
+(3 px, ~0.9 mm), so at some node the opening lies inside the windows."""
 ROW_GAP_PX = 3
 """Rows kept clear between the plug and the opening's windows."""
 MIN_SILHOUETTE_RESPONSE = 24.0
@@ -535,6 +545,31 @@ def pooled_dx(meas: list[list[ViewMeasurement]], zero_px: np.ndarray | None = No
     if np.isnan(d).all(axis=1).any():
         raise ValueError("pooled_dx: no acquisition found a rim")
     return np.nanmean(d, axis=1)
+
+
+def find_opening(acq: list[np.ndarray], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
+                 spec: ConnectorSpec, visible_mm=PLUG_VISIBLE_MM, search_mm: float = OPENING_SEARCH_MM,
+                 step_mm: float = OPENING_SEARCH_STEP_MM) -> np.ndarray | None:
+    """The socket pose to draw the opening's windows at when the coarse pose
+    ``X_Ws`` puts them where no rim is: ``X_Ws`` moved in its own x-y plane
+    over a grid of ``step_mm`` within ``search_mm``, and the node at which
+    every camera of the acquisition ``acq`` measures the plug and the opening
+    with the most edge points (None where no node does). Delta X_i is the
+    plug's shift against the opening's, both drawn from the same pose, so a
+    measurement at the node found is the plug against the opening the
+    cameras see."""
+    g = np.arange(-search_mm, search_mm + 1e-9, step_mm) * 1e-3
+    best_n, best = 0, None
+    for dx in g:
+        for dy in g:
+            X = X_Ws @ make_pose(p=np.array([dx, dy, 0.0]))
+            try:
+                n = sum(measure_view(img, cam, X_WT, X, spec, vis).n_points for img, cam, vis in zip(acq, cams, visible_mm))
+            except EdgeError:
+                continue
+            if n > best_n:
+                best_n, best = n, X
+    return best
 
 
 def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
