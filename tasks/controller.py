@@ -65,12 +65,8 @@ class CartesianImpedanceController(BaseController):
     def set_payload(self, mass: float, p_Hcom: np.ndarray) -> None:
         self.model.set_payload(mass, p_Hcom)
 
-    def set_stiffness(self, K: np.ndarray | None, R_Wk: np.ndarray | None = None) -> None:
-        """Diagonal stiffness K (6) given in frame k (default world axes);
-        None: back to the free-space stiffness (``ImpedanceConfig.stiffness``)."""
-        if K is None:
-            self.K = np.asarray(self.config.stiffness, float).copy()
-            return
+    def set_stiffness(self, K: np.ndarray, R_Wk: np.ndarray | None = None) -> None:
+        """Diagonal stiffness K (6) given in frame k (default world axes)."""
         K = np.diag(np.asarray(K, float))
         if R_Wk is not None:
             A = np.zeros((6, 6))

@@ -79,8 +79,7 @@ class CellArm:
         return link.ctrl.model.frame_pose(link.ctrl.joint_positions(), FLANGE_LINK)[:3, :3]
 
     def set_stiffness(self, K, R_Wk=None) -> None:
-        """Diagonal impedance stiffness (6) in frame k (default world); None:
-        the controller's free-space stiffness."""
+        """Diagonal impedance stiffness (6) in frame k (default world)."""
         _LINKS[self._handle].ctrl.set_stiffness(K, R_Wk)
 
     @property

@@ -156,9 +156,9 @@ def test_a_press_stalled_inside_the_opening_keeps_its_lateral_offset():
 @pytest.mark.sim
 def test_a_second_press_reaches_its_hover_when_the_kinematic_model_is_off():
     """With joint zero offsets the software's model (and its gravity
-    compensation) is slightly wrong; after a stalled press, the move to the
-    next press's hover is made at the free-space stiffness and converges,
-    instead of creeping at the soft insertion stiffness forever."""
+    compensation) is slightly wrong: after a stalled press the arm, still at
+    the soft insertion stiffness, settles near the next hover but not within
+    the move's 0.05 mm; the press starts from there instead of failing."""
     from tasks import make_env
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert

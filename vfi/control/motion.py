@@ -32,8 +32,7 @@ class Arm(Protocol):
         """Rotation of the F/T sensor frame in the world (kinematics)."""
 
     def set_stiffness(self, K, R_Wk=None) -> None:
-        """Diagonal impedance stiffness (6) in frame k (default world); None:
-        the controller's free-space stiffness."""
+        """Diagonal impedance stiffness (6) in frame k (default world)."""
 
 
 @dataclass
@@ -113,7 +112,8 @@ def tare(arm: Arm, n_steps: int = 5) -> np.ndarray:
     return np.mean(np.vstack([arm.step(X) for _ in range(n_steps)]), axis=0)
 
 
-def _pose_gap(X: np.ndarray, Y: np.ndarray) -> tuple[float, float]:
+def pose_gap(X: np.ndarray, Y: np.ndarray) -> tuple[float, float]:
+    """Distance (m) and rotation angle (rad) between two poses."""
     d = float(np.linalg.norm(X[:3, 3] - Y[:3, 3]))
     a = float(np.arccos(np.clip((np.trace(X[:3, :3].T @ Y[:3, :3]) - 1) / 2, -1, 1)))
     return d, a
@@ -125,7 +125,7 @@ def move_linear(arm: Arm, X_goal: np.ndarray, speed: float = 0.15, ang_speed: fl
     """Interpolated move of the tool to X_goal, then hold until the tool is
     within tolerance (from the joint encoders); stops on the force bound."""
     X0 = arm.tool_pose()
-    dist, ang = _pose_gap(X0, X_goal)
+    dist, ang = pose_gap(X0, X_goal)
     n = max(1, int(np.ceil(max(dist / speed, ang / ang_speed) / arm.dt)))
     path = interpolate_poses(X0, X_goal, n)
     k = 0
@@ -135,7 +135,7 @@ def move_linear(arm: Arm, X_goal: np.ndarray, speed: float = 0.15, ang_speed: fl
             arm.step(arm.tool_pose())
             return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
         if k >= n:
-            d, a = _pose_gap(arm.tool_pose(), X_goal)
+            d, a = pose_gap(arm.tool_pose(), X_goal)
             if d < pos_tol and a < ang_tol:
                 return MotionResult(True, None, k * arm.dt, watch.peak if watch else 0.0)
     return MotionResult(False, "not_converged", k * arm.dt, watch.peak if watch else 0.0)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, move_linear, tare
+from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, move_linear, pose_gap, tare
 from vfi.geometry import make_pose, rot_z
 from vfi.sensors import FT_RANGE, filter_step, make_ft_filter
 
@@ -34,6 +34,12 @@ about the socket axis to stand well above the sensor noise."""
 SET_FORCE_N = STALL_GAP * 900.0
 """The press force at a stall (N): the stall gap times the ~0.9 N/mm measured
 through the grasp; the force network's features carry it."""
+HOVER_TOL = (0.3e-3, np.radians(0.3))
+"""How close to its hover (m, rad) a press may start from when the move there
+did not reach its own tolerance: between presses the arm keeps the soft
+insertion stiffness, and with the kinematic model slightly off (joint zero
+offsets) its gravity compensation is off by a few hundredths of a newton,
+~0.1 mm at 400 N/m; the press itself runs at that stiffness anyway."""
 DWELL_STEPS = 6
 """Control steps the press is held before the wrench is read (the last half averaged)."""
 
@@ -88,12 +94,9 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
     t0 = arm.t
     X_hover = probe_pose(X_Ws, dx, dy, yaw, hover_dz)
     watch = ForceWatch(np.zeros(6), force_limit)
-    # To the hover in free space at the free-space stiffness: at the soft
-    # insertion stiffness a kinematic model slightly off (joint zero offsets)
-    # leaves a gravity-compensation error the arm cannot close to tolerance.
-    arm.set_stiffness(None)
     r = move_linear(arm, X_hover, speed=0.05, watch=watch)
-    if not r.ok:
+    gap = pose_gap(arm.tool_pose(), X_hover)
+    if not r.ok and not (r.reason == "not_converged" and gap[0] < HOVER_TOL[0] and gap[1] < HOVER_TOL[1]):
         return ProbeReading(np.zeros(6), 0.0, False, r.reason, watch.peak, arm.t - t0, np.zeros(6))
     watch = ForceWatch(tare(arm), force_limit)
     X_sW = np.linalg.inv(X_Ws)
