@@ -52,7 +52,7 @@ OPENING_MARGIN_PX = 3
 OPENING_SEARCH_MM = 4.5
 """How far from the coarse pose a first look that finds no opening looks for
 it, each way in the socket plane (mm): a wrist camera knocked by 1 mm / 0.5
-deg after its hand-eye calibration puts the coarse pose ~3 mm off, where the
+deg after its hand-eye calibration puts the coarse pose up to 3 mm off, where the
 rim windows (`OPENING_MARGIN_PX`) hold no edge; a neighbouring port's rim
 lies about 10 mm beyond the target's."""
 OPENING_SEARCH_STEP_MM = 1.5
