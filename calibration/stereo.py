@@ -216,29 +216,20 @@ def teach_image_shift(img: np.ndarray, cam, X_WT: np.ndarray, X_Ws: np.ndarray, 
     shift along the near-vertical edges still finds some of them, fewer). The
     opening's remaining shift across the image then refines du. Raises
     CalibrationError if nothing is found."""
-    from vfi.perception.approach_measure import measure_view
-    from vfi.perception.edges import EdgeError
+    from vfi.perception.approach_measure import measure_view, most_edge_points
 
-    def best(centre, half, step):
-        top = (-1, None, None)
-        g = np.arange(-half, half + 1e-9, step)
-        for du in g:
-            for dv in g:
-                d = centre + (du, dv)
-                try:
-                    m = measure_view(img, cam.shifted(d), X_WT, X_Ws, spec, visible_mm)
-                except EdgeError:
-                    continue
-                if m.n_points > top[0]:
-                    top = (m.n_points, d, m)
-        return top
+    def around(centre):
+        def measure(node):
+            m = measure_view(img, cam.shifted(centre + node), X_WT, X_Ws, spec, visible_mm)
+            return m.n_points, m
+        return measure
 
-    _, d, _ = best(np.zeros(2), search_px, 6.0)
+    d, _ = most_edge_points(search_px, 6.0, around(np.zeros(2)))
     if d is None:
         raise CalibrationError(f"stereo calibration: the plug and the opening are not within +-{search_px:.0f} px "
                                "of where the drawing puts them (a camera mounted too far off)")
-    _, d, m = best(d, 5.0, 1.0)
-    return d + (m.opening_shift_px, 0.0)
+    node, m = most_edge_points(5.0, 1.0, around(d))
+    return d + node + (m.opening_shift_px, 0.0)
 
 
 def calibration_displacements(half_range: float = 0.002, n: int = 5) -> np.ndarray:

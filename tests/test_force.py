@@ -103,24 +103,34 @@ def test_spiral_covers_the_disc_at_its_pitch():
     assert np.max(np.min(np.linalg.norm(g[:, None] - p[None], axis=2), axis=1)) < 0.3e-3
 
 
-@pytest.mark.sim
-def test_a_press_seats_an_aligned_plug_and_reads_a_yaw_jam():
-    """At the taught seat the press goes in; with 2 degrees of yaw it stalls
-    in the chamfer and the moment about the socket axis has the yaw's
-    opposite sign (the jam presses two opposite corners)."""
+def _hdmi_above_its_taught_seat(perturb=()):
+    """An HDMI cell (with ``perturb``) whose plug was inserted by the truth,
+    the seat taught from there (``X_Ws``), and the plug back 3 mm above it."""
     from tasks import make_env
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
+    from vfi.config import parse_perturb
     from vfi.control.motion import move_linear
-    from vfi.control.probe import press_probe, probe_pose
+    from vfi.control.probe import probe_pose
     from vfi.geometry import make_pose
 
-    env = make_env("hdmi")
+    env = make_env("hdmi", parse_perturb(list(perturb)))
     env.reset(seed=1001)
     assert scripted_insert(env).success
     arm = CellArm(env)
     X_Ws = arm.tool_pose() @ make_pose(p=np.array([0.0, 0.0, env.connector.insertion_depth]))
     move_linear(arm, probe_pose(X_Ws, 0, 0, 0, 0.003), speed=0.01)
+    return env, arm, X_Ws
+
+
+@pytest.mark.sim
+def test_a_press_seats_an_aligned_plug_and_reads_a_yaw_jam():
+    """At the taught seat the press goes in; with 2 degrees of yaw it stalls
+    in the chamfer and the moment about the socket axis has the yaw's
+    opposite sign (the jam presses two opposite corners)."""
+    from vfi.control.probe import press_probe
+
+    env, arm, X_Ws = _hdmi_above_its_taught_seat()
     for yaw in (2.0, -2.0):
         rd = press_probe(arm, X_Ws, 0.0, 0.0, np.radians(yaw), env.connector.insertion_depth, 40.0)
         assert not rd.went_in and rd.failure is None and 0.1e-3 < rd.depth < 0.6e-3, rd
@@ -159,20 +169,9 @@ def test_a_second_press_reaches_its_hover_when_the_kinematic_model_is_off():
     compensation) is slightly wrong: after a stalled press the arm, still at
     the soft insertion stiffness, settles near the next hover but not within
     the move's 0.05 mm; the press starts from there instead of failing."""
-    from tasks import make_env
-    from tasks.interface import CellArm
-    from tasks.scripted import scripted_insert
-    from vfi.config import parse_perturb
-    from vfi.control.motion import move_linear
-    from vfi.control.probe import press_probe, probe_pose
-    from vfi.geometry import make_pose
+    from vfi.control.probe import press_probe
 
-    env = make_env("hdmi", parse_perturb(["arm_joint_offset_deg=0.05"]))
-    env.reset(seed=1001)
-    assert scripted_insert(env).success
-    arm = CellArm(env)
-    X_Ws = arm.tool_pose() @ make_pose(p=np.array([0.0, 0.0, env.connector.insertion_depth]))
-    move_linear(arm, probe_pose(X_Ws, 0, 0, 0, 0.003), speed=0.01)
+    env, arm, X_Ws = _hdmi_above_its_taught_seat(["arm_joint_offset_deg=0.05"])
     for yaw in (2.0, -2.0):
         rd = press_probe(arm, X_Ws, 0.0, 0.0, np.radians(yaw), env.connector.insertion_depth, 40.0)
         assert not rd.went_in and rd.failure is None, rd

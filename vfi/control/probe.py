@@ -85,6 +85,11 @@ def ft_check(readings: np.ndarray) -> str | None:
     return None
 
 
+def _settled_near(arm: Arm, X: np.ndarray) -> bool:
+    d, a = pose_gap(arm.tool_pose(), X)
+    return d < HOVER_TOL[0] and a < HOVER_TOL[1]
+
+
 def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, depth: float, force_limit: float,
                 hover_dz: float = PROBE_HOVER_DZ, stall_gap: float = STALL_GAP, speed: float = PROBE_SPEED,
                 dwell_steps: int = DWELL_STEPS, overshoot: float = 0.002, retreat: bool = True) -> ProbeReading:
@@ -95,8 +100,7 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
     X_hover = probe_pose(X_Ws, dx, dy, yaw, hover_dz)
     watch = ForceWatch(np.zeros(6), force_limit)
     r = move_linear(arm, X_hover, speed=0.05, watch=watch)
-    gap = pose_gap(arm.tool_pose(), X_hover)
-    if not r.ok and not (r.reason == "not_converged" and gap[0] < HOVER_TOL[0] and gap[1] < HOVER_TOL[1]):
+    if not r.ok and not (r.reason == "not_converged" and _settled_near(arm, X_hover)):
         return ProbeReading(np.zeros(6), 0.0, False, r.reason, watch.peak, arm.t - t0, np.zeros(6))
     watch = ForceWatch(tare(arm), force_limit)
     X_sW = np.linalg.inv(X_Ws)

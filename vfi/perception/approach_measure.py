@@ -547,6 +547,26 @@ def pooled_dx(meas: list[list[ViewMeasurement]], zero_px: np.ndarray | None = No
     return np.nanmean(d, axis=1)
 
 
+def most_edge_points(half: float, step: float, measure) -> tuple[np.ndarray | None, object]:
+    """Over the square grid of ``step`` within ``half`` each way, the node
+    (2,) at which ``measure(node)`` -> (edge points, what it measured) finds
+    the most edge points, and what it measured there; nodes where it raises
+    EdgeError are passed over ((None, None) where every node does). The
+    search of `find_opening` and of the stereo calibration's image shift."""
+    best_n, best = -1, (None, None)
+    g = np.arange(-half, half + 1e-9, step)
+    for du in g:
+        for dv in g:
+            node = np.array([du, dv])
+            try:
+                n, out = measure(node)
+            except EdgeError:
+                continue
+            if n > best_n:
+                best_n, best = n, (node, out)
+    return best
+
+
 def find_opening(acq: list[np.ndarray], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
                  spec: ConnectorSpec, visible_mm=PLUG_VISIBLE_MM, search_mm: float = OPENING_SEARCH_MM,
                  step_mm: float = OPENING_SEARCH_STEP_MM) -> np.ndarray | None:
@@ -558,18 +578,11 @@ def find_opening(acq: list[np.ndarray], cams: list[MonoCamera], X_WT: np.ndarray
     plug's shift against the opening's, both drawn from the same pose, so a
     measurement at the node found is the plug against the opening the
     cameras see."""
-    g = np.arange(-search_mm, search_mm + 1e-9, step_mm) * 1e-3
-    best_n, best = 0, None
-    for dx in g:
-        for dy in g:
-            X = X_Ws @ make_pose(p=np.array([dx, dy, 0.0]))
-            try:
-                n = sum(measure_view(img, cam, X_WT, X, spec, vis).n_points for img, cam, vis in zip(acq, cams, visible_mm))
-            except EdgeError:
-                continue
-            if n > best_n:
-                best_n, best = n, X
-    return best
+    def measure(node_mm):
+        X = X_Ws @ make_pose(p=np.array([node_mm[0] * 1e-3, node_mm[1] * 1e-3, 0.0]))
+        return sum(measure_view(img, cam, X_WT, X, spec, vis).n_points for img, cam, vis in zip(acq, cams, visible_mm)), X
+
+    return most_edge_points(search_mm, step_mm, measure)[1]
 
 
 def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
