@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vfi.connectors import MM, Box2, ConnectorSpec
-from vfi.geometry import make_pose, rot_x, rot_z
+from vfi.geometry import inv, make_pose, rot_x, rot_z
 from vfi.hardware import plug_length_mm
 
 PANEL_RGBA = (0.55, 0.56, 0.58, 1.0)
@@ -34,6 +34,9 @@ class BoxPrim:
     half: tuple[float, float, float]
     rgba: tuple[float, float, float, float]
     collide: bool = True
+    """Part of the collision geometry."""
+    visual: bool = True
+    """Drawn (what the cameras see)."""
 
 
 def _inside(px: float, py: float, b: Box2) -> bool:
@@ -134,20 +137,28 @@ def socket_prims(spec: ConnectorSpec, cell_w_mm: float, cell_h_mm: float, depth_
     ``depth_mm`` is the cell's total thickness (>= insertion depth + back stop)
     so cells of different types share one panel thickness.
     """
-    body = spec.opening[0]
-    c, D = spec.chamfer_mm, spec.insertion_depth_mm
     rect = (-cell_w_mm / 2, cell_w_mm / 2, -cell_h_mm / 2, cell_h_mm / 2)
     ring = shell_ring(spec)
-    rx = [ring.cx - ring.w / 2, ring.cx + ring.w / 2]
-    ry = [ring.cy - ring.h / 2, ring.cy + ring.h / 2]
 
     def colour(x, y):
         return spec.shell_rgba if _inside(x, y, ring) else PANEL_RGBA
 
-    front_holes = [Box2(body.cx, body.cy, body.w + 2 * c, body.h + 2 * c), *spec.opening[1:]]
-    prims = _slab(_grid_boxes(rect, front_holes, rx, ry), 0.0, c, colour)
+    walls, features = _cut(spec, rect, colour, ([ring.cx - ring.w / 2, ring.cx + ring.w / 2],
+                                                [ring.cy - ring.h / 2, ring.cy + ring.h / 2]))
+    back = _slab([rect[:2] + rect[2:]], spec.insertion_depth_mm, depth_mm, lambda x, y: spec.interior_rgba)
+    return walls + back + features
+
+
+def _cut(spec: ConnectorSpec, rect, colour, lines=((), ())) -> tuple[list[BoxPrim], list[BoxPrim]]:
+    """The material of ``rect`` (x0, x1, y0, y1, mm, socket frame) the opening
+    is cut into, from the face down to the insertion depth: (the wall slabs,
+    the fills and lead-in wedges inside and around the opening). ``lines``
+    (xs, ys, mm) split the slabs where ``colour`` changes."""
+    c, D = spec.chamfer_mm, spec.insertion_depth_mm
+    rx, ry = lines
+    prims = _slab(_grid_boxes(rect, _front_holes(spec), rx, ry), 0.0, c, colour)
     prims += _slab(_grid_boxes(rect, list(spec.opening), rx, ry), c, D, colour)
-    prims += _slab([rect[:2] + rect[2:]], D, depth_mm, lambda x, y: spec.interior_rgba)
+    features = []
     # Lead-in chamfer: a 45 deg box per edge segment whose face is the chamfer
     # plane and whose body lies entirely in the wall (no protrusion). The
     # opening is convex, so the union of these wedges is the chamfered mouth.
@@ -162,7 +173,7 @@ def socket_prims(spec: ConnectorSpec, cell_w_mm: float, cell_h_mm: float, depth_
             edges.append(_fill_edge(f, c))
             z0 = c
         X = make_pose(rot_z(np.radians(f.angle)), np.array([f.cx, f.cy, -(z0 + d1) / 2]) * MM)
-        prims.append(BoxPrim(X, (f.w / 2 * MM, f.h / 2 * MM, (d1 - z0) / 2 * MM), spec.interior_rgba))
+        features.append(BoxPrim(X, (f.w / 2 * MM, f.h / 2 * MM, (d1 - z0) / 2 * MM), spec.interior_rgba))
     a = c * np.sqrt(2.0)
     for ang, e, sa, sb in edges:
         X = (
@@ -170,8 +181,74 @@ def socket_prims(spec: ConnectorSpec, cell_w_mm: float, cell_h_mm: float, depth_
             @ make_pose(p=np.array([(sa + sb) / 2, e + c, -c]) * MM)
             @ make_pose(rot_x(np.radians(45.0)))
         )
-        prims.append(BoxPrim(X, ((sb - sa) / 2 * MM, a / 2 * MM, a / 2 * MM), spec.shell_rgba))
-    return prims
+        features.append(BoxPrim(X, ((sb - sa) / 2 * MM, a / 2 * MM, a / 2 * MM), spec.shell_rgba))
+    return prims, features
+
+
+def _front_holes(spec: ConnectorSpec) -> list[Box2]:
+    """The opening at the face (mm): the main body widened by the chamfer, the other boxes as drawn."""
+    body = spec.opening[0]
+    c = spec.chamfer_mm
+    return [Box2(body.cx, body.cy, body.w + 2 * c, body.h + 2 * c), *spec.opening[1:]]
+
+
+CAVITY_WALL_MM = 1.5
+"""Face material the displaced cavity carries around its chamfered mouth (mm):
+the cell's plate is cut back to within it, so the plate's seam with the
+cavity lies in solid face, away from the rim the plug slides over."""
+CAVITY_SEAM_MM = 0.8
+"""Least distance (mm) of the plate's cut from the displaced mouth: about as far
+out as the drawn cell's own seams at the shell ring."""
+
+
+def cavity_collision_prims(spec: ConnectorSpec, cell_w_mm: float, cell_h_mm: float, depth_mm: float,
+                           X_sc: np.ndarray) -> list[BoxPrim]:
+    """Collision-only boxes of a socket cell whose mating cavity sits at
+    ``X_sc`` (socket frame; a translation in the face plane and a turn about
+    the socket axis) instead of under its visible opening.
+
+    The cell's collision is (a) the cavity: the opening, its chamfer, fills
+    and a CAVITY_WALL_MM rim of face, built as :func:`socket_prims` builds
+    them and moved by ``X_sc``; (b) the plate: the cell rectangle with an
+    axis-aligned cut that holds the moved mouth (CAVITY_SEAM_MM clear of it)
+    and lies within the moved rim, so plate and cavity overlap in solid and
+    meet flush at the face: the plug finds the drawn opening moved by
+    ``X_sc``, the same face everywhere else, no gap; (c) the back stop, as
+    drawn. ValueError if ``X_sc`` moves the cavity out of its rim or its cell."""
+    D = spec.insertion_depth_mm
+    rect = (-cell_w_mm / 2, cell_w_mm / 2, -cell_h_mm / 2, cell_h_mm / 2)
+    front = _front_holes(spec)
+    x0, x1 = min(b.cx - b.w / 2 for b in front), max(b.cx + b.w / 2 for b in front)
+    y0, y1 = min(b.cy - b.h / 2 for b in front), max(b.cy + b.h / 2 for b in front)
+    g = CAVITY_WALL_MM
+    rim = (x0 - g, x1 + g, y0 - g, y1 + g)
+
+    def moved(pts_mm: np.ndarray, X: np.ndarray) -> np.ndarray:
+        return pts_mm @ X[:2, :2].T + X[:2, 3] / MM
+
+    def corners(r) -> np.ndarray:
+        return np.array([[r[0], r[2]], [r[1], r[2]], [r[1], r[3]], [r[0], r[3]]])
+
+    mouth = moved(corners((x0, x1, y0, y1)), X_sc)
+    (cx0, cy0), (cx1, cy1) = mouth.min(0) - CAVITY_SEAM_MM, mouth.max(0) + CAVITY_SEAM_MM
+    cut = (cx0, cx1, cy0, cy1)
+    # The cut's corners, taken back into the cavity frame, must lie inside its rim (else a gap opens at the face).
+    back = moved(corners(cut), inv(X_sc))
+    if not np.all((back > [rim[0], rim[2]]) & (back < [rim[1], rim[3]])):
+        raise ValueError(f"cavity offset {X_sc[:2, 3] * 1e3} mm, {np.degrees(np.arctan2(X_sc[1, 0], X_sc[0, 0])):.2f} deg "
+                         f"moves the {spec.name} mouth out of its {CAVITY_WALL_MM} mm rim")
+    outer = moved(corners(rim), X_sc)
+    if np.any(outer.min(0) < [rect[0], rect[2]]) or np.any(outer.max(0) > [rect[1], rect[3]]):
+        raise ValueError(f"cavity offset {X_sc[:2, 3] * 1e3} mm moves the {spec.name} cavity out of its cell")
+
+    def plain(x, y):
+        return PANEL_RGBA
+
+    walls, features = _cut(spec, rim, plain)
+    cavity = [BoxPrim(X_sc @ p.X, p.half, p.rgba, visual=False) for p in walls + features]
+    hole = Box2((cx0 + cx1) / 2, (cy0 + cy1) / 2, cx1 - cx0, cy1 - cy0)
+    plate = _slab(_grid_boxes(rect, [hole], [], []), 0.0, D, plain) + _slab([rect], D, depth_mm, plain)
+    return [BoxPrim(p.X, p.half, p.rgba, visual=False) for p in plate] + cavity
 
 
 def _fill_edge(f: Box2, c: float) -> tuple[float, float, float, float]:
@@ -237,17 +314,28 @@ def panel_layout(types: list[str], specs: dict[str, ConnectorSpec], gap_mm: floa
     return PanelLayout(tuple(types), tuple(centres), (w, h, thick))
 
 
-def panel_prims(layout: PanelLayout, specs: dict[str, ConnectorSpec]) -> list[BoxPrim]:
+def panel_prims(layout: PanelLayout, specs: dict[str, ConnectorSpec],
+                cavities: dict[int, np.ndarray] | None = None) -> list[BoxPrim]:
     """All boxes of the panel in the panel frame (face at z=0): port cells whose
-    cell rectangle is the full panel height, and the material between them."""
+    cell rectangle is the full panel height, and the material between them.
+
+    ``cavities`` maps a port index to its mating cavity's pose in the socket
+    frame (:func:`cavity_collision_prims`): that port is drawn as without it
+    and collides as built at the cavity. The drawn boxes come in the same
+    order with or without cavities, so the cameras see the same panel."""
     w, h, thick = layout.size_mm
     prims = []
     edges = [-w / 2]
-    for t, (cx, _) in zip(layout.types, layout.centres_mm):
+    for i, (t, (cx, _)) in enumerate(zip(layout.types, layout.centres_mm)):
         cw = specs[t].cell_mm[0]
         edges += [cx - cw / 2, cx + cw / 2]
+        X_ps = make_pose(p=np.array([cx, 0.0, 0.0]) * MM)
+        X_sc = (cavities or {}).get(i)
         for p in socket_prims(specs[t], cw, h, thick):
-            prims.append(BoxPrim(make_pose(p=np.array([cx, 0.0, 0.0]) * MM) @ p.X, p.half, p.rgba))
+            prims.append(BoxPrim(X_ps @ p.X, p.half, p.rgba, collide=X_sc is None))
+        if X_sc is not None:
+            prims += [BoxPrim(X_ps @ p.X, p.half, p.rgba, visual=False)
+                      for p in cavity_collision_prims(specs[t], cw, h, thick, X_sc)]
     edges.append(w / 2)
     for xa, xb in zip(edges[0::2], edges[1::2]):
         if xb - xa > 1e-9:

@@ -88,11 +88,11 @@ def ik_hand(model: PandaModel, X_WH: np.ndarray, q0: np.ndarray = HOME_Q, iters:
 
 def socket_outlines(env: PanelInsertEnv) -> list[np.ndarray]:
     """Each port's shell outline projected into the wrist image (4x2 pixels),
-    true camera pose and intrinsics."""
+    true camera pose and intrinsics: the housing, as drawn and seen."""
     X_CW = inv(env.true_camera_pose("wrist"))
     K = env.true_intrinsics("wrist")
     out = []
-    for t, X_Ws in zip(env.layout.types, env.socket_poses()):
+    for t, X_Ws in zip(env.layout.types, env.housing_poses()):
         r = shell_ring(CONNECTORS[t])
         c = np.array([[r.cx + sx * r.w / 2, r.cy + sy * r.h / 2, 0.0] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]) * MM
         out.append(project(K, X_CW, (X_Ws @ np.c_[c, np.ones(4)].T)[:3].T))

@@ -183,8 +183,10 @@ class PanelInsertEnv(BaseEnv):
       knock after calibration (``hand_eye_drift``, ``hand_eye_drift_deg``),
       the encoders' joint zero offsets (``arm_joint_offset_deg``), all fixed
       per cell; the plug slipping in the fingers at first contact
-      (``grasp_slip``, per episode); a cell without the fixed cameras
-      (``approach_cameras=False``).
+      (``grasp_slip``, per episode); the target-type ports' mating cavities
+      off their visible housings (``socket_cavity_err``,
+      ``socket_cavity_yaw_deg``, per episode); a cell without the fixed
+      cameras (``approach_cameras=False``).
 
     **Success Conditions:**
     - the plug tip is within ``seat_tolerance`` of the full insertion depth of a
@@ -308,9 +310,22 @@ class PanelInsertEnv(BaseEnv):
             arr.append(others[int(rng.integers(len(others)))])
         rng.shuffle(arr)
         self.layout = panel_layout(arr, CONNECTORS)
+        self.cavities = self._draw_cavities()
         b = self.scene.create_actor_builder()
-        for p in panel_prims(self.layout, CONNECTORS):
+        # A moved cavity's collision boxes are a body of their own. The drawn
+        # boxes of its port stay in the panel's body, kept out of every
+        # contact: the panel's mass properties, and with them the float
+        # rounding of its pose after each step, stay the drawn cell's (with
+        # them moved out, the rendered panel moved by 5e-7 m and the socket
+        # estimates changed), so the cameras see the same pixels.
+        cavity_prims, ghosts = [], []
+        for p in panel_prims(self.layout, CONNECTORS, self.cavities):
             pose = _pose(p.X)
+            if not p.visual:
+                cavity_prims.append(p)
+                continue
+            if not p.collide:
+                ghosts.append(len(b.collision_records))
             b.add_box_collision(pose, list(p.half))
             b.add_box_visual(pose, list(p.half), material=sapien.render.RenderMaterial(base_color=list(p.rgba), roughness=0.5))
         # Housing below the face (the PC body), visual only.
@@ -319,6 +334,9 @@ class PanelInsertEnv(BaseEnv):
                          material=sapien.render.RenderMaterial(base_color=[0.15, 0.15, 0.17, 1], roughness=0.6))
         b.initial_pose = sapien.Pose(p=list(self.cell.panel_xyz))
         self.panel = b.build_kinematic(name="panel")
+        shapes = self.panel._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent).collision_shapes
+        for i in ghosts:
+            shapes[i].set_collision_groups([0, 0, 0, 0])
         self.target_index = arr.index(self.connector.name)
         # Distractors around (not on) the panel, outside the insertion corridor.
         self.distractors = []
@@ -363,6 +381,33 @@ class PanelInsertEnv(BaseEnv):
             getattr(dpx, f"set_drive_property_{axis}")(GRIP_STIFFNESS[0], GRIP_DAMPING[0], 1e4, "force")
         dpx.set_drive_property_slerp(GRIP_STIFFNESS[1], GRIP_DAMPING[1], 1e3, "force")
         dpx.set_drive_target(sapien.Pose())
+        # Built last, so every other entity keeps the drawn cell's id.
+        self.cavity_body = None
+        if cavity_prims:
+            b = self.scene.create_actor_builder()
+            for p in cavity_prims:
+                b.add_box_collision(_pose(p.X), list(p.half))
+            b.initial_pose = sapien.Pose(p=list(self.cell.panel_xyz))
+            self.cavity_body = b.build_kinematic(name="cavity")
+
+    def _draw_cavities(self) -> dict[int, np.ndarray]:
+        """X_s_cavity of every port of the target type (``socket_cavity_err``,
+        ``socket_cavity_yaw_deg``): offset by that magnitude in a direction and
+        turned by that angle with a sign drawn per port from the episode seed.
+        Empty, with no number drawn, when both are zero: the panel is then
+        built as drawn."""
+        cell = self.cell
+        if cell.socket_cavity_err == 0 and cell.socket_cavity_yaw_deg == 0:
+            return {}
+        rng = self._rng(8)
+        out = {}
+        for i, t in enumerate(self.layout.types):
+            if t != self.connector.name:
+                continue
+            ang, sign = rng.uniform(0, 2 * np.pi), rng.choice((-1.0, 1.0))
+            out[i] = make_pose(rot_z(sign * np.radians(cell.socket_cavity_yaw_deg)),
+                               cell.socket_cavity_err * np.array([np.cos(ang), np.sin(ang), 0.0]))
+        return out
 
     def _build_calib_board(self) -> None:
         """Chessboard squares (coplanar boxes, matte) on a white plate lying on
@@ -408,7 +453,10 @@ class PanelInsertEnv(BaseEnv):
         X_nom = cell.X_W_panel_nominal()
         self._X_W_panel = make_pose(euler_xyz_to_R(*np.radians(abg)) @ X_nom[:3, :3], X_nom[:3, 3] + dxyz)
         self.panel_offset = dict(dxyz=[float(v) for v in dxyz], abg_deg=[float(v) for v in abg])
-        self.panel.set_pose(Pose.create(_pose(self._X_W_panel if not self.calib_board else make_pose(p=np.array([0.55, 0, -0.5])))))
+        X_panel = self._X_W_panel if not self.calib_board else make_pose(p=np.array([0.55, 0, -0.5]))
+        for body in (self.panel, self.cavity_body):
+            if body is not None:
+                body.set_pose(Pose.create(_pose(X_panel)))
         ge = options.get("grasp_error")
         if ge is not None:
             dxy, rv = _check_grasp_error(ge)
@@ -450,7 +498,14 @@ class PanelInsertEnv(BaseEnv):
 
     # ---------------------------------------------------------- truth (scoring)
     def socket_poses(self) -> list[np.ndarray]:
-        """True X_Ws of every port, left to right."""
+        """True X_Ws of every port's seat, left to right: the mating cavity the
+        plug enters and is scored against (off its housing where the cell has
+        ``socket_cavity_err`` / ``socket_cavity_yaw_deg``)."""
+        return [X @ self.cavities[i] if i in self.cavities else X for i, X in enumerate(self.housing_poses())]
+
+    def housing_poses(self) -> list[np.ndarray]:
+        """True X_Ws of every port's visible housing and opening, left to right:
+        the pose the cameras see (the seat's unless the cavity is off it)."""
         return [self._X_W_panel @ X for X in port_poses_in_panel(self.layout)]
 
     @property
@@ -566,8 +621,10 @@ class PanelInsertEnv(BaseEnv):
     def _slip_at_first_contact(self) -> None:
         """Move the plug in the grasp by the episode's slip the first time it
         presses on the panel with more than SLIP_FORCE_N (a finite grasp force)."""
-        f = self.scene.get_pairwise_contact_forces(self.plug, self.panel)
-        if float(np.linalg.norm(np.asarray(f).reshape(-1, 3)[0])) < SLIP_FORCE_N:
+        f = np.asarray(self.scene.get_pairwise_contact_forces(self.plug, self.panel)).reshape(-1, 3)[0]
+        if self.cavity_body is not None:
+            f = f + np.asarray(self.scene.get_pairwise_contact_forces(self.plug, self.cavity_body)).reshape(-1, 3)[0]
+        if float(np.linalg.norm(f)) < SLIP_FORCE_N:
             return
         dx, dy = self.slip["dxy"]
         self.X_HP_true = self.X_HP_true @ make_pose(p=np.array([dx, dy, 0.0]))

@@ -15,7 +15,8 @@ RESTRICTED = ["policies", "vfi/perception", "vfi/control", "vfi/force", "calibra
 """Code that sees observations and calibration files only."""
 SIM_PACKAGES = ("tasks", "mani_skill", "sapien", "gymnasium")
 TRUTH_NAMES = {
-    "_env", "unwrapped", "scene", "layout", "target_socket_pose", "socket_poses", "seating", "seated", "plug_pose",
+    "_env", "unwrapped", "scene", "layout", "target_socket_pose", "socket_poses", "housing_poses", "cavities", "seating",
+    "seated", "plug_pose",
     "ft_true", "ft_payload_truth", "true_camera_pose", "true_intrinsics", "true_intrinsics_opencv", "true_X_HC",
     "true_board_pose", "true_mono_G", "X_HP_true", "_X_W_panel", "segmentation", "hw", "hardware_seed",
     "camera_mount_err", "camera_mount_rot_err_deg", "intrinsics_err", "grasp_error", "panel_offset", "_LINKS",

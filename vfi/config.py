@@ -104,6 +104,15 @@ class CellConfig:
     """Largest slip of the plug in the fingers at first contact (m), uniform in
     a disc in the plug's cross-section, drawn per episode; no look before
     contact sees it."""
+    socket_cavity_err: float = 0.0
+    """Offset of each target-type port's mating cavity (the collision opening
+    the plug enters and the seat it is scored against) from its visible
+    housing and opening, in the face plane (m; this magnitude, direction
+    drawn per episode): a receptacle soldered off its footprint. The cameras
+    see the housing; only contact finds the cavity."""
+    socket_cavity_yaw_deg: float = 0.0
+    """Turn of that cavity about the socket axis against its housing
+    (degrees; this magnitude, sign drawn per episode)."""
 
     def hardware(self) -> dict:
         """The fields that make a cell's hardware what a calibration is taught
@@ -173,6 +182,8 @@ LIMITS: dict[str, tuple] = {
     "hand_eye_drift_deg": (0.0, 3.0, "degrees"),
     "arm_joint_offset_deg": (0.0, 0.5, "degrees"),
     "grasp_slip": (0.0, 0.002, "m"),
+    "socket_cavity_err": (0.0, 0.0005, "m"),
+    "socket_cavity_yaw_deg": (0.0, 2.0, "degrees"),
 }
 """Allowed range of every CellConfig field: (low, high, unit)."""
 
