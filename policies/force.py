@@ -28,7 +28,7 @@ from policies.bounds import INSERT_SPEED, MAX_REPRESS
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
 from vfi.connectors import ConnectorSpec
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose
-from vfi.control.probe import SET_FORCE_N, ProbeReading, press_probe, probe_pose
+from vfi.control.probe import SET_FORCE_N, ProbeReading, press_probe, probe_pose, run_probe
 from vfi.control.search import spiral_search
 from vfi.geometry import make_pose, rot_z
 from vfi.provenance import ROOT, STEREO_FILE
@@ -43,9 +43,15 @@ SPIRAL_RADIUS = 2.0e-3
 """Spiral extent (m)."""
 
 
-def force_checkpoint(socket: str) -> str:
-    """The shipped force network of a socket type."""
-    return os.path.join(ROOT, "checkpoints", f"force_{socket}.pt")
+FACE_PROBE = "corner"
+"""The probe design a press that stalled on the face is followed by
+(``vfi.control.probe.PROBE_DESIGNS``; chosen in docs/force.md, "Probes")."""
+
+
+def force_checkpoint(socket: str, probe: str = "straight") -> str:
+    """The shipped force network of a socket type for a probe design."""
+    suffix = "" if probe == "straight" else f"_{probe}"
+    return os.path.join(ROOT, "checkpoints", f"force_{socket}{suffix}.pt")
 
 
 def press_correction(net, rd: ProbeReading, spec: ConnectorSpec) -> tuple[np.ndarray, bool]:
@@ -69,9 +75,48 @@ def press_correction(net, rd: ProbeReading, spec: ConnectorSpec) -> tuple[np.nda
     return c, held
 
 
-def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: int) -> PolicyOutcome:
+YAW_JAM_MZ = 4e-3
+"""Moment about the socket axis (N m) above which a stall is a yaw jam in the
+chamfer, not a plug resting on the face: a jam presses two opposite corners
+(HDMI at the 2.7 N set force: |M_z| 8-9.5 mN m over 15 such presses of the
+probe collection, against a 95th percentile of 1.2 mN m on the face)."""
+
+
+def on_face(rd: ProbeReading, spec: ConnectorSpec) -> bool:
+    """The press stalled on the face (lateral offset, or a yaw too large for
+    the chamfer), not in the chamfer with a yaw jam nor inside the opening."""
+    return rd.depth <= spec.chamfer and abs(rd.wrench_s[5]) < YAW_JAM_MZ
+
+
+def stall_correction(arm, X_Ws: np.ndarray, off: np.ndarray, rd: ProbeReading, spec: ConnectorSpec, force_limit: float,
+                     net, face_net=None, face_probe: str = FACE_PROBE) -> tuple[np.ndarray, dict]:
+    """The correction (dx, dy mm, yaw deg) after the straight press ``rd``
+    stalled at ``off`` (dx, dy m, yaw rad about ``X_Ws``), and what to record
+    of it: which probe it came from, the tilted presses' depths, whether the
+    lateral part was held, the probe's peak force and failure."""
+    if face_net is None or not on_face(rd, spec):
+        c, held = press_correction(net, rd, spec)
+        return c, dict(probe="straight", lateral_held=held, correction=[float(v) for v in c], peak_force=rd.peak_force,
+                       failure=None)
+    from vfi.force.network import predict
+
+    ps = run_probe(arm, X_Ws, off[0], off[1], off[2], spec.insertion_depth, force_limit, face_probe, first=rd)
+    c = predict(face_net, ps.features()[None])[0] if ps.failure is None else np.full(3, np.nan)
+    return c, dict(probe=face_probe, tilted_depth_mm=[r.depth * 1e3 for r in ps.tilted], lateral_held=False,
+                   correction=[float(v) for v in c], peak_force=ps.peak_force, failure=ps.failure)
+
+
+def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: int, face_net=None,
+                 face_probe: str = FACE_PROBE) -> PolicyOutcome:
     """Presses at the estimated socket, network corrections between them,
-    then the compliant insertion; every step recorded in ``extra``."""
+    then the compliant insertion; every step recorded in ``extra``.
+
+    A straight press that stalled on the face (``on_face``) is followed, when
+    a ``face_net`` is given, by the tilted presses of ``face_probe`` at the
+    same offset and yaw, and that network gives the correction: the straight
+    press there tells the side of the offset, the tilted ones its size
+    (docs/force.md, "Probes"). A stall inside the opening is a yaw jam and
+    takes the straight network's correction (``press_correction``)."""
     arm, spec = ctx.arm, ctx.spec
     t0 = arm.t
     r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))
@@ -95,9 +140,12 @@ def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: in
         if attempt == max_corrections:
             failure = "not_seated_after_corrections"
             break
-        c, held = press_correction(net, rd, spec)
-        step["correction"] = [float(v) for v in c]
-        step["lateral_held"] = held
+        c, info = stall_correction(arm, X_Ws, off, rd, spec, ctx.force_limit, net, face_net, face_probe)
+        peak = max(peak, info.pop("peak_force"))
+        step.update(info)
+        if info["failure"] is not None:
+            failure = info["failure"]
+            break
         if not np.all(np.isfinite(c)) or np.hypot(c[0], c[1]) > MAX_CORRECTION_MM:
             failure = "ft_implausible"
             break
@@ -119,20 +167,36 @@ class _ForcePolicy:
     uses_truth = False
     checkpoints = CHECKPOINTS
 
-    def __init__(self, max_corrections: int = 2):
+    def __init__(self, max_corrections: int = 2, face_probe: str | None = FACE_PROBE):
         self.coarse = VisionOnlyPolicy()
         self.max_corrections = max_corrections
+        self.face_probe = face_probe
         self._nets: dict = {}
 
-    def net(self, socket: str):
+    def _load(self, path: str):
         from vfi.force.network import load_force_net
 
-        if socket not in self._nets:
-            self._nets[socket] = load_force_net(force_checkpoint(socket))[0]
-        return self._nets[socket]
+        if path not in self._nets:
+            self._nets[path] = load_force_net(path)[0]
+        return self._nets[path]
+
+    def net(self, socket: str):
+        return self._load(force_checkpoint(socket))
+
+    def face_net(self, socket: str):
+        """The face probe's network, or None for a type that ships none (the
+        straight network then corrects every stall; the record says so)."""
+        if self.face_probe is None or not os.path.isfile(force_checkpoint(socket, self.face_probe)):
+            return None
+        return self._load(force_checkpoint(socket, self.face_probe))
 
     def extra_checkpoints(self, socket: str) -> tuple[str, ...]:
-        return (force_checkpoint(socket),)
+        face = () if self.face_net(socket) is None else (force_checkpoint(socket, self.face_probe),)
+        return (force_checkpoint(socket),) + face
+
+    def insert(self, ctx: EpisodeContext, X_Ws: np.ndarray) -> PolicyOutcome:
+        return force_insert(ctx, X_Ws, self.net(ctx.spec.name), self.max_corrections, self.face_net(ctx.spec.name),
+                            self.face_probe or "straight")
 
 
 class VisionForcePolicy(_ForcePolicy):
@@ -143,14 +207,13 @@ class VisionForcePolicy(_ForcePolicy):
     needs_approach_cameras = True
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
-        net = self.net(ctx.spec.name)
         X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
         cams, G, zero = load_stereo(ctx)
         res = approach_step(ctx, X_Ws, cams, G, zero)
         target = res.X_Ws_corrected if res.measured else X_Ws
-        out = force_insert(ctx, target, net, self.max_corrections)
+        out = self.insert(ctx, target)
         out.t_detect_s = t_detect + res.wall_s
         out.extra = dict(extra, **out.extra, approach_failure=res.failure, approach_looks=len(res.estimates),
                          approach_X_WT=res.X_WT_final.tolist() if res.measured else None)
@@ -164,11 +227,10 @@ class WristForcePolicy(_ForcePolicy):
     calib_files = (WRIST_FILE,)
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
-        net = self.net(ctx.spec.name)
         X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        out = force_insert(ctx, X_Ws, net, self.max_corrections)
+        out = self.insert(ctx, X_Ws)
         out.t_detect_s = t_detect
         out.extra = dict(extra, **out.extra)
         return out

@@ -19,7 +19,8 @@ def _synthetic(path, n_eps=8, per=40, seed=0, split="train", noise=0.05):
     """Presses whose wrench encodes the offset the way a jam does: the moment
     about the socket axis against yaw, the tilting moments against x, y."""
     rng = np.random.default_rng(seed)
-    cfg = dict(schema=SCHEMA, version=VERSION, socket="hdmi", seeds=dict(first=0, episodes=n_eps, split=split))
+    cfg = dict(schema=SCHEMA, version=VERSION, socket="hdmi", probe="straight",
+               seeds=dict(first=0, episodes=n_eps, split=split))
     with ResultsWriter(str(path), cfg, key="key") as w:
         for e in range(n_eps):
             for k in range(per):
@@ -42,7 +43,7 @@ def test_dataset_loads_and_refuses_foreign_or_mixed_files(tmp_path):
         load_force_data([p], "oracle")
     other = tmp_path / "b.jsonl"
     other.write_text(json.dumps(dict(key="0/0", config=dict(schema="vfi.other", version=1))) + "\n")
-    with pytest.raises(ResultsError, match="not a vfi.force_dataset v1 file"):
+    with pytest.raises(ResultsError, match="not a vfi.force_dataset v2 file"):
         load_force_data([str(other)])
     bad = tmp_path / "c.jsonl"
     rec = json.loads(open(p).readline())
@@ -80,6 +81,66 @@ def test_bad_checkpoints_are_clear_errors(tmp_path):
     torch.save(dict(schema="vfi.force_net", version=1, hidden=8, n_in=5, state_dict={}, meta={}), tmp_path / "n5.pt")
     with pytest.raises(ForceNetError, match="5 inputs"):
         load_force_net(str(tmp_path / "n5.pt"))
+    # A straight press's network (8 inputs) labelled as the tilted probe's (36).
+    torch.save(dict(schema="vfi.force_net", version=1, hidden=8, n_in=8, state_dict={}, meta=dict(probe="tilted")),
+               tmp_path / "t8.pt")
+    with pytest.raises(ForceNetError, match="8 inputs, this code's 'tilted' probe has 36"):
+        load_force_net(str(tmp_path / "t8.pt"))
+
+
+def _probe_file(path, probe="all", split="train", n_eps=3, per=4, version=VERSION):
+    """A collection of ``probe``'s presses whose features count their columns."""
+    from vfi.control.probe import n_features
+
+    cfg = dict(schema=SCHEMA, version=version, socket="hdmi", seeds=dict(first=0, episodes=n_eps, split=split))
+    if version > 1:
+        cfg["probe"] = probe
+    with ResultsWriter(str(path), cfg, key="key") as w:
+        for e in range(n_eps):
+            for k in range(per):
+                w.append(dict(key=f"{e}/{k}", episode=e, features=[float(i) for i in range(n_features(probe))],
+                              seated=False, failure=None, label_vision=[0.1, 0.2, 0.3], label_truth=[0.1, 0.2, 0.3]))
+    return str(path)
+
+
+def test_a_probe_design_reads_its_own_presses_from_a_collection_of_all(tmp_path):
+    """Each design's features are the straight press's 8 and 7 per tilted
+    press, picked from an ``all`` collection by the tilts they name; a design
+    a file did not press is a clear error; a v1 file is the straight press."""
+    from vfi.control.probe import PROBE_DESIGNS, feature_columns
+
+    p = _probe_file(tmp_path / "all.jsonl")
+    for design in ("straight", "tilted", "corner", "all"):
+        d = load_force_data([p], probe=design)
+        assert d.probe == design and d.X.shape == (12, 8 + 7 * len(PROBE_DESIGNS[design]))
+    corner = load_force_data([p], probe="corner").X[0]
+    assert list(corner[:8]) == list(range(8)) and list(corner[8:15]) == list(range(8 + 28, 8 + 35))
+    assert list(feature_columns("tilted", "tilted")) == list(range(36))
+    with pytest.raises(ResultsError, match="probe 'corner' needs presses that probe 'tilted' did not make"):
+        load_force_data([_probe_file(tmp_path / "t.jsonl", probe="tilted")], probe="corner")
+    with pytest.raises(ValueError, match="--probe 'slanted'"):
+        load_force_data([p], probe="slanted")
+    assert load_force_data([_probe_file(tmp_path / "v1.jsonl", probe="straight", version=1)]).probe == "straight"
+
+
+def test_train_and_eval_check_every_files_seeds_and_spare_shipped_checkpoints(tmp_path):
+    from vfi.eval.force import EvalForce, TrainForce, run_eval_force, run_train_force
+    from vfi.provenance import ROOT
+
+    tr = _synthetic(tmp_path / "train.jsonl")
+    dev = _synthetic(tmp_path / "dev.jsonl", split="development")
+    with pytest.raises(ValueError, match="dev.jsonl: collected on development seeds; train on training seeds only"):
+        run_train_force(TrainForce(data=[tr, dev], out=str(tmp_path / "n.pt")))
+    shipped = f"{ROOT}/checkpoints/force_hdmi.pt"
+    before = open(shipped, "rb").read()
+    with pytest.raises(ValueError, match="a shipped checkpoint; write elsewhere or pass --overwrite"):
+        run_train_force(TrainForce(data=[tr], out=shipped))
+    assert open(shipped, "rb").read() == before
+    ck = str(tmp_path / "n.pt")
+    run_train_force(TrainForce(data=[tr], out=ck))
+    assert not [f for f in tmp_path.iterdir() if ".tmp" in f.name]  # written atomically, nothing left behind
+    with pytest.raises(ValueError, match="train.jsonl: collected on train seeds; evaluate on development or test"):
+        run_eval_force(EvalForce(checkpoint=ck, data=[dev, tr], out=str(tmp_path / "ev")))
 
 
 def test_saturated_or_non_finite_readings_are_refused():
@@ -176,3 +237,57 @@ def test_a_second_press_reaches_its_hover_when_the_kinematic_model_is_off():
         rd = press_probe(arm, X_Ws, 0.0, 0.0, np.radians(yaw), env.connector.insertion_depth, 40.0)
         assert not rd.went_in and rd.failure is None, rd
     env.close()
+
+
+@pytest.mark.sim
+def test_a_tilted_press_reads_the_size_of_the_offset_where_the_straight_press_reads_none():
+    """HDMI 1.0 and 1.5 mm off in -x: the straight press rests flat on the
+    face at the same height both times; tilted 5 degrees with its low edge
+    over the opening, the plug rests on the far rim, 0.5 mm * tan(5 deg)
+    higher at the larger offset; tilted the other way, its low edge is on the
+    face, 0.6 mm above it (half HDMI's width times sin 5 deg)."""
+    from vfi.control.probe import HOVER_TOL, TILT, TILTED_DEPTH, TILTED_HOVER_DZ, press_probe
+
+    env, arm, X_Ws = _hdmi_above_its_taught_seat()
+    z = {}
+    for e in (-1.0e-3, -1.5e-3):
+        straight = press_probe(arm, X_Ws, e, 0.0, 0.0, env.connector.insertion_depth, 40.0)
+        z[e] = [straight.depth]
+        for tilt in ((0.0, TILT), (0.0, -TILT)):
+            rd = press_probe(arm, X_Ws, e, 0.0, 0.0, TILTED_DEPTH, 40.0, hover_dz=TILTED_HOVER_DZ, tilt=tilt,
+                             hover_tol=HOVER_TOL)
+            assert not rd.went_in and rd.failure is None, rd
+            z[e].append(rd.depth)
+    env.close()
+    (s1, rim1, face1), (s15, rim15, face15) = (np.array(z[k]) * 1e3 for k in (-1.0e-3, -1.5e-3))
+    assert abs(s1 - s15) < 0.01, z
+    assert 0.025 < rim1 - rim15 < 0.07 and rim1 > 0.3, z  # depth = minus the height
+    assert -0.65 < face1 < -0.45 and abs(face1 - face15) < 0.02, z
+
+
+def test_a_face_probe_whose_reading_saturates_gives_a_failure_not_a_correction():
+    """A straight press that stalls flat on the face is followed by the face
+    probe's tilted presses; when one of them reads at the sensor's range the
+    stall yields the failure, never a correction (a kinematic fake arm)."""
+    from test_motion_fake import FakeArm
+
+    from policies.force import on_face, stall_correction
+    from vfi.connectors import get_spec
+    from vfi.control.probe import n_features, press_probe
+    from vfi.force.network import ForceNet
+
+    class SaturatingWhenTilted(FakeArm):
+        def step(self, X_WD):
+            r = super().step(X_WD)
+            if r[0, 2] > 0 and not np.allclose(X_WD[:3, :3], np.eye(3)):
+                r[0, 3] = FT_RANGE[3]  # a moment at its range, the force within the limit
+            return r
+
+    spec = get_spec("hdmi")
+    arm = SaturatingWhenTilted(floor_z=0.0)
+    rd = press_probe(arm, np.eye(4), 0.0, 0.0, 0.0, spec.insertion_depth, 40.0)
+    assert not rd.went_in and rd.failure is None and on_face(rd, spec)
+    face_net = ForceNet(8, n_features("corner")).eval()
+    c, info = stall_correction(arm, np.eye(4), np.zeros(3), rd, spec, 40.0, None, face_net, "corner")
+    assert info["failure"] == "ft_saturated" and info["probe"] == "corner" and not np.any(np.isfinite(c))
+    assert len(info["tilted_depth_mm"]) == 1  # the probe stopped at the press that saturated

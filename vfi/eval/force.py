@@ -22,9 +22,10 @@ import numpy as np
 
 from vfi.config import check_range
 from vfi.connectors import get_spec
+from vfi.control.probe import PROBE_DESIGNS
 from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
-from vfi.provenance import check_calibration, code_version, command_line, parse_calib_dir
+from vfi.provenance import ROOT, check_calibration, code_version, command_line, parse_calib_dir
 from vfi.seeds import TRAIN, check_evaluation_seeds, check_training_seeds
 
 YAW_SEATS_DEG = 0.65
@@ -63,6 +64,11 @@ class CollectForce:
     """Cell settings as KEY=VALUE."""
     out: str = "out/force/hdmi_train.jsonl"
     """Dataset file (JSON lines, appended; a re-run resumes)."""
+    probe: str = "straight"
+    """Probe design (``vfi.control.probe.PROBE_DESIGNS``): ``straight`` (one
+    press), ``tilted`` or ``corner`` (the straight press, then four
+    tilted-edge presses), ``all`` (every press of both, to compare the designs
+    on the same presses)."""
 
 
 def _truth_offset(env) -> list[float]:
@@ -74,13 +80,14 @@ def _truth_offset(env) -> list[float]:
 
 
 def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: float, max_yaw: float,
-                    force_limit: float, near_frac: float = 0.0, near: float = 0.0) -> tuple[list[dict], str | None]:
+                    force_limit: float, near_frac: float = 0.0, near: float = 0.0,
+                    probe: str = "straight") -> tuple[list[dict], str | None]:
     """One episode's presses, or ([], why) when the teach or the look fails."""
     from policies.approach import APPROACH_DZ
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
     from vfi.control.motion import move_linear, pre_insertion_pose
-    from vfi.control.probe import PROBE_HOVER_DZ, SET_FORCE_N, press_probe, probe_pose
+    from vfi.control.probe import PROBE_HOVER_DZ, probe_pose, run_probe
     from vfi.geometry import make_pose
     from vfi.perception.approach_measure import approach_estimate
     from vfi.perception.approach_model import socket_frame_error
@@ -107,9 +114,14 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
         yaw = rng.uniform(-max_yaw, max_yaw)
         move_linear(arm, probe_pose(X_Ws, dx, dy, yaw, PROBE_HOVER_DZ), speed=0.05)
         truth = _truth_offset(env)
-        rd = press_probe(arm, X_Ws, dx, dy, yaw, spec.insertion_depth, force_limit)
-        out.append(dict(key=f"{seed}/{k}", episode=seed, k=k, features=rd.features(SET_FORCE_N).tolist(),
-                        seated=rd.went_in, failure=rd.failure, depth_mm=rd.depth * 1e3,
+        t0 = arm.t
+        ps = run_probe(arm, X_Ws, dx, dy, yaw, spec.insertion_depth, force_limit, probe)
+        rd = ps.straight
+        stalled = not rd.went_in and ps.failure is None
+        out.append(dict(key=f"{seed}/{k}", episode=seed, k=k, features=ps.features().tolist() if stalled else None,
+                        seated=rd.went_in, failure=ps.failure, depth_mm=rd.depth * 1e3,
+                        tilted_depth_mm=[r.depth * 1e3 for r in ps.tilted], probe_s=arm.t - t0,
+                        press_s=[r.t for r in [rd, *ps.tilted]],
                         commanded=[dx * 1e3, dy * 1e3, float(np.degrees(yaw))],
                         label_vision=[(E_s[0] + dx) * 1e3, (E_s[1] + dy) * 1e3, float(np.degrees(yaw))],
                         label_truth=truth, look_E_s_mm=[float(v) * 1e3 for v in E_s], q=arm.observe().q.tolist()))
@@ -134,6 +146,8 @@ def run_collect_force(a: CollectForce) -> dict:
                             ("--near-frac", a.near_frac, 0, 1.0), ("--near-mm", a.near_mm, 0, 3.0)):
         check_range(name, v, lo, hi)
     check_force_limit(a.force_limit)
+    if a.probe not in PROBE_DESIGNS:
+        raise ValueError(f"--probe {a.probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
     if a.seed >= TRAIN.stop:
         split = check_evaluation_seeds(a.seed, a.episodes)
     else:
@@ -151,7 +165,7 @@ def run_collect_force(a: CollectForce) -> dict:
     config = dict(schema=SCHEMA, version=VERSION, socket=a.socket, cell=cell.to_dict(), calibration=hashes,
                   max_offset_mm=a.max_offset_mm, max_yaw_deg=a.max_yaw_deg, near_frac=a.near_frac, near_mm=a.near_mm,
                   presses=a.presses, force_limit=a.force_limit,
-                  seeds=dict(first=a.seed, episodes=a.episodes, split=split), probe="press_probe v1",
+                  seeds=dict(first=a.seed, episodes=a.episodes, split=split), probe=a.probe,
                   code_version=code_version(), command=command_line())
     t0, n_new, skipped = time.time(), 0, []
     with ResultsWriter(a.out, config, key="key") as w:
@@ -161,7 +175,8 @@ def run_collect_force(a: CollectForce) -> dict:
         cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(cell.panel_xyz)]
         for seed in tqdm(todo, desc=f"collect force {a.socket}"):
             recs, why = collect_episode(env, seed, a.presses, cams, cal.G, cal.zero(a.socket), a.max_offset_mm * 1e-3,
-                                        np.radians(a.max_yaw_deg), a.force_limit, a.near_frac, a.near_mm * 1e-3)
+                                        np.radians(a.max_yaw_deg), a.force_limit, a.near_frac, a.near_mm * 1e-3,
+                                        a.probe)
             if why:
                 skipped.append(f"episode {seed}: {why}")
             for r in recs:
@@ -198,27 +213,50 @@ class TrainForce:
     """Share of the episodes held out for validation and early stopping."""
     hidden: int = 32
     """Units per hidden layer."""
+    probe: str | None = None
+    """Probe design whose features to train on (default: the files' own; a
+    file collected with ``all`` serves every design)."""
+    max_episodes: int = 0
+    """Train on the presses of the first this many episodes only (a learning
+    curve's points); 0 takes them all."""
+    overwrite: bool = False
+    """Allow writing over a checkpoint shipped in the repository's checkpoints/."""
+
+
+def _check_splits(d, allowed: tuple[str, ...], what: str) -> None:
+    for path, split in d.splits.items():
+        if split not in allowed:
+            raise ValueError(f"{path}: collected on {split} seeds; {what}")
 
 
 def run_train_force(a: TrainForce) -> dict:
     import torch
 
-    from vfi.force.dataset import load_force_data, split_by_episode
+    from vfi.force.dataset import load_force_data, split_by_episode, subset_episodes
     from vfi.force.network import TrainConfig, fit_baselines, save_force_net, train_force_net
     from vfi.provenance import sha256
 
     if not 0 < a.val_frac < 1:
         raise ValueError(f"--val-frac {a.val_frac}: must be within (0, 1)")
     check_range("--hidden", a.hidden, 4, 512)
+    if a.probe is not None and a.probe not in PROBE_DESIGNS:
+        raise ValueError(f"--probe {a.probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+    shipped = os.path.join(ROOT, "checkpoints")
+    if not a.overwrite and os.path.exists(a.out) and os.path.realpath(a.out).startswith(os.path.realpath(shipped) + os.sep):
+        raise ValueError(f"--out {a.out}: a shipped checkpoint; write elsewhere or pass --overwrite")
     check_output_path(a.out)
     torch.set_num_threads(1)
-    d = load_force_data(a.data, a.labels)
-    if d.meta["seeds"]["split"] != "train":
-        raise ValueError(f"{a.data[0]}: collected on {d.meta['seeds']['split']} seeds; train on training seeds only")
+    check_range("--max-episodes", a.max_episodes, 0, 100_000)
+    d = load_force_data(a.data, a.labels, a.probe)
+    _check_splits(d, ("train",), "train on training seeds only")
+    if a.max_episodes:
+        d = subset_episodes(d, a.max_episodes)
     tr, va = split_by_episode(d.episode, a.val_frac, a.seed)
     net, log = train_force_net(d.X, d.Y, tr, va, a.seed, TrainConfig(hidden=a.hidden))
-    meta = dict(labels=a.labels, socket=d.meta["socket"], dataset_sha256={os.path.basename(p): sha256(p) for p in a.data},
-                collection=d.meta, n_train=int(tr.sum()), n_val=int(va.sum()), seed=a.seed, hidden=a.hidden,
+    meta = dict(labels=a.labels, socket=d.meta["socket"], probe=d.probe,
+                dataset_sha256={os.path.basename(p): sha256(p) for p in a.data},
+                collection=d.meta, max_episodes=a.max_episodes, n_train=int(tr.sum()), n_val=int(va.sum()), seed=a.seed,
+                hidden=a.hidden,
                 code_version=code_version(), command=command_line(), epochs=log["epochs"], train_s=round(log["train_s"], 2))
     save_force_net(net, a.out, meta)
     curve_path = os.path.splitext(a.out)[0] + "_curve.png"
@@ -258,9 +296,11 @@ def correction_figures(Y_truth: np.ndarray, corr: np.ndarray, capture_range) -> 
     def figs(res):
         lat = (np.abs(res[:, 0]) < capture_range[0] * 1e3) & (np.abs(res[:, 1]) < capture_range[1] * 1e3)
         ok = lat & (np.abs(res[:, 2]) < YAW_SEATS_DEG)
+        r = np.hypot(res[:, 0], res[:, 1])
         return dict(in_capture=round(float(lat.mean()), 4), in_capture_and_yaw=round(float(ok.mean()), 4),
-                    lateral_median_mm=round(float(np.median(np.hypot(res[:, 0], res[:, 1]))), 3),
-                    yaw_median_deg=round(float(np.median(np.abs(res[:, 2]))), 3))
+                    lateral_median_mm=round(float(np.median(r)), 3), lateral_p95_mm=round(float(np.percentile(r, 95)), 3),
+                    yaw_median_deg=round(float(np.median(np.abs(res[:, 2]))), 3),
+                    yaw_p95_deg=round(float(np.percentile(np.abs(res[:, 2]), 95)), 3))
 
     return dict(n=len(Y_truth), after=figs(Y_truth + corr), before=figs(Y_truth))
 
@@ -286,10 +326,10 @@ class EvalForce:
     """Corrections per sequence."""
     max_offset_mm: float = 1.5
     """Start offsets of the sequences, uniform per axis (mm)."""
-    max_yaw_deg: float = 2.0
+    max_yaw_deg: float = 3.0
     """Start yaws of the sequences (degrees)."""
-    seed: int = 200_000
-    """First episode seed of the sequences (not a training seed)."""
+    seed: int = 5_000
+    """First episode seed of the sequences (development or test seeds)."""
     out: str = "out/force_eval"
     """Output directory (eval.json, per-press residuals, sequences.jsonl)."""
 
@@ -300,7 +340,7 @@ def run_eval_force(a: EvalForce) -> dict:
     import torch
 
     from vfi.force.dataset import load_force_data
-    from vfi.force.network import fit_baselines, load_force_net, predict
+    from vfi.force.network import checkpoint_probe, fit_baselines, load_force_net, predict
 
     check_range("--trials", a.trials, 0, 10_000)
     check_range("--max-corrections", a.max_corrections, 1, 10)
@@ -309,9 +349,9 @@ def run_eval_force(a: EvalForce) -> dict:
     check_output_path(os.path.join(a.out, "eval.json"))
     torch.set_num_threads(1)
     net, meta = load_force_net(a.checkpoint)
-    d = load_force_data(a.data, meta["labels"])
-    if d.meta["seeds"]["split"] == "train":
-        raise ValueError(f"{a.data[0]}: collected on training seeds; evaluate on development or test presses")
+    probe = checkpoint_probe(meta)
+    d = load_force_data(a.data, meta["labels"], probe)
+    _check_splits(d, ("development", "test"), "evaluate on development or test presses")
     if d.meta["socket"] != meta["socket"]:
         raise ValueError(f"{a.data[0]} holds {d.meta['socket']} presses; the network is for {meta['socket']}")
     t = time.perf_counter()
@@ -323,14 +363,15 @@ def run_eval_force(a: EvalForce) -> dict:
         predict(net, one)
     single_ms = (time.perf_counter() - t) * 1e3 / 200
     if a.train_data:
-        tr = load_force_data(a.train_data, meta["labels"])
+        tr = load_force_data(a.train_data, meta["labels"], probe)
         corr |= {k: m.predict(d.X) for k, m in fit_baselines(tr.X, tr.Y, np.ones(len(tr.X), bool)).items()}
     spec = get_spec(meta["socket"])
-    res = dict(command="eval force", checkpoint=a.checkpoint, labels=meta["labels"], split=d.meta["seeds"]["split"],
-               n=len(d.X), inference_ms_per_correction=round(single_ms, 3), batch_ms_per_press=round(per_ms, 4),
+    res = dict(command="eval force", checkpoint=a.checkpoint, labels=meta["labels"], probe=probe,
+               split=d.meta["seeds"]["split"], n=len(d.X), probe_sim_s_median=d.probe_s_median,
+               inference_ms_per_correction=round(single_ms, 3), batch_ms_per_press=round(per_ms, 4),
                figures={k: correction_figures(d.Y_truth, c, spec.capture_range) for k, c in corr.items()})
     if a.trials:
-        res["sequences"] = _run_sequences(a, net, spec)
+        res["sequences"] = _run_sequences(a, net, probe, spec)
     os.makedirs(a.out, exist_ok=True)
     write_records(os.path.join(a.out, "residuals.jsonl"),
                   [dict(truth=list(map(float, y)), **{k: list(map(float, y + c[i])) for k, c in corr.items()})
@@ -340,19 +381,24 @@ def run_eval_force(a: EvalForce) -> dict:
     return res
 
 
-def _run_sequences(a: EvalForce, net, spec) -> dict:
+def _run_sequences(a: EvalForce, net, probe: str, spec) -> dict:
     """Press, correct, press again, in the cell from random starts about a
-    taught seat; the truth's offset before each press, and whether it went in."""
+    taught seat, as the force policies do (``policies.force.stall_correction``:
+    a tilted-probe network ``net`` corrects stalls on the face, the shipped
+    straight-press network those inside the opening); the truth's offset
+    before each press, and whether it went in."""
     from tqdm import tqdm
 
-    from policies.force import press_correction
+    from policies.force import force_checkpoint, stall_correction
     from tasks import make_env
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
     from vfi.control.motion import move_linear
     from vfi.control.probe import PROBE_HOVER_DZ, press_probe, probe_pose
+    from vfi.force.network import load_force_net
     from vfi.geometry import make_pose
 
+    straight, face_net = (net, None) if probe == "straight" else (load_force_net(force_checkpoint(spec.name))[0], net)
     env = make_env(spec.name)
     seqs = []
     for seed in tqdm(range(a.seed, a.seed + a.trials), desc="sequences"):
@@ -372,7 +418,10 @@ def _run_sequences(a: EvalForce, net, spec) -> dict:
             steps.append(dict(truth=truth, went_in=rd.went_in, failure=rd.failure))
             if rd.went_in or rd.failure:
                 break
-            c, _ = press_correction(net, rd, spec)
+            c, info = stall_correction(arm, X_Ws, off, rd, spec, 40.0, straight, face_net, probe)
+            steps[-1].update(probe=info["probe"], correction=info["correction"], failure=info["failure"])
+            if info["failure"] is not None or not np.all(np.isfinite(c)):
+                break
             off = off + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
         seqs.append(dict(seed=seed, steps=steps))
     env.close()

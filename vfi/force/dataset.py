@@ -18,12 +18,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vfi.control.probe import PROBE_DESIGNS, feature_columns, n_features
 from vfi.eval.results import ResultsError, read_records
 
 SCHEMA = "vfi.force_dataset"
-VERSION = 1
-N_FEATURES = 8
+VERSION = 2
+"""v2 names its probe design (``config.probe``); a v1 file is the straight press."""
+READABLE_VERSIONS = (1, 2)
 LABELS = ("vision", "truth")
+
+
+def file_probe(cfg: dict) -> str:
+    """The probe design a file was collected with (v1 files: the straight press)."""
+    return "straight" if cfg.get("version") == 1 else cfg.get("probe")
 
 
 @dataclass
@@ -41,43 +48,95 @@ class ForceData:
     labels: str
     meta: dict
     """The collection's metadata (the first file's ``config``)."""
+    probe: str
+    """The probe design the features are of."""
+    splits: dict
+    """Seed range (train / development / test) of every file, by path."""
+    probe_s_median: float | None = None
+    """Median simulated time of the design's presses per probe (s; None where
+    the files do not time each press)."""
 
 
 def _check_record(rec: dict, path: str) -> None:
     cfg = rec.get("config", {})
-    if cfg.get("schema") != SCHEMA or cfg.get("version") != VERSION:
-        raise ResultsError(f"{path}: not a {SCHEMA} v{VERSION} file (schema {cfg.get('schema')!r}, "
-                           f"version {cfg.get('version')!r})")
-    for key, n in (("features", N_FEATURES), ("label_vision", 3), ("label_truth", 3)):
+    if not isinstance(cfg, dict) or cfg.get("schema") != SCHEMA or cfg.get("version") not in READABLE_VERSIONS:
+        got = (cfg.get("schema"), cfg.get("version")) if isinstance(cfg, dict) else (cfg, None)
+        raise ResultsError(f"{path}: not a {SCHEMA} v{VERSION} file (schema {got[0]!r}, version {got[1]!r})")
+    probe = file_probe(cfg)
+    if probe not in PROBE_DESIGNS:
+        raise ResultsError(f"{path}: unknown probe design {probe!r} (expected one of {', '.join(PROBE_DESIGNS)})")
+    if rec.get("seated") or rec.get("failure") is not None:
+        return  # no correction is drawn from a press that went in or failed
+    for key, n in (("features", n_features(probe)), ("label_vision", 3), ("label_truth", 3)):
         v = rec.get(key)
         if not (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and np.isfinite(x) for x in v)):
             raise ResultsError(f"{path}: record {rec.get('key')!r}: {key} must be {n} finite numbers")
 
 
-def load_force_data(paths: list[str], labels: str = "vision") -> ForceData:
+_NOT_SETTINGS = ("seeds", "command", "code_version", "probe", "version")
+"""Config keys that may differ between files trained on together (the probe
+design may: each file gives the presses the requested design names)."""
+
+
+def load_force_data(paths: list[str], labels: str = "vision", probe: str | None = None) -> ForceData:
     """Stalled presses of ``paths`` (seated and failed presses carry no
-    correction); a foreign or corrupt file, files of different collection
-    settings, or no presses at all are clear errors."""
+    correction), with the features of ``probe`` (default: the first file's
+    design; a file collected with ``all`` serves every design); a foreign or
+    corrupt file, files of different collection settings, a design a file's
+    presses do not include, or no presses at all are clear errors."""
     if labels not in LABELS:
         raise ValueError(f"--labels {labels!r}: expected one of {', '.join(LABELS)}")
-    rows, meta = [], None
+    if probe is not None and probe not in PROBE_DESIGNS:
+        raise ValueError(f"--probe {probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+    X, rows, meta, splits, times = [], [], None, {}, []
     for p in paths:
         recs = read_records(p, required=("config", "key"))
         if not recs:
             raise ResultsError(f"{p}: no force samples")
         for r in recs:
             _check_record(r, p)
-        m = {k: v for k, v in recs[0]["config"].items() if k not in ("seeds", "command", "code_version")}
+        cfg = recs[0]["config"]
+        splits[p] = cfg.get("seeds", {}).get("split")
         if meta is None:
-            meta = recs[0]["config"]
-        elif m != {k: v for k, v in meta.items() if k not in ("seeds", "command", "code_version")}:
+            meta = cfg
+            probe = probe or file_probe(cfg)
+        elif {k: v for k, v in cfg.items() if k not in _NOT_SETTINGS} != {k: v for k, v in meta.items() if k not in _NOT_SETTINGS}:
             raise ResultsError(f"{p}: collected with other settings than {paths[0]}")
-        rows += [r for r in recs if not r["seated"] and r["failure"] is None]
+        try:
+            cols = feature_columns(file_probe(cfg), probe)
+        except ValueError as e:
+            raise ResultsError(f"{p}: {e}") from None
+        stalled = [r for r in recs if not r["seated"] and r["failure"] is None]
+        X += [np.asarray(r["features"], float)[cols] for r in stalled]
+        times += [_design_s(r, file_probe(cfg), probe) for r in stalled]
+        rows += stalled
     if not rows:
         raise ResultsError("no stalled press in " + ", ".join(paths))
-    return ForceData(X=np.array([r["features"] for r in rows], float), Y=np.array([r[f"label_{labels}"] for r in rows], float),
+    return ForceData(X=np.array(X), probe=probe, splits=splits, probe_s_median=_median(times),
+                     Y=np.array([r[f"label_{labels}"] for r in rows], float),
                      Y_truth=np.array([r["label_truth"] for r in rows], float),
                      episode=np.array([r["episode"] for r in rows]), labels=labels, meta=meta)
+
+
+def _design_s(rec: dict, source: str, design: str) -> float | None:
+    """Simulated time of ``design``'s presses within a probe of ``source``."""
+    t = rec.get("press_s")
+    if not isinstance(t, list) or len(t) != 1 + len(PROBE_DESIGNS[source]):
+        return None
+    return t[0] + sum(t[1 + PROBE_DESIGNS[source].index(k)] for k in PROBE_DESIGNS[design])
+
+
+def _median(v: list) -> float | None:
+    v = [x for x in v if isinstance(x, (int, float))]
+    return round(float(np.median(v)), 3) if v else None
+
+
+def subset_episodes(d: ForceData, n: int) -> ForceData:
+    """The presses of the first ``n`` episodes (by seed) of ``d``."""
+    from dataclasses import replace
+
+    keep = np.isin(d.episode, np.unique(d.episode)[:n])
+    return replace(d, X=d.X[keep], Y=d.Y[keep], Y_truth=d.Y_truth[keep], episode=d.episode[keep])
 
 
 def split_by_episode(episode: np.ndarray, val_frac: float, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from vfi.calib_io import check_schema
-from vfi.force.dataset import N_FEATURES
+from vfi.control.probe import N_STRAIGHT, PROBE_DESIGNS, n_features
 
 CHECKPOINT_SCHEMA = "vfi.force_net"
 CHECKPOINT_VERSION = 1
@@ -43,7 +43,7 @@ class TrainConfig:
 
 
 class ForceNet(nn.Module):
-    def __init__(self, hidden: int = 32, n_in: int = N_FEATURES, n_out: int = 3):
+    def __init__(self, hidden: int = 32, n_in: int = N_STRAIGHT, n_out: int = 3):
         super().__init__()
         self.net = nn.Sequential(nn.Linear(n_in, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(),
                                  nn.Linear(hidden, n_out))
@@ -105,7 +105,7 @@ def train_force_net(X: np.ndarray, Y: np.ndarray, train: np.ndarray, val: np.nda
 
 
 def predict(net: ForceNet, X: np.ndarray) -> np.ndarray:
-    """Corrections (n, 3) for features (n, N_FEATURES)."""
+    """Corrections (n, 3) for features (n, the probe design's length)."""
     with torch.no_grad():
         return net(torch.as_tensor(np.atleast_2d(X), dtype=torch.float32)).numpy().astype(float)
 
@@ -126,11 +126,19 @@ def fit_baselines(X: np.ndarray, Y: np.ndarray, train: np.ndarray, k: int = 5) -
 
 
 def save_force_net(net: ForceNet, path: str, meta: dict) -> str:
+    """Write the checkpoint atomically: a crash mid-write leaves the old file whole."""
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     hidden = net.net[0].out_features
+    tmp = f"{path}.tmp{os.getpid()}"
     torch.save(dict(schema=CHECKPOINT_SCHEMA, version=CHECKPOINT_VERSION, hidden=hidden, n_in=net.net[0].in_features,
-                    state_dict=net.state_dict(), meta=meta), path)
+                    state_dict=net.state_dict(), meta=meta), tmp)
+    os.replace(tmp, path)
     return path
+
+
+def checkpoint_probe(meta: dict) -> str:
+    """The probe design a network reads (checkpoints before designs existed: the straight press)."""
+    return meta.get("probe", "straight") if isinstance(meta, dict) else "straight"
 
 
 def load_force_net(path: str) -> tuple[ForceNet, dict]:
@@ -145,8 +153,11 @@ def load_force_net(path: str) -> tuple[ForceNet, dict]:
         raise ForceNetError(f"{path!r} is not a force-network checkpoint")
     check_schema(d, path, CHECKPOINT_SCHEMA, CHECKPOINT_VERSION, ("hidden", "n_in", "state_dict", "meta"),
                  error=ForceNetError, what="a force-network checkpoint")
-    if d["n_in"] != N_FEATURES:
-        raise ForceNetError(f"{path!r}: {d['n_in']} inputs, this code's presses have {N_FEATURES}")
+    probe = checkpoint_probe(d["meta"])
+    if probe not in PROBE_DESIGNS:
+        raise ForceNetError(f"{path!r}: unknown probe design {probe!r}")
+    if d["n_in"] != n_features(probe):
+        raise ForceNetError(f"{path!r}: {d['n_in']} inputs, this code's {probe!r} probe has {n_features(probe)}")
     net = ForceNet(int(d["hidden"]), int(d["n_in"]))
     try:
         net.load_state_dict(d["state_dict"])

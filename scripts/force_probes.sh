@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The probe designs compared on the same presses (docs/force.md, "Probes"):
+#   1. data:  presses of every design (--probe all) on training seeds and on
+#             development seeds, starts uniform in +-1.5 mm / +-3 deg (the
+#             training set adds a quarter of near starts in +-0.5 mm);
+#   2. table: per design, the network (vision labels), the linear and the kNN
+#             fit on the training presses, one correction's residual on the
+#             development presses against the truth;
+#   3. curve: the chosen design's network against the number of training episodes.
+#   bash scripts/force_probes.sh [STAGE: data|table|curve|all] [SOCKET] [OUT] [TRAIN_EPISODES] [DESIGN]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+stage=${1:-all}
+socket=${2:-hdmi}
+out=${3:-out/force_probes}
+n_train=${4:-8}
+design=${5:-corner}
+vfi=.venv/bin/vfi
+train="$out/${socket}_all_train.jsonl"
+dev="$out/${socket}_all_dev.jsonl"
+if [ "$stage" = data ] || [ "$stage" = all ]; then
+  $vfi collect force --socket "$socket" --probe all --episodes "$n_train" --presses 30 --seed 100 --max-yaw-deg 3 \
+    --near-frac 0.25 --near-mm 0.5 --out "$train" | tail -n 1 &
+  $vfi collect force --socket "$socket" --probe all --episodes 4 --presses 30 --seed 4000 --max-yaw-deg 3 \
+    --out "$dev" | tail -n 1 &
+  wait
+fi
+if [ "$stage" = table ] || [ "$stage" = all ]; then
+  for d in straight tilted corner all; do
+    $vfi train force --probe "$d" --data "$train" --out "$out/${socket}_$d.pt" > /dev/null
+    $vfi eval force --checkpoint "$out/${socket}_$d.pt" --data "$dev" --train-data "$train" --out "$out/eval_${socket}_$d" > /dev/null
+  done
+  .venv/bin/python scripts/force_probe_table.py "$out"/eval_"${socket}"_*/eval.json
+fi
+if [ "$stage" = curve ] || [ "$stage" = all ]; then
+  for n in 2 4 8 16 32; do
+    [ "$n" -le "$n_train" ] || break
+    $vfi train force --probe "$design" --max-episodes "$n" --data "$train" --out "$out/curve_${socket}_$n.pt" > /dev/null
+    $vfi eval force --checkpoint "$out/curve_${socket}_$n.pt" --data "$dev" --out "$out/eval_curve_${socket}_$n" > /dev/null
+  done
+  .venv/bin/python scripts/force_probe_table.py "$out"/eval_curve_"${socket}"_*/eval.json
+fi
