@@ -123,6 +123,32 @@ def test_report_smallest_invocation(tmp_path, capsys):
     assert res["summary"]["oracle/hdmi"]["success"] == 1
 
 
+def test_a_bug_is_a_traceback_not_bad_input(tmp_path, monkeypatch):
+    """Only an InputError is "vfi: error:" and exit 2; a ValueError from a bug propagates (a traceback, exit 1)."""
+    import vfi.eval.report
+
+    def bug(a):
+        raise ValueError("a bug, not the user's input")
+
+    monkeypatch.setattr(vfi.eval.report, "run_report", bug)
+    with pytest.raises(ValueError, match="a bug, not the user's input"):
+        main(["report", str(tmp_path / "r.jsonl"), "--out", str(tmp_path / "rep")])
+
+
+def test_report_on_a_record_without_its_policy_is_refused(tmp_path, capsys):
+    p = tmp_path / "r.jsonl"
+    rec = dict(episode=0, config=dict(socket="hdmi"), success=True, t_insert_s=1.0, peak_force_n=2.0, failure=None, wall_s=3.0)
+    p.write_text(json.dumps(rec) + "\n")
+    err = _error(capsys, ["report", str(p), "--out", str(tmp_path / "rep")])
+    assert f"{p}:1: not a vfi record of this kind (missing config.policy)" in err
+    assert not (tmp_path / "rep").exists()
+
+
+def test_an_out_that_cannot_be_written_is_refused_before_anything_is_built(capsys):
+    err = _error(capsys, ["trial", "--out", "/proc/1/x.jsonl"])
+    assert "--out '/proc/1/x.jsonl': cannot create it, '/proc/1' is not writable" in err
+
+
 @pytest.mark.sim
 def test_detector_commands_smallest_invocation(tmp_path, capsys):
     """dataset -> train -> eval on a few images: the commands run end to end

@@ -12,8 +12,10 @@ import os
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from vfi.errors import InputError
 
-class CalibrationError(ValueError):
+
+class CalibrationError(InputError):
     """A calibration file is missing, corrupt or of the wrong kind."""
 
 

@@ -3,8 +3,9 @@
 Each subcommand is a typed dataclass (parsed by tyro) with its runner beside
 it, in the module that does the work; every runner returns the headline
 figures, printed as one JSON object on the last line. Bad input is a
-``ValueError`` raised before anything is built or written, printed as
-``vfi: error: ...`` with exit status 2.
+:class:`vfi.errors.InputError` raised before anything is built or written,
+printed as ``vfi: error: ...`` with exit status 2; any other exception is a
+bug or a failure of the run and propagates as a traceback (exit status 1).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import sys
 
 import tyro
 
+from vfi.errors import InputError
 from vfi.provenance import set_command
 
 COMMANDS: dict[tuple[str, ...], tuple[str, str, str]] = {
@@ -72,9 +74,9 @@ def main(argv: list[str] | None = None) -> None:
                 default = load_defaults(path) if path else None
                 cfg = tyro.cli(cls, args=args, prog="vfi " + " ".join(key), default=default)
                 if getattr(cfg, "seed", 0) < 0:
-                    raise ValueError(f"--seed {cfg.seed}: must be >= 0")
+                    raise InputError(f"--seed {cfg.seed}: must be >= 0")
                 res = runner(cfg)
-            except (ValueError, IsADirectoryError, NotADirectoryError) as e:
+            except InputError as e:
                 print(f"vfi: error: {e}", file=sys.stderr)
                 raise SystemExit(2) from None
             print(json.dumps(res))

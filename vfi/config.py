@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.errors import InputError
 from vfi.geometry import make_pose, rot_z
 
 
@@ -120,21 +121,21 @@ class CellConfig:
         return {k: getattr(self, k) for k in CALIBRATION_IDENTITY}
 
     def validate(self) -> CellConfig:
-        """Raise ValueError, naming the key, the value and the allowed range, on
+        """Raise InputError, naming the key, the value and the allowed range, on
         settings no cell can have (NaN and infinities included)."""
         for f in dataclasses.fields(self):
             val = getattr(self, f.name)
             lo, hi, unit = LIMITS[f.name]
             for v in val if isinstance(val, tuple) else (val,):
                 if isinstance(v, float) and not math.isfinite(v):
-                    raise ValueError(f"--perturb {f.name}={val}: must be a finite number")
+                    raise InputError(f"--perturb {f.name}={val}: must be a finite number")
             if f.name == "panel_xyz":
                 for axis, v, a, b in zip("xyz", val, lo, hi):
                     if not a <= v <= b:
-                        raise ValueError(f"--perturb panel_xyz={','.join(map(str, val))}: {axis} must be within "
+                        raise InputError(f"--perturb panel_xyz={','.join(map(str, val))}: {axis} must be within "
                                          f"[{a}, {b}] {unit} (the arm's workspace and the fixed cameras' view)")
             elif not isinstance(val, bool) and not lo <= val <= hi:
-                raise ValueError(f"--perturb {f.name}={val}: must be within [{lo}, {hi}] {unit}".rstrip())
+                raise InputError(f"--perturb {f.name}={val}: must be within [{lo}, {hi}] {unit}".rstrip())
         return self
 
     def X_W_panel_nominal(self) -> np.ndarray:
@@ -189,25 +190,25 @@ LIMITS: dict[str, tuple] = {
 
 
 def check_range(option: str, value, lo, hi) -> None:
-    """A command-line option within [lo, hi] (and finite), or a ValueError naming it."""
+    """A command-line option within [lo, hi] (and finite), or an InputError naming it."""
     if not (math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"{option} {value}: must be within [{lo}, {hi}]")
+        raise InputError(f"{option} {value}: must be within [{lo}, {hi}]")
 
 
 def parse_perturb(items: list[str], base: CellConfig | None = None) -> CellConfig:
-    """Apply ``KEY=VALUE`` strings to a CellConfig, with clear errors."""
+    """Apply ``KEY=VALUE`` strings to a CellConfig; an InputError naming the item if one is bad."""
     cfg = base or CellConfig()
     fields = {f.name: f for f in dataclasses.fields(CellConfig)}
     changes = {}
     for item in items:
         if "=" not in item:
-            raise ValueError(f"--perturb {item!r}: expected KEY=VALUE")
+            raise InputError(f"--perturb {item!r}: expected KEY=VALUE")
         key, val = item.split("=", 1)
         key = key.strip()
         if key not in fields:
-            raise ValueError(f"--perturb {key!r}: unknown key; known: {', '.join(sorted(fields))}")
+            raise InputError(f"--perturb {key!r}: unknown key; known: {', '.join(sorted(fields))}")
         if key in changes:
-            raise ValueError(f"--perturb {key}: given more than once")
+            raise InputError(f"--perturb {key}: given more than once")
         default = getattr(CellConfig(), key)
         try:
             if isinstance(default, bool):
@@ -224,5 +225,5 @@ def parse_perturb(items: list[str], base: CellConfig | None = None) -> CellConfi
                     raise ValueError
                 changes[key] = parts
         except ValueError:
-            raise ValueError(f"--perturb {key}={val!r}: cannot parse as {type(default).__name__}") from None
+            raise InputError(f"--perturb {key}={val!r}: cannot parse as {type(default).__name__}") from None
     return dataclasses.replace(cfg, **changes).validate()

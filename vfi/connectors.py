@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from vfi.errors import InputError
+
 MM = 1e-3
 
 
@@ -242,6 +244,6 @@ def get_spec(name: str) -> ConnectorSpec:
     try:
         return CONNECTORS[name]
     except KeyError:
-        raise ValueError(
+        raise InputError(
             f"unknown socket type {name!r}; known types: {', '.join(sorted(CONNECTORS))}"
         ) from None

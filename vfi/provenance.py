@@ -11,6 +11,8 @@ import shlex
 import subprocess
 import sys
 
+from vfi.errors import InputError
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHIPPED_CALIBRATION = os.path.join(ROOT, "calibration", "data")
 """The calibration files taught on the default cell and shipped with vfi."""
@@ -62,7 +64,7 @@ def provenance(cell_hardware: dict, command: str | None = None) -> dict:
                 date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
 
 
-class ProvenanceError(ValueError):
+class ProvenanceError(InputError):
     """A file was made on another cell, or does not say where it was made."""
 
 

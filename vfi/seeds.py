@@ -14,6 +14,8 @@ record names the range its seed lies in.
 
 from __future__ import annotations
 
+from vfi.errors import InputError
+
 TRAIN = range(0, 1_000)
 DEVELOPMENT = range(1_000, 200_000)
 TEST = range(200_000, 1_000_000)
@@ -29,7 +31,7 @@ def split_of(seed: int) -> str:
 
 def _span(first: int, n: int) -> set[str]:
     if first < 0 or first + n > TEST.stop:
-        raise ValueError(f"--seed {first} with {n} episodes: seeds must lie in [0, {TEST.stop})")
+        raise InputError(f"--seed {first} with {n} episodes: seeds must lie in [0, {TEST.stop})")
     return {name for name, r in RANGES.items() if first < r.stop and first + n > r.start}
 
 
@@ -38,11 +40,11 @@ def check_evaluation_seeds(first: int, n: int, option: str = "--seed") -> str:
     clear error if any is a training seed or the span crosses ranges."""
     names = _span(first, n)
     if "train" in names:
-        raise ValueError(f"{option} {first}: episodes {first}-{first + n - 1} overlap the training seeds "
+        raise InputError(f"{option} {first}: episodes {first}-{first + n - 1} overlap the training seeds "
                          f"{TRAIN.start}-{TRAIN.stop - 1}; evaluate on development ({DEVELOPMENT.start}-"
                          f"{DEVELOPMENT.stop - 1}) or test ({TEST.start}-{TEST.stop - 1}) seeds")
     if len(names) > 1:
-        raise ValueError(f"{option} {first}: episodes {first}-{first + n - 1} straddle the development and test "
+        raise InputError(f"{option} {first}: episodes {first}-{first + n - 1} straddle the development and test "
                          f"ranges (test starts at {TEST.start})")
     return names.pop()
 
@@ -50,5 +52,5 @@ def check_evaluation_seeds(first: int, n: int, option: str = "--seed") -> str:
 def check_training_seeds(first: int, n: int, option: str = "--seed") -> None:
     """A clear error if training data would be drawn from test seeds."""
     if "test" in _span(first, n):
-        raise ValueError(f"{option} {first}: episodes {first}-{first + n - 1} reach the test seeds "
+        raise InputError(f"{option} {first}: episodes {first}-{first + n - 1} reach the test seeds "
                          f"({TEST.start} on); training data may not be drawn from them")

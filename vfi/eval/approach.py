@@ -20,6 +20,7 @@ import numpy as np
 from tasks import make_env
 from vfi.config import check_range, parse_perturb
 from vfi.connectors import get_spec
+from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, write_records
 from vfi.eval.stats import wilson_interval
 from vfi.provenance import check_calibration, code_version, parse_calib_dir
@@ -182,13 +183,13 @@ def _check(a: EvalApproach) -> tuple[str | None, dict, str]:
     for name, v, hi in (("--half-range-mm", a.half_range_mm, 3.0), ("--incl-deg", a.incl_deg, 5.0),
                         ("--capture-grasp-mm", a.capture_grasp_mm, 3.0)):
         if not (np.isfinite(v) and 0 <= v <= hi) or (name == "--half-range-mm" and v == 0):
-            raise ValueError(f"{name} {v}: must be within {'(0' if name == '--half-range-mm' else '[0'}, {hi}]")
+            raise InputError(f"{name} {v}: must be within {'(0' if name == '--half-range-mm' else '[0'}, {hi}]")
     split = check_evaluation_seeds(a.seed, max(1, a.capture_trials))
     calib_dir = parse_calib_dir(a.calib_dir)
     files = ("stereo.json",) + (("wrist.json",) if a.capture_trials else ())
     hashes = check_calibration(calib_dir, files, parse_perturb([]).hardware())
     if os.path.exists(a.out) and not os.path.isdir(a.out):
-        raise ValueError(f"--out {a.out!r} is a file; give a directory")
+        raise InputError(f"--out {a.out!r} is a file; give a directory")
     return calib_dir, hashes, split
 
 

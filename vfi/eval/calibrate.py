@@ -14,6 +14,7 @@ import numpy as np
 from tasks import make_env
 from vfi.config import check_range, parse_perturb
 from vfi.connectors import CONNECTORS, get_spec
+from vfi.errors import InputError
 from vfi.eval.results import write_records
 from vfi.provenance import provenance
 from vfi.seeds import check_training_seeds
@@ -106,7 +107,7 @@ def _check(socket: str, seed: int, episodes: int, out: str, counts: dict[str, tu
     for name, (v, lo, hi) in counts.items():
         check_range(name, v, lo, hi)
     if os.path.exists(out) and not os.path.isdir(out):
-        raise ValueError(f"--out {out!r} is a file; give a directory")
+        raise InputError(f"--out {out!r} is a file; give a directory")
 
 
 def _board_views(socket: str, seed: int, n: int, desc: str):
@@ -171,7 +172,7 @@ def run_calibrate_hand_eye(a: CalibrateHandEye) -> dict:
 
     _check(a.socket, a.seed, 1, a.out, {"--views": (a.views, 5, 200)})
     if a.method not in HAND_EYE_METHODS:
-        raise ValueError(f"unknown hand-eye method {a.method!r}; known: {', '.join(HAND_EYE_METHODS)}")
+        raise InputError(f"unknown hand-eye method {a.method!r}; known: {', '.join(HAND_EYE_METHODS)}")
     intr = Intrinsics.load(a.intrinsics or os.path.join(a.out, "wrist_intrinsics.json"))
     views, corners, env = _board_views(a.socket, a.seed, a.views, "hand-eye views")
     u = env
@@ -296,10 +297,10 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     for t in a.offset_types:
         get_spec(t)
     if not (np.isfinite(a.half_range_mm) and 0 < a.half_range_mm <= 3):
-        raise ValueError(f"--half-range-mm {a.half_range_mm}: must be within (0, 3]")
+        raise InputError(f"--half-range-mm {a.half_range_mm}: must be within (0, 3]")
     pinned = [p for p in a.perturb if p.split("=")[0] in {q.split("=")[0] for q in _PANEL_PINS}]
     if pinned:
-        raise ValueError(f"--perturb {pinned[0]}: the panel's randomization is the calibration's own "
+        raise InputError(f"--perturb {pinned[0]}: the panel's randomization is the calibration's own "
                          "(drawing pose for the grid, the episodes' for the zeros)")
     parse_perturb(a.perturb)
     perturb = tuple(a.perturb)

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from vfi.config import check_range, parse_perturb
+from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, read_records
 from vfi.eval.trial import TrialConfig, check_force_limit, prepare, run_episode, summarize, summary_table
 from vfi.seeds import DEVELOPMENT
@@ -84,26 +85,26 @@ def load_defaults(path: str) -> Campaign:
     import tomllib
 
     if not os.path.isfile(path):
-        raise ValueError(f"--config {path!r} does not exist")
+        raise InputError(f"--config {path!r} does not exist")
     try:
         with open(path, "rb") as f:
             data = tomllib.load(f)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"--config {path}: not a TOML file ({e})") from None
+        raise InputError(f"--config {path}: not a TOML file ({e})") from None
     unknown = sorted(set(data) - set(FIELDS))
     if unknown:
-        raise ValueError(f"--config {path}: unknown field {unknown[0]!r}; fields: {', '.join(FIELDS)}")
+        raise InputError(f"--config {path}: unknown field {unknown[0]!r}; fields: {', '.join(FIELDS)}")
     defaults = Campaign()
     for k, v in data.items():
         want = type(getattr(defaults, k))
         if want is list and not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
-            raise ValueError(f"--config {path}: {k} must be a list of strings")
+            raise InputError(f"--config {path}: {k} must be a list of strings")
         if want is int and (not isinstance(v, int) or isinstance(v, bool)):
-            raise ValueError(f"--config {path}: {k} must be an integer")
+            raise InputError(f"--config {path}: {k} must be an integer")
         if want is float and not isinstance(v, int | float):
-            raise ValueError(f"--config {path}: {k} must be a number")
+            raise InputError(f"--config {path}: {k} must be a number")
         if want is str and not isinstance(v, str):
-            raise ValueError(f"--config {path}: {k} must be a string")
+            raise InputError(f"--config {path}: {k} must be a string")
     return dataclasses.replace(defaults, **data, config=path)
 
 
@@ -117,13 +118,13 @@ def conditions(c: Campaign) -> list[tuple[str, list[str]]]:
         key, sep, values = sw.partition("=")
         vals = [v for v in values.split(",") if v]
         if not sep or not key or not vals:
-            raise ValueError(f"--sweep {sw!r}: must be KEY=V1,V2,... (e.g. grasp_slip=0,0.25,0.5)")
+            raise InputError(f"--sweep {sw!r}: must be KEY=V1,V2,... (e.g. grasp_slip=0,0.25,0.5)")
         out += [(f"{key}={v}", [f"{key}={v}"]) for v in vals]
     out = out or [(DEFAULT_CONDITION, [])]
     names = [n for n, _ in out]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise ValueError(f"condition {dup[0]!r} given more than once")
+        raise InputError(f"condition {dup[0]!r} given more than once")
     return out
 
 
@@ -148,13 +149,13 @@ def check(c: Campaign) -> tuple[list, list[str]]:
     check_range("--workers", c.workers, 1, 64)
     check_force_limit(c.force_limit)
     if not c.policies or not c.sockets:
-        raise ValueError("--policies and --sockets: give at least one of each")
+        raise InputError("--policies and --sockets: give at least one of each")
     for opt, xs in (("--policies", c.policies), ("--sockets", c.sockets)):
         dup = sorted({x for x in xs if xs.count(x) > 1})
         if dup:
-            raise ValueError(f"{opt} {dup[0]}: given more than once")
+            raise InputError(f"{opt} {dup[0]}: given more than once")
     if os.path.exists(c.out) and not os.path.isdir(c.out):
-        raise ValueError(f"--out {c.out!r} is a file; give a directory")
+        raise InputError(f"--out {c.out!r} is a file; give a directory")
     if c.backend == "ray":
         _import_ray()
     from policies import POLICIES
@@ -168,7 +169,7 @@ def check(c: Campaign) -> tuple[list, list[str]]:
             continue
         plan.append((t, prepare(t)))
     if not plan:
-        raise ValueError("no trial of this campaign can run: " + "; ".join(skipped))
+        raise InputError("no trial of this campaign can run: " + "; ".join(skipped))
     return plan, skipped
 
 
@@ -176,7 +177,7 @@ def _import_ray():
     try:
         import ray
     except ImportError:
-        raise ValueError("--backend ray needs Ray: pip install -e '.[ray]'") from None
+        raise InputError("--backend ray needs Ray: pip install -e '.[ray]'") from None
     return ray
 
 

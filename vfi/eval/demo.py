@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.errors import InputError
 from vfi.seeds import TEST
 
 POLICIES = ("vision-only", "vision-approach", "vision-force")
@@ -115,7 +116,7 @@ def run_demo(a: Demo) -> dict:
     c = Campaign(policies=list(POLICIES), sockets=a.sockets, episodes=a.episodes, seed=a.seed, perturb=a.perturb,
                  condition=["default", a.condition], workers=a.workers, out=os.path.join(a.out, "campaign"))
     if os.path.exists(a.out) and not os.path.isdir(a.out):
-        raise ValueError(f"--out {a.out!r} is a file; give a directory")
+        raise InputError(f"--out {a.out!r} is a file; give a directory")
     n = len(POLICIES) * len(a.sockets) * 2 * a.episodes
     print(f"vfi demo: {n} paired episodes ({', '.join(POLICIES)} on {', '.join(a.sockets)}; default cell and "
           f"{a.condition}) with {a.workers} workers, then the report and a filmed vision-force episode, into {a.out}",

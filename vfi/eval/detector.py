@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vfi.config import check_range, parse_perturb
+from vfi.errors import InputError
 from vfi.provenance import command_line
 from vfi.seeds import check_evaluation_seeds, check_training_seeds
 
@@ -39,7 +40,7 @@ def run_dataset_detector(a: DatasetDetector) -> dict:
     check_range("--n", a.n, 1, 100_000)
     check_training_seeds(a.seed, a.n)
     if os.path.exists(a.out) and not os.path.isdir(a.out):
-        raise ValueError(f"--out {a.out!r} is a file; give a directory")
+        raise InputError(f"--out {a.out!r} is a file; give a directory")
     res = render_dataset(a.out, a.n, a.seed, cell=parse_perturb(a.perturb), progress=lambda it: tqdm(it, desc="render"))
     return dict(command="dataset detector", out=a.out, seed=a.seed, **res)
 
@@ -131,7 +132,7 @@ def run_eval_detector(a: EvalDetector) -> dict:
     data = load_dataset(a.data or a.out)
     overlap = {im.episode_seed for im in data.images} & set(det.meta["train_seeds"])
     if overlap:
-        raise ValueError(f"{len(overlap)} evaluation episode seeds were used in training (e.g. {min(overlap)}): "
+        raise InputError(f"{len(overlap)} evaluation episode seeds were used in training (e.g. {min(overlap)}): "
                          "choose fresh seeds with --seed")
     per, times = [], []
     for im in tqdm(data.images, desc="detect"):

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, read_records
 from vfi.geometry import inv, pose_error
 from vfi.perception.socket_pose import PoseOptions
@@ -94,19 +95,19 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
     from vfi.perception.superres import load_espcn
 
     if a.boxes not in ("detector", "truth"):
-        raise ValueError(f"--boxes {a.boxes!r}: expected detector or truth")
+        raise InputError(f"--boxes {a.boxes!r}: expected detector or truth")
     for s in a.sockets:
         get_spec(s)
     for name, v in (("--trials", a.trials), ("--positions", a.positions)):
         check_range(name, v, 0, 10_000)
     if not a.angles or not all(math.isfinite(x) and abs(x) <= 15 for x in a.angles):
-        raise ValueError(f"--angles {a.angles}: give one or more finite angles within [-15, 15] degrees")
+        raise InputError(f"--angles {a.angles}: give one or more finite angles within [-15, 15] degrees")
     frames = list(_frames(a, np.random.default_rng(a.seed)))
     split = check_evaluation_seeds(a.seed, max(1, len(frames)))
     calib_dir = parse_calib_dir(a.calib_dir)
     hashes = check_calibration(calib_dir, (WRIST_FILE,), CellConfig().hardware())
     if os.path.exists(a.out) and not os.path.isdir(a.out):
-        raise ValueError(f"--out {a.out!r} is a file; give a directory")
+        raise InputError(f"--out {a.out!r} is a file; give a directory")
     path = os.path.join(a.out, "records.jsonl")
     config = dict({k: v for k, v in asdict(a).items() if k not in ("out", "calib_dir")}, calib_dir=calib_dir,
                   calibration=hashes, seed_split=split, code_version=code_version())

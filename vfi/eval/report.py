@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import tyro
 
+from vfi.errors import InputError
 from vfi.eval.results import read_records
 from vfi.eval.stats import paired_comparisons, wilson_interval
 from vfi.eval.trial import group_key, summarize, summary_table
@@ -46,6 +47,10 @@ Six-Dimensional Peg-in-Hole for Practical Connector Insertion"; the two-camera
 paper: "An integrated vision-force system for peg-in-hole assembly operations"."""
 
 
+REQUIRED = ("config", "config.policy", "config.socket", "episode", "success")
+"""What every record a report reads must hold."""
+
+
 def results_paths(items: list[str]) -> list[str]:
     """Result files named directly, or every ``*.jsonl`` under a directory."""
     paths = []
@@ -53,12 +58,12 @@ def results_paths(items: list[str]) -> list[str]:
         if os.path.isdir(p):
             found = sorted(glob.glob(os.path.join(p, "**", "*.jsonl"), recursive=True))
             if not found:
-                raise ValueError(f"results directory {p!r} holds no .jsonl file")
+                raise InputError(f"results directory {p!r} holds no .jsonl file")
             paths += found
         elif os.path.exists(p):
             paths.append(p)
         else:
-            raise ValueError(f"results file {p!r} does not exist")
+            raise InputError(f"results file {p!r} does not exist")
     return paths
 
 
@@ -248,21 +253,21 @@ def _html(md: str, images: dict[str, bytes]) -> str:
 def write_report(files: list[str], out: str) -> dict:
     paths = results_paths(files)
     if os.path.exists(out) and not os.path.isdir(out):
-        raise ValueError(f"--out {out!r} is a file; give a directory")
+        raise InputError(f"--out {out!r} is a file; give a directory")
     inputs = {os.path.realpath(p) for p in paths}
     clash = [n for n in OUTPUTS if os.path.realpath(os.path.join(out, n)) in inputs]
     if clash:
-        raise ValueError(f"--out {out!r} would overwrite the input {os.path.join(out, clash[0])!r}")
+        raise InputError(f"--out {out!r} would overwrite the input {os.path.join(out, clash[0])!r}")
     recs = []
     for p in paths:
-        recs += read_records(p, required=("config", "episode", "success"))
+        recs += read_records(p, required=REQUIRED)
     if not recs:
-        raise ValueError("no result records in " + ", ".join(files))
+        raise InputError("no result records in " + ", ".join(files))
     summary = summarize(recs)
     pairs = paired_comparisons(recs)
     images = _plots(recs, summary)
     if any(os.path.realpath(os.path.join(out, n)) in inputs for n in images):
-        raise ValueError(f"--out {out!r} would overwrite an input")
+        raise InputError(f"--out {out!r} would overwrite an input")
     md = _markdown(summary, pairs, _paper_rows(recs), paths, images)
     os.makedirs(out, exist_ok=True)
     for name, data in images.items():

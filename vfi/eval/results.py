@@ -15,9 +15,11 @@ import json
 import os
 from collections.abc import Iterable
 
+from vfi.errors import InputError
 
-class ResultsError(ValueError):
-    """A results file is unreadable, foreign, or of another configuration."""
+
+class ResultsError(InputError):
+    """A results file is unreadable, foreign, or of another configuration, or cannot be written."""
 
 
 def normalise(obj):
@@ -28,7 +30,8 @@ def normalise(obj):
 
 def check_output_path(path: str, option: str = "--out") -> None:
     """A clear error, before anything is built, when ``path`` cannot be a
-    results file: a directory, or a parent that is a file."""
+    results file: a directory, a parent that is a file, a file this process
+    may not write, or a nearest existing directory it may not create in."""
     if os.path.isdir(path):
         raise ResultsError(f"{option} {path!r} is a directory; give a file path")
     parent = os.path.dirname(os.path.abspath(path))
@@ -36,6 +39,11 @@ def check_output_path(path: str, option: str = "--out") -> None:
         parent = os.path.dirname(parent)
     if parent and not os.path.isdir(parent):
         raise ResultsError(f"{option} {path!r}: {parent!r} is a file, not a directory")
+    if os.path.exists(path):
+        if not os.access(path, os.W_OK):
+            raise ResultsError(f"{option} {path!r}: the file is not writable")
+    elif not os.access(parent, os.W_OK | os.X_OK):
+        raise ResultsError(f"{option} {path!r}: cannot create it, {parent!r} is not writable")
 
 
 def _split(raw: bytes) -> tuple[bytes, bytes]:
@@ -46,8 +54,19 @@ def _split(raw: bytes) -> tuple[bytes, bytes]:
     return raw[:cut], raw[cut:]
 
 
+def _has(rec, key: str) -> bool:
+    """Whether ``rec`` holds the dotted ``key`` ("config.policy": rec["config"]["policy"])."""
+    for part in key.split("."):
+        if not isinstance(rec, dict) or part not in rec:
+            return False
+        rec = rec[part]
+    return True
+
+
 def read_records(path: str, required: Iterable[str] = ("config",)) -> list[dict]:
-    """The complete records of ``path`` (none if it does not exist), read only."""
+    """The complete records of ``path`` (none if it does not exist), read only.
+    Every record must hold each of ``required`` (dotted names reach into a
+    nested object: ``config.policy``), or the file is refused, naming the line."""
     if os.path.isdir(path):
         raise ResultsError(f"results file {path!r} is a directory")
     if not os.path.exists(path):
@@ -62,7 +81,7 @@ def read_records(path: str, required: Iterable[str] = ("config",)) -> list[dict]
             rec = json.loads(line)
         except (json.JSONDecodeError, UnicodeDecodeError):
             raise ResultsError(f"{path}:{n}: not a JSON line (a corrupt results file; nothing was changed)") from None
-        missing = [k for k in required if not isinstance(rec, dict) or k not in rec]
+        missing = [k for k in required if not _has(rec, k)]
         if missing:
             raise ResultsError(f"{path}:{n}: not a vfi record of this kind (missing {', '.join(missing)})")
         out.append(rec)

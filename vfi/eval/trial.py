@@ -20,6 +20,7 @@ import numpy as np
 
 from vfi.config import CellConfig, check_range, parse_perturb
 from vfi.connectors import get_spec
+from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, check_output_path, normalise, read_records
 from vfi.eval.stats import wilson_interval
 from vfi.geometry import inv, pose_error
@@ -73,8 +74,9 @@ are under 40 N; a limit far above them is no safety."""
 
 
 def check_force_limit(value: float) -> float:
+    """``--force-limit``: a finite force in (0, FORCE_LIMIT_MAX] N, or an InputError."""
     if not math.isfinite(value) or not 0 < value <= FORCE_LIMIT_MAX:
-        raise ValueError(f"--force-limit {value}: must be a finite force in (0, {FORCE_LIMIT_MAX:g}] N")
+        raise InputError(f"--force-limit {value}: must be a finite force in (0, {FORCE_LIMIT_MAX:g}] N")
     return float(value)
 
 
@@ -90,9 +92,13 @@ class Prepared:
 
 
 def prepare(cfg: TrialConfig) -> Prepared:
-    """Validate every option of ``cfg`` and the files it names; the resume key."""
-    from policies import make_policy
+    """Validate every option of ``cfg`` and the files it names (an InputError
+    naming the option if one is bad); the resume key."""
+    from policies import POLICIES, make_policy
 
+    # Checked here so that an unknown name is an input error (make_policy's is a plain ValueError).
+    if cfg.policy not in POLICIES:
+        raise InputError(f"unknown policy {cfg.policy!r}; known policies: {', '.join(sorted(POLICIES))}")
     policy = make_policy(cfg.policy)
     get_spec(cfg.socket)
     check_range("--episodes", cfg.episodes, 1, 100_000)
@@ -100,14 +106,14 @@ def prepare(cfg: TrialConfig) -> Prepared:
     check_force_limit(cfg.force_limit)
     cell = parse_perturb(cfg.perturb)
     if getattr(policy, "needs_approach_cameras", False) and not cell.approach_cameras:
-        raise ValueError(f"--policy {cfg.policy} needs the fixed cameras; this cell has none (approach_cameras=False)")
+        raise InputError(f"--policy {cfg.policy} needs the fixed cameras; this cell has none (approach_cameras=False)")
     check_output_path(cfg.out)
     if cfg.video is not None:
         if os.path.splitext(cfg.video)[1] not in (".mp4", ".png"):
-            raise ValueError(f"--video {cfg.video!r}: must end in .mp4 or .png")
+            raise InputError(f"--video {cfg.video!r}: must end in .mp4 or .png")
         bad = [i for i in cfg.video_episodes if not 0 <= i < cfg.episodes]
         if bad:
-            raise ValueError(f"--video-episodes {bad}: must be within [0, {cfg.episodes - 1}]")
+            raise InputError(f"--video-episodes {bad}: must be within [0, {cfg.episodes - 1}]")
     calib_dir = parse_calib_dir(cfg.calib_dir)
     files = getattr(policy, "calib_files", ())
     calibration = check_calibration(calib_dir, files, cell.hardware())
@@ -118,7 +124,7 @@ def prepare(cfg: TrialConfig) -> Prepared:
         checkpoints += policy.extra_checkpoints(cfg.socket)
     missing = [p for p in checkpoints if not os.path.isfile(p)]
     if missing:
-        raise ValueError(f"--policy {cfg.policy} --socket {cfg.socket} needs {missing[0]}, which does not exist "
+        raise InputError(f"--policy {cfg.policy} --socket {cfg.socket} needs {missing[0]}, which does not exist "
                          "(the force network is made by `vfi collect force` + `vfi train force`)")
     config = normalise(dict(
         policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb), cell=cell.to_dict(),

@@ -22,6 +22,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from vfi.calib_io import check_fields, check_schema
+from vfi.errors import InputError
 
 CHECKPOINT_SCHEMA = "vfi-socket-detector"
 DEFAULT_DETECTOR = Path(__file__).resolve().parents[2] / "checkpoints" / "detector.pt"
@@ -41,8 +42,8 @@ class Detection:
     """Peak of the type's centre heat map, in (0, 1)."""
 
 
-class DetectorError(ValueError):
-    """A detector checkpoint or input is missing, corrupt or of the wrong kind."""
+class DetectorError(InputError):
+    """A detector checkpoint is missing, corrupt or of the wrong kind."""
 
 
 def _conv_bn(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -146,10 +147,10 @@ class SocketDetector:
         """Network output for one image (padded to a multiple of 16; shape (1, n_types + 4, H/8, W/8))."""
         if not (isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.ndim == 3 and rgb.shape[2] == 3):
             got = f"{rgb.dtype} {rgb.shape}" if isinstance(rgb, np.ndarray) else type(rgb).__name__
-            raise DetectorError(f"detect expects an RGB uint8 image (H, W, 3), got {got}")
+            raise ValueError(f"detect expects an RGB uint8 image (H, W, 3), got {got}")
         H, W = rgb.shape[:2]
         if H < 32 or W < 32:
-            raise DetectorError(f"image {W}x{H} is too small for the detector")
+            raise ValueError(f"image {W}x{H} is too small for the detector")
         x = to_tensor(rgb)
         ph, pw = (-H) % 16, (-W) % 16
         if ph or pw:

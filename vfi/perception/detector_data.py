@@ -22,13 +22,14 @@ import cv2
 import numpy as np
 
 from vfi.calib_io import check_schema
+from vfi.errors import InputError
 
 DATASET_SCHEMA = "vfi-detector-dataset"
 LABELS_FILE = "labels.json"
 SPLITS = ("train", "val", "test")
 
 
-class DatasetError(ValueError):
+class DatasetError(InputError):
     """A detector data set is missing, corrupt or malformed."""
 
 

@@ -24,7 +24,7 @@ import torch
 from torch.nn import functional as F
 
 from vfi.perception.detector import STRIDE, Detection, SocketDetector, SocketNet, box_iou, n_parameters
-from vfi.perception.detector_data import Dataset, LabelledImage
+from vfi.perception.detector_data import Dataset, DatasetError, LabelledImage
 
 
 @dataclass(frozen=True)
@@ -216,7 +216,7 @@ def train_detector(data: Dataset, cfg: TrainConfig, seed: int, train_command: st
     rng = np.random.default_rng(seed)
     tr, va = data.split("train"), data.split("val")
     if not tr:
-        raise ValueError(f"data set {data.root!r} has no training images")
+        raise DatasetError(f"data set {data.root!r} has no training images")
     tr_imgs = [data.load_rgb(im) for im in tr]
     va_imgs = [data.load_rgb(im) for im in va]
     net = SocketNet(len(data.types), cfg.widths)

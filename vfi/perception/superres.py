@@ -21,6 +21,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from vfi.calib_io import check_schema
+from vfi.errors import InputError
 
 SCALE = 4
 DEFAULT_CHECKPOINT = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
@@ -28,7 +29,7 @@ DEFAULT_CHECKPOINT = os.path.join(os.path.dirname(os.path.dirname(os.path.dirnam
 SCHEMA = "vfi-espcn-v1"
 
 
-class SuperResError(ValueError):
+class SuperResError(InputError):
     """A super-resolution checkpoint is missing, corrupt or of the wrong kind."""
 
 
@@ -61,7 +62,7 @@ def upscale(model: ESPCN | None, img: np.ndarray, method: str = "espcn") -> np.n
     if method != "espcn":
         raise ValueError(f"super-resolution {method!r}: expected espcn, bicubic or none")
     if model is None:
-        raise SuperResError("super-resolution 'espcn' needs a loaded ESPCN model")
+        raise ValueError("super-resolution 'espcn' needs a loaded ESPCN model")
     x = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
     with torch.no_grad():
         y = model(x)[0].permute(1, 2, 0).numpy()
