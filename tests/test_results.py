@@ -145,3 +145,29 @@ def test_report_draws_a_sweep_and_sets_the_papers_figures_beside_ours(tmp_path):
     assert "| hdmi | default | vision-force | vision-only | 10 | 3 | 0 | 0.25 |" in md
     # The two-step figure: seated within 2 corrections (attempts <= 3) is episodes 0-4.
     assert "| 77 % | vision-only/hdmi: 7/10 (70 %) |" in md and "vision-force/hdmi: 5/10 (50 %)" in md
+
+
+def test_a_plug_seated_after_a_force_limit_stop_is_a_success_that_says_the_limit_tripped():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from policies import PolicyOutcome
+    from vfi.connectors import get_spec
+    from vfi.eval.trial import score_episode
+
+    def env(seated: bool):
+        return SimpleNamespace(connector=get_spec("hdmi"), layout=SimpleNamespace(types=["hdmi"]),
+                               socket_poses=lambda: [np.eye(4)], seated=lambda: (seated, 0.004 if seated else 0.0),
+                               target_socket_pose=np.eye(4), plug_pose=lambda: np.eye(4))
+
+    tripped = PolicyOutcome(np.eye(4), t_insert_s=1.0, peak_force_n=41.0, failure="force_limit")
+    rec = score_episode(env(True), tripped)
+    assert rec["success"] and rec["failure"] is None and rec["force_limit_tripped"]
+    rec = score_episode(env(False), tripped)
+    assert not rec["success"] and rec["failure"] == "force_limit" and rec["force_limit_tripped"]
+    rec = score_episode(env(True), PolicyOutcome(np.eye(4), t_insert_s=1.0, peak_force_n=12.0))
+    assert rec["success"] and not rec["force_limit_tripped"]
+    s = summarize([dict(_rec(0, dict(policy="vision-force", socket="hdmi")), force_limit_tripped=True),
+                   _rec(1, dict(policy="vision-force", socket="hdmi"))])
+    assert s["vision-force/hdmi"]["force_limit_tripped"] == 1

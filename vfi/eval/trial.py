@@ -28,7 +28,7 @@ from vfi.provenance import check_calibration, checkpoint_hashes, code_version, p
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 RECORD_FIELDS = ("success", "eps_pos_mm", "eps_ori_deg", "t_detect_s", "t_insert_s", "t_total_s", "attempts",
-                 "peak_force_n", "failure")
+                 "peak_force_n", "failure", "force_limit_tripped")
 WALL_CLOCK_FIELDS = ("t_detect_s", "t_total_s", "wall_s")
 """Fields measured in wall-clock time: they differ between identical runs."""
 
@@ -160,7 +160,11 @@ def episode_context(env, arm, policy, calib_dir: str | None = None, force_limit:
 
 
 def score_episode(env, outcome) -> dict:
-    """Truth-side scoring (eq. 8 against the nearest true port of the type)."""
+    """Truth-side scoring (eq. 8 against the nearest true port of the type).
+    ``success`` is the seat alone; ``force_limit_tripped`` says whether the
+    force limit stopped the policy's motion, seated or not (a plug can be
+    seated when the limit stops the press that pushed it in: its ``failure``
+    is then None, the trip is said here)."""
     spec = env.connector
     socks = [X for t, X in zip(env.layout.types, env.socket_poses()) if t == spec.name]
     eps_pos = eps_ori = None
@@ -180,7 +184,7 @@ def score_episode(env, outcome) -> dict:
         eps_ori_deg=None if eps_ori is None else math.degrees(eps_ori),
         t_detect_s=outcome.t_detect_s, t_insert_s=outcome.t_insert_s, t_total_s=t_total,
         attempts=outcome.attempts, peak_force_n=outcome.peak_force_n, failure=failure,
-        seat_depth_mm=depth * 1e3,
+        force_limit_tripped=outcome.failure == "force_limit", seat_depth_mm=depth * 1e3,
         plug_in_target_mm=[float(v) * 1e3 for v in (inv(env.target_socket_pose) @ env.plug_pose())[:3, 3]],
     )
 
@@ -317,7 +321,7 @@ def group_key(config: dict) -> str:
 def summarize(records: list[dict]) -> dict:
     """Per (policy, socket, condition): success with 95% Wilson interval, t_insert mean
     and 95th percentile, peak force, mean eps_pos / eps_ori, T_detect and
-    T_total (eq. 9), failure reasons."""
+    T_total (eq. 9), failure reasons, episodes the force limit stopped."""
     groups: dict[str, list[dict]] = {}
     for r in records:
         groups.setdefault(group_key(r["config"]), []).append(r)
@@ -347,6 +351,7 @@ def summarize(records: list[dict]) -> dict:
             attempts_mean=round(float(np.mean([r.get("attempts", 1) for r in rs])), 2),
             attempts_p95=round(float(np.percentile([r.get("attempts", 1) for r in rs], 95)), 2),
             wall_s_mean=round(float(np.mean([r["wall_s"] for r in rs])), 2), failures=fails,
+            force_limit_tripped=sum(bool(r.get("force_limit_tripped")) for r in rs),
         )
         cap = [r["approach_captured"] for r in rs if "approach_captured" in r]
         if cap:
