@@ -147,6 +147,90 @@ def test_report_draws_a_sweep_and_sets_the_papers_figures_beside_ours(tmp_path):
     assert "| 77 % | vision-only/hdmi: 7/10 (70 %) |" in md and "vision-force/hdmi: 5/10 (50 %)" in md
 
 
+_HOLD = """
+import sys
+from vfi.eval.results import ResultsWriter
+with ResultsWriter(sys.argv[1], dict(policy="oracle", socket="hdmi")) as w:
+    w.append(dict(episode=0, success=True))
+    print("holding", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_a_second_writer_of_one_file_is_refused_while_the_first_writes(tmp_path):
+    import subprocess
+    import sys
+
+    cfg = dict(policy="oracle", socket="hdmi")
+    p = tmp_path / "r.jsonl"
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(p)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "holding\n"
+        with pytest.raises(ResultsError, match=r"r.jsonl is being written by another run"):
+            ResultsWriter(str(p), cfg)
+    finally:
+        holder.communicate("")
+    assert holder.returncode == 0
+    with ResultsWriter(str(p), cfg) as w:
+        assert set(w.done) == {0}
+        with pytest.raises(ResultsError, match="being written by another run"):
+            ResultsWriter(str(p), cfg)
+        w.append(dict(episode=1, success=False))
+    assert [r["episode"] for r in read_records(str(p))] == [0, 1]
+
+
+def test_report_counts_an_episode_once_when_a_file_is_given_twice_or_copied(tmp_path):
+    from vfi.eval.report import write_report
+
+    cfg = dict(policy="oracle", socket="hdmi", campaign_seed=1000)
+    a, b = tmp_path / "a.jsonl", tmp_path / "copy.jsonl"
+    a.write_text("".join(json.dumps(dict(_rec(i, cfg), seed=1000 + i)) + "\n" for i in range(4)))
+    b.write_bytes(a.read_bytes())
+    out = write_report([str(a), str(a), str(b)], str(tmp_path / "rep"))
+    assert out["summary"]["oracle/hdmi"]["n"] == 4 and out["duplicates"] == 4
+    md = open(out["markdown"]).read()
+    assert "From 2 results files (4 episodes; 4 records of an episode already counted" in md
+    assert md.count(f"`{a}`") == 1
+    # The same episodes from a campaign started 2 seeds later: seeds 1002, 1003 are the same episodes.
+    later = tmp_path / "later.jsonl"
+    later.write_text("".join(json.dumps(dict(_rec(i, dict(cfg, campaign_seed=1002)), seed=1002 + i)) + "\n" for i in range(4)))
+    assert write_report([str(a), str(later)], str(tmp_path / "rep2"))["summary"]["oracle/hdmi"]["n"] == 6
+
+
+def test_report_keeps_runs_with_other_calibration_force_limit_or_code_apart(tmp_path):
+    from vfi.eval.report import write_report
+
+    base = dict(policy="vision-only", socket="hdmi", perturb=[], force_limit=40.0, calib_dir="calibration/data",
+                calibration={"wrist.json": "ab"}, code_version="0.1.0+aaaaaaa")
+    runs = {"default": base, "ablation": dict(base, calib_dir=None, calibration={}),
+            "soft": dict(base, force_limit=30.0), "other code": dict(base, code_version="0.1.0+bbbbbbb")}
+    recs = []
+    for name, cfg in runs.items():
+        recs += [dict(_rec(i, cfg), success=name == "default" or i < 2, seed=1000 + i) for i in range(4)]
+    write_records(str(tmp_path / "r.jsonl"), recs)
+    out = write_report([str(tmp_path / "r.jsonl")], str(tmp_path / "rep"))
+    rows = {k: s["success"] for k, s in out["summary"].items()}
+    calibrated = f"calib_dir=calibration/data, calibration=#{_hash({'wrist.json': 'ab'})}"
+    default = f"vision-only {{{calibrated}, code_version=0.1.0+aaaaaaa, force_limit=40.0}}"
+    ablation = "vision-only {calib_dir=none, calibration=none, code_version=0.1.0+aaaaaaa, force_limit=40.0}"
+    assert rows == {"vision-only/hdmi " + default[len("vision-only "):]: 4,
+                    "vision-only/hdmi " + ablation[len("vision-only "):]: 2,
+                    f"vision-only/hdmi {{{calibrated}, code_version=0.1.0+aaaaaaa, force_limit=30.0}}": 2,
+                    f"vision-only/hdmi {{{calibrated}, code_version=0.1.0+bbbbbbb, force_limit=40.0}}": 2}
+    assert all(s["n"] == 4 for s in out["summary"].values())
+    # The ablation is paired with the calibrated run, episode by episode, not written over it.
+    (q,) = [q for q in out["paired"] if {q["a"], q["b"]} == {default, ablation}]
+    assert q["n"] == 4 and q["a_only"] + q["b_only"] == 2
+    # One run, one row as before: no label.
+    assert list(summarize([_rec(i, base) for i in range(2)])) == ["vision-only/hdmi"]
+
+
+def _hash(v) -> str:
+    import hashlib
+
+    return hashlib.sha256(json.dumps(v, sort_keys=True).encode()).hexdigest()[:7]
+
+
 def test_a_plug_seated_after_a_force_limit_stop_is_a_success_that_says_the_limit_tripped():
     from types import SimpleNamespace
 

@@ -3,6 +3,11 @@ summary with its PNGs, from any set of results files or directories of them.
 It only reads its inputs (through :mod:`vfi.eval.results`, which never
 writes them); its outputs are new files in ``--out``.
 
+Every episode counts once (a file given twice, or a copy of one, adds
+nothing), and a row holds one run: records whose configuration differs in
+anything but the campaign seed (calibration, force limit, code version,
+checkpoints) are rows of their own, labelled by what differs.
+
 Contents: success with Wilson 95 % intervals per policy x socket x
 condition; the exact McNemar test for every pair of policies on paired
 episodes; success against magnitude for every swept cell setting (all
@@ -23,9 +28,9 @@ import numpy as np
 import tyro
 
 from vfi.errors import InputError
-from vfi.eval.results import read_records
+from vfi.eval.results import read_records, unique_records
 from vfi.eval.stats import paired_comparisons, wilson_interval
-from vfi.eval.trial import group_key, summarize, summary_table
+from vfi.eval.trial import row_labels, summarize, summary_table, variants
 
 OUTPUTS = ("report.html", "report.md", "success.png", "distributions.png")
 METRICS = (("t_detect_s", "T_detect (s)"), ("t_insert_s", "T_insert (s)"), ("t_total_s", "T_total (s)"),
@@ -52,7 +57,8 @@ REQUIRED = ("config", "config.policy", "config.socket", "episode", "success")
 
 
 def results_paths(items: list[str]) -> list[str]:
-    """Result files named directly, or every ``*.jsonl`` under a directory."""
+    """Result files named directly, or every ``*.jsonl`` under a directory;
+    each file once, however often it is named."""
     paths = []
     for p in items:
         if os.path.isdir(p):
@@ -64,13 +70,16 @@ def results_paths(items: list[str]) -> list[str]:
             paths.append(p)
         else:
             raise InputError(f"results file {p!r} does not exist")
-    return paths
+    once: dict[str, str] = {}
+    for p in paths:
+        once.setdefault(os.path.realpath(p), p)
+    return list(once.values())
 
 
-def _sweeps(recs: list[dict]) -> dict[str, list[dict]]:
+def _sweeps(recs: list[dict]) -> dict[str, list[int]]:
     """For each numeric cell setting that takes two or more values over
-    conditions alike in everything else, the records of those conditions
-    (one where it is not set counts at the cell's default value)."""
+    conditions alike in everything else, the indices of the records of those
+    conditions (one where it is not set counts at the cell's default value)."""
     from collections import Counter
 
     def rest(r, k):
@@ -80,34 +89,38 @@ def _sweeps(recs: list[dict]) -> dict[str, list[dict]]:
     out = {}
     for k in sorted(keys):
         base = Counter(rest(r, k) for r in recs if any(p.startswith(k + "=") for p in r["config"]["perturb"])).most_common(1)
-        sel = [r for r in recs if rest(r, k) == base[0][0]]
-        vals = {r["config"]["cell"].get(k) for r in sel}
+        sel = [i for i, r in enumerate(recs) if rest(r, k) == base[0][0]]
+        vals = {recs[i]["config"]["cell"].get(k) for i in sel}
         if len(vals) >= 2 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
             out[k] = sel
     return out
 
 
-def _paper_rows(recs: list[dict]) -> list[tuple[str, str, str]]:
+def _paper_rows(recs: list[dict], labels: list[str]) -> list[tuple[str, str, str]]:
+    """(figure, the paper's value, ours) for every row of the default cell
+    (``labels``: each record's row) that one of PAPER_FIGURES stands beside."""
     rows = []
-    default = [r for r in recs if not r["config"].get("perturb")]
+    default = [(r, lab) for r, lab in zip(recs, labels) if not r["config"].get("perturb")]
     for what, paper, pol, sock, kind in PAPER_FIGURES:
-        socks = sorted({r["config"]["socket"] for r in default if r["config"]["policy"] == pol}) if sock == "*" else [sock]
+        socks = sorted({r["config"]["socket"] for r, _ in default if r["config"]["policy"] == pol}) if sock == "*" else [sock]
         for s in socks:
-            rs = [r for r in default if r["config"]["policy"] == pol and r["config"]["socket"] == s]
-            if not rs:
-                continue
-            if kind == "rate":
-                k = sum(r["success"] for r in rs)
-                ours = f"{pol}/{s}: {k}/{len(rs)} ({100 * k / len(rs):.0f} %)"
-            elif kind == "eps_ori":
-                e = [r["eps_ori_deg"] for r in rs if r.get("eps_ori_deg") is not None]
-                if not e:
-                    continue
-                ours = f"{pol}/{s}: {np.mean(e):.2f}° over {len(e)} episodes"
-            else:
-                k = sum(bool(r["success"]) and r.get("attempts", 1) - 1 <= 2 for r in rs)
-                ours = f"{pol}/{s}: {k}/{len(rs)} ({100 * k / len(rs):.0f} %)"
-            rows.append((what.replace("RJ45", s.upper()) if sock == "*" else what, paper, ours))
+            by: dict[str, list[dict]] = {}
+            for r, lab in default:
+                if r["config"]["policy"] == pol and r["config"]["socket"] == s:
+                    by.setdefault(lab, []).append(r)
+            for lab, rs in sorted(by.items()):
+                if kind == "rate":
+                    k = sum(r["success"] for r in rs)
+                    ours = f"{lab}: {k}/{len(rs)} ({100 * k / len(rs):.0f} %)"
+                elif kind == "eps_ori":
+                    e = [r["eps_ori_deg"] for r in rs if r.get("eps_ori_deg") is not None]
+                    if not e:
+                        continue
+                    ours = f"{lab}: {np.mean(e):.2f}° over {len(e)} episodes"
+                else:
+                    k = sum(bool(r["success"]) and r.get("attempts", 1) - 1 <= 2 for r in rs)
+                    ours = f"{lab}: {k}/{len(rs)} ({100 * k / len(rs):.0f} %)"
+                rows.append((what.replace("RJ45", s.upper()) if sock == "*" else what, paper, ours))
     return rows
 
 
@@ -117,7 +130,10 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _plots(recs: list[dict], summary: dict) -> dict[str, bytes]:
+def _plots(recs: list[dict], summary: dict, labels: list[str], series: list[str]) -> dict[str, bytes]:
+    """The PNGs: success per row, the distributions, one plot per sweep.
+    ``labels``: each record's summary row; ``series``: its line in a sweep
+    plot (its policy and what tells its run apart)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -140,7 +156,9 @@ def _plots(recs: list[dict], summary: dict) -> dict[str, bytes]:
     out["success.png"] = _png(fig)
     plt.close(fig)
 
-    by = {k: [r for r in recs if group_key(r["config"]) == k] for k in keys}
+    by: dict[str, list[dict]] = {k: [] for k in keys}
+    for r, lab in zip(recs, labels):
+        by[lab].append(r)
     fig, axes = plt.subplots(1, len(METRICS), figsize=(3.2 * len(METRICS), 0.9 + 0.32 * len(keys)), sharey=True)
     for ax, (m, label) in zip(axes, METRICS):
         data = [[r[m] for r in by[k] if r.get(m) is not None] or [np.nan] for k in keys]
@@ -151,14 +169,15 @@ def _plots(recs: list[dict], summary: dict) -> dict[str, bytes]:
     out["distributions.png"] = _png(fig)
     plt.close(fig)
 
-    for key, sel in _sweeps(recs).items():
-        socks = sorted({r["config"]["socket"] for r in sel})
+    for key, idx in _sweeps(recs).items():
+        sel = [(recs[i], series[i]) for i in idx]
+        socks = sorted({r["config"]["socket"] for r, _ in sel})
         fig, axes = plt.subplots(1, len(socks), figsize=(5 * len(socks), 3.6), squeeze=False)
         for ax, s in zip(axes[0], socks):
-            for pol in sorted({r["config"]["policy"] for r in sel if r["config"]["socket"] == s}):
+            for pol in sorted({name for r, name in sel if r["config"]["socket"] == s}):
                 pts: dict[float, list[bool]] = {}
-                for r in sel:
-                    if r["config"]["socket"] == s and r["config"]["policy"] == pol:
+                for r, name in sel:
+                    if r["config"]["socket"] == s and name == pol:
                         pts.setdefault(float(r["config"]["cell"][key]), []).append(bool(r["success"]))
                 xs = sorted(pts)
                 ks = [sum(pts[x]) for x in xs]
@@ -184,8 +203,11 @@ def _failures(summary: dict) -> list[str]:
     return lines
 
 
-def _markdown(summary, pairs, papers, sources, images) -> str:
-    lines = ["# vfi results", "", f"From {len(sources)} results files ({sum(s['n'] for s in summary.values())} episodes).",
+def _markdown(summary, pairs, papers, sources, images, duplicates: int) -> str:
+    counted = f"{sum(s['n'] for s in summary.values())} episodes"
+    if duplicates:
+        counted += f"; {duplicates} records of an episode already counted, from a file given twice or a copy, left out"
+    lines = ["# vfi results", "", f"From {len(sources)} results files ({counted}).",
              "", "## Success per policy, socket type and condition", "", summary_table(summary), "",
              "![success](success.png)", "", "## Paired comparisons (same episodes; exact McNemar)", ""]
     if pairs:
@@ -251,6 +273,11 @@ def _html(md: str, images: dict[str, bytes]) -> str:
 
 
 def write_report(files: list[str], out: str) -> dict:
+    """Read ``files`` (results files or directories of them; every record
+    must hold REQUIRED, or an InputError names the file and line), count each
+    episode of a run once, and write OUTPUTS and the sweep plots to ``out``.
+    Returns the paths written, the summary, the paired comparisons and how
+    many duplicate records were left out."""
     paths = results_paths(files)
     if os.path.exists(out) and not os.path.isdir(out):
         raise InputError(f"--out {out!r} is a file; give a directory")
@@ -263,12 +290,15 @@ def write_report(files: list[str], out: str) -> dict:
         recs += read_records(p, required=REQUIRED)
     if not recs:
         raise InputError("no result records in " + ", ".join(files))
+    recs, duplicates = unique_records(recs)
     summary = summarize(recs)
-    pairs = paired_comparisons(recs)
-    images = _plots(recs, summary)
+    labels = row_labels(recs)
+    series = [f"{r['config']['policy']} {v}".rstrip() for r, v in zip(recs, variants(recs))]
+    pairs = paired_comparisons(recs, series)
+    images = _plots(recs, summary, labels, series)
     if any(os.path.realpath(os.path.join(out, n)) in inputs for n in images):
         raise InputError(f"--out {out!r} would overwrite an input")
-    md = _markdown(summary, pairs, _paper_rows(recs), paths, images)
+    md = _markdown(summary, pairs, _paper_rows(recs, labels), paths, images, duplicates)
     os.makedirs(out, exist_ok=True)
     for name, data in images.items():
         with open(os.path.join(out, name), "wb") as f:
@@ -278,7 +308,8 @@ def write_report(files: list[str], out: str) -> dict:
     page = os.path.join(out, "report.html")
     with open(page, "w") as f:
         f.write(_html(md, images))
-    return dict(html=page, markdown=os.path.join(out, "report.md"), plots=sorted(images), summary=summary, paired=pairs)
+    return dict(html=page, markdown=os.path.join(out, "report.md"), plots=sorted(images), summary=summary, paired=pairs,
+                duplicates=duplicates)
 
 
 @dataclass

@@ -6,11 +6,15 @@ record is appended, flushed and fsynced as soon as it is complete, so a killed
 run loses at most the record it was writing. Reading never writes: a torn last
 line (a crash mid-write) is skipped by every reader and cut only by the writer
 that resumes the file, before it appends. A bad line anywhere else is an error
-naming the file and the line, and the file is left as it is.
+naming the file and the line, and the file is left as it is. One writer at a
+time: a writer holds an exclusive lock on its file from the moment it reads
+what is done until it is closed, and a second writer of the same file is
+refused, naming it, instead of interleaving its records.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 from collections.abc import Iterable
@@ -19,7 +23,8 @@ from vfi.errors import InputError
 
 
 class ResultsError(InputError):
-    """A results file is unreadable, foreign, or of another configuration, or cannot be written."""
+    """A results file is unreadable, foreign, of another configuration, being
+    written by another process, or cannot be written."""
 
 
 def normalise(obj):
@@ -95,26 +100,47 @@ def config_difference(a: dict, b: dict) -> list[str]:
 class ResultsWriter:
     """Appends records of one configuration to ``path``, resuming it.
 
-    ``done`` maps the ``key`` of every complete record already in the file to
-    the record. A file written by another configuration is refused untouched.
-    Use as a context manager; :meth:`append` stamps ``config`` on the record.
+    Making one creates ``path`` (and its directory) if need be and takes an
+    exclusive lock on the file, held until it is closed (or its process
+    dies): a second writer of the same file, in this process or another, is
+    refused with a ResultsError naming it. ``done`` maps the ``key`` of every
+    complete record already in the file, read under that lock, to the record.
+    A file written by another configuration is refused untouched. Use as a
+    context manager (leaving it releases the lock); :meth:`append` stamps
+    ``config`` on the record.
     """
 
     def __init__(self, path: str, config: dict, key: str = "episode"):
         check_output_path(path)
         self.path, self.key, self.config = path, key, normalise(config)
-        self.done: dict = {}
-        for rec in read_records(path, required=("config", key)):
+        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+        # Appending never changes what is there: a refused file stays as it was.
+        self._f = open(path, "ab")
+        try:
+            self._lock()
+            self.done = self._read_done()
+        except BaseException:
+            self._f.close()
+            raise
+
+    def _lock(self) -> None:
+        try:
+            fcntl.flock(self._f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ResultsError(f"{self.path} is being written by another run (it holds the file's lock); "
+                               "wait for that run to end or give another --out") from None
+
+    def _read_done(self) -> dict:
+        done = {}
+        for rec in read_records(self.path, required=("config", self.key)):
             diff = config_difference(self.config, rec["config"])
             if diff:
-                raise ResultsError(f"{path} holds results of a different configuration (differs in: "
+                raise ResultsError(f"{self.path} holds results of a different configuration (differs in: "
                                    f"{', '.join(diff)}); use another --out")
-            self.done[rec[key]] = rec
-        self._f = None
+            done[rec[self.key]] = rec
+        return done
 
     def __enter__(self) -> ResultsWriter:
-        os.makedirs(os.path.dirname(self.path) or ".", exist_ok=True)
-        self._f = open(self.path, "ab")
         size = self._f.tell()
         if size:
             with open(self.path, "rb") as r:
@@ -135,8 +161,8 @@ class ResultsWriter:
         return rec
 
     def __exit__(self, *exc) -> None:
+        # Closing the file releases its lock.
         self._f.close()
-        self._f = None
 
 
 def write_records(path: str, records: Iterable[dict]) -> str:
@@ -152,3 +178,32 @@ def write_records(path: str, records: Iterable[dict]) -> str:
         os.fsync(f.fileno())
     os.replace(tmp, path)
     return path
+
+
+RUN_IDENTITY_IGNORES = ("campaign_seed",)
+"""Configuration fields that do not make episodes results of another run:
+where a trial's seeds started (each record holds its own episode seed)."""
+
+
+def run_identity(config: dict) -> str:
+    """What makes two records results of the same run, as a canonical string:
+    their whole configuration (policy, socket type, cell, force limit,
+    calibration files and hashes, checkpoints, code version, ...) but
+    :data:`RUN_IDENTITY_IGNORES`."""
+    return json.dumps({k: v for k, v in config.items() if k not in RUN_IDENTITY_IGNORES}, sort_keys=True)
+
+
+def unique_records(records: Iterable[dict]) -> tuple[list[dict], int]:
+    """(``records`` with every episode once, how many were left out): of
+    several records of one run identity and episode seed (the episode index
+    where a record has no seed) the first is kept, so a file given twice, or
+    a copy of one, is counted once."""
+    seen, out, dropped = set(), [], 0
+    for r in records:
+        key = (run_identity(r["config"]), r.get("seed", r.get("episode")))
+        if key in seen:
+            dropped += 1
+            continue
+        seen.add(key)
+        out.append(r)
+    return out, dropped

@@ -24,15 +24,20 @@ def mcnemar_exact(b: int, c: int) -> float:
     return 1.0 if b + c == 0 else float(binomtest(b, b + c, 0.5).pvalue)
 
 
-def paired_comparisons(records: list[dict]) -> list[dict]:
-    """For every pair of policies run on the same episodes (socket,
+def paired_comparisons(records: list[dict], series: list[str] | None = None) -> list[dict]:
+    """For every pair of series run on the same episodes (socket,
     perturbations, episode seed), the discordant counts and McNemar's p:
-    ``a_only`` episodes only the first seated, ``b_only`` only the second."""
+    ``a_only`` episodes only the first seated, ``b_only`` only the second.
+    ``series`` names each record's side, its policy by default; the report
+    gives the policy with what tells its runs apart (``vfi.eval.trial.variants``),
+    so that a run with other calibration, force limit or code is a side of
+    its own and not merged into, or written over by, the other."""
+    names = [r["config"]["policy"] for r in records] if series is None else series
     by: dict[tuple, dict[str, bool]] = {}
-    for r in records:
+    for r, name in zip(records, names):
         c = r["config"]
         by.setdefault((c["socket"], tuple(c.get("perturb", [])), r["seed"] if "seed" in r else r["episode"]), {})[
-            c["policy"]] = bool(r["success"])
+            name] = bool(r["success"])
     groups: dict[tuple, dict[tuple[str, str], list[int]]] = {}
     for (sock, pert, _), res in by.items():
         pols = sorted(res)

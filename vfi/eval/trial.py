@@ -10,6 +10,8 @@ hashes, and the code version (``-dirty`` for uncommitted code).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 import time
@@ -21,7 +23,7 @@ import numpy as np
 from vfi.config import CellConfig, check_range, parse_perturb
 from vfi.connectors import get_spec
 from vfi.errors import InputError
-from vfi.eval.results import ResultsWriter, check_output_path, normalise, read_records
+from vfi.eval.results import RUN_IDENTITY_IGNORES, ResultsWriter, check_output_path, normalise, read_records, run_identity
 from vfi.eval.stats import wilson_interval
 from vfi.geometry import inv, pose_error
 from vfi.provenance import check_calibration, checkpoint_hashes, code_version, parse_calib_dir
@@ -318,13 +320,51 @@ def group_key(config: dict) -> str:
     return f"{config['policy']}/{config['socket']}" + (f" [{pert}]" if pert else "")
 
 
-def summarize(records: list[dict]) -> dict:
-    """Per (policy, socket, condition): success with 95% Wilson interval, t_insert mean
-    and 95th percentile, peak force, mean eps_pos / eps_ori, T_detect and
-    T_total (eq. 9), failure reasons, episodes the force limit stopped."""
-    groups: dict[str, list[dict]] = {}
+def _shown(value) -> str:
+    """A configuration value in a row label: a scalar as it is, None or an
+    empty container as 'none', any other container by its hash."""
+    if value is None or value in ({}, []):
+        return "none"
+    if isinstance(value, dict | list):
+        return "#" + hashlib.sha256(json.dumps(value, sort_keys=True).encode()).hexdigest()[:7]
+    return str(value)
+
+
+def variants(records: list[dict]) -> list[str]:
+    """For each record, what tells its run apart from the other runs of its
+    ``group_key`` (policy, socket type, condition) among ``records``: '' where
+    that key has one run (one :func:`~vfi.eval.results.run_identity`), else
+    ``{FIELD=VALUE, ...}`` over the configuration fields those runs differ in
+    (calibration, force limit, code version, checkpoints, ...). Records of
+    different runs so never share a summary row, nor a side of a paired comparison."""
+    runs: dict[str, dict[str, dict]] = {}
     for r in records:
-        groups.setdefault(group_key(r["config"]), []).append(r)
+        runs.setdefault(group_key(r["config"]), {})[run_identity(r["config"])] = r["config"]
+    differ = {}
+    for key, by_run in runs.items():
+        cfgs = list(by_run.values())
+        fields = sorted({k for c in cfgs for k in c if k not in RUN_IDENTITY_IGNORES})
+        differ[key] = [k for k in fields if len({json.dumps(c.get(k), sort_keys=True) for c in cfgs}) > 1]
+    out = []
+    for r in records:
+        fields = differ[group_key(r["config"])]
+        out.append("{" + ", ".join(f"{k}={_shown(r['config'].get(k))}" for k in fields) + "}" if fields else "")
+    return out
+
+
+def row_labels(records: list[dict]) -> list[str]:
+    """The summary row of each record: its ``group_key`` and its :func:`variants` label."""
+    return [f"{group_key(r['config'])} {v}".rstrip() for r, v in zip(records, variants(records))]
+
+
+def summarize(records: list[dict]) -> dict:
+    """Per row (:func:`row_labels`: policy, socket, condition and, where runs
+    of those differ, what tells them apart): success with 95% Wilson interval,
+    t_insert mean and 95th percentile, peak force, mean eps_pos / eps_ori,
+    T_detect and T_total (eq. 9), failure reasons, episodes the force limit stopped."""
+    groups: dict[str, list[dict]] = {}
+    for r, key in zip(records, row_labels(records)):
+        groups.setdefault(key, []).append(r)
     out = {}
     for key, rs in sorted(groups.items()):
         k, n = sum(r["success"] for r in rs), len(rs)
