@@ -4,6 +4,7 @@ driver resumed and a killed worker replaced with every episode exactly once."""
 
 import json
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -15,6 +16,7 @@ import pytest
 import tyro
 
 from vfi.cli import main
+from vfi.errors import InputError
 from vfi.eval.campaign import Campaign, check, conditions, load_defaults, run_campaign
 from vfi.eval.results import read_records
 from vfi.eval.trial import WALL_CLOCK_FIELDS
@@ -30,8 +32,8 @@ def _error(capsys, argv) -> str:
 
 
 def test_conditions_from_condition_and_sweep():
-    c = Campaign(condition=["default", "grasp_slip=0.5 hand_eye_drift=0.001"], sweep=["arm_joint_offset_deg=0.02,0.05"])
-    assert conditions(c) == [("default", []), ("grasp_slip=0.5 hand_eye_drift=0.001", ["grasp_slip=0.5", "hand_eye_drift=0.001"]),
+    c = Campaign(condition=["default", "grasp_slip=0.001 hand_eye_drift=0.001"], sweep=["arm_joint_offset_deg=0.02,0.05"])
+    assert conditions(c) == [("default", []), ("grasp_slip=0.001 hand_eye_drift=0.001", ["grasp_slip=0.001", "hand_eye_drift=0.001"]),
                              ("arm_joint_offset_deg=0.02", ["arm_joint_offset_deg=0.02"]),
                              ("arm_joint_offset_deg=0.05", ["arm_joint_offset_deg=0.05"])]
     assert conditions(Campaign()) == [("default", [])]
@@ -73,6 +75,35 @@ def test_bad_config_files_are_refused(text, msg, tmp_path, capsys):
     p.write_text(text)
     assert msg in _error(capsys, ["campaign", "--config", str(p), "--out", str(tmp_path / "c")])
     assert msg and "does not exist" in _error(capsys, ["campaign", "--config", str(tmp_path / "none.toml")])
+
+
+@pytest.mark.parametrize("text,msg", [("backend = 'pool'\n", "backend must be one of 'process', 'ray', not 'pool'"),
+                                      ("force_limit = true\n", "force_limit must be a number, not True"),
+                                      ("ray_address = 6379\n", "ray_address must be a string, not 6379")])
+def test_config_files_are_checked_like_the_command_line(text, msg, tmp_path, capsys):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    with pytest.raises(InputError, match=re.escape(f"--config {p}: {msg}")):
+        load_defaults(str(p))
+    assert msg in _error(capsys, ["campaign", "--config", str(p), "--out", str(tmp_path / "c")])
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("campaign,msg", [
+    (dict(sweep=["grasp_slip=0,0.0005,0.00050"]), "--sweep 'grasp_slip=0,0.0005,0.00050': grasp_slip takes the value "
+                                                  "0.0005 twice ('0.0005' and '0.00050')"),
+    (dict(sweep=["n_ports=4,04"]), "n_ports takes the value 4 twice"),
+    (dict(condition=["default", "grasp_slip=0"]), "conditions 'default' and 'grasp_slip=0' are the same cell"),
+    (dict(condition=["grasp_slip=0.0005 hand_eye_drift=0.001", "hand_eye_drift=0.001 grasp_slip=0.0005"]), "the same cell"),
+])
+def test_a_sweep_that_repeats_a_value_or_the_same_cell_twice_is_refused(campaign, msg, tmp_path):
+    with pytest.raises(InputError, match=re.escape(msg)):
+        check(Campaign(policies=["blind"], out=str(tmp_path / "c"), **campaign))
+    p = tmp_path / "c.toml"
+    p.write_text("".join(f"{k} = {json.dumps(v)}\n" for k, v in campaign.items()))
+    with pytest.raises(InputError, match=re.escape(msg)):
+        check(load_defaults(str(p)))
+    assert not (tmp_path / "c").exists()
 
 
 @pytest.mark.parametrize("args,msg", [(["--sockets", "vga"], "unknown socket type"),

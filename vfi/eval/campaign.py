@@ -19,10 +19,13 @@ tasks itself); an episode is written once, when its record arrives.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import re
 import threading
 import time
+import types
+import typing
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Literal
@@ -80,8 +83,34 @@ class Campaign:
 FIELDS = tuple(f.name for f in dataclasses.fields(Campaign) if f.name != "config")
 
 
+def _toml_mismatch(hint, v) -> str | None:
+    """What a TOML value ``v`` of a field typed ``hint`` should have been, or
+    None if it is that: the command line's types, a bool being no number."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is Literal:
+        return None if v in args else "one of " + ", ".join(map(repr, args))
+    if origin is list:
+        return None if isinstance(v, list) and all(isinstance(x, str) for x in v) else "a list of strings"
+    if origin is types.UnionType:
+        # X | None: TOML has no null, so a value given must be an X.
+        (hint,) = [a for a in args if a is not type(None)]
+        return _toml_mismatch(hint, v)
+    number = isinstance(v, int | float) and not isinstance(v, bool)
+    if hint is int:
+        return None if number and isinstance(v, int) else "an integer"
+    if hint is float:
+        return None if number else "a number"
+    if hint is str:
+        return None if isinstance(v, str) else "a string"
+    raise TypeError(f"Campaign field of type {hint}: no TOML check for it")
+
+
 def load_defaults(path: str) -> Campaign:
-    """The campaign a TOML file describes (unknown keys and wrong types are errors)."""
+    """The campaign a TOML file describes, checked as the command line would
+    be: an unknown key, or a value not of its field's type (a ``backend``
+    other than process or ray, a ``force_limit`` that is not a number), is an
+    InputError naming the key; the values themselves are checked with the
+    command line's options (:func:`check`)."""
     import tomllib
 
     if not os.path.isfile(path):
@@ -94,22 +123,18 @@ def load_defaults(path: str) -> Campaign:
     unknown = sorted(set(data) - set(FIELDS))
     if unknown:
         raise InputError(f"--config {path}: unknown field {unknown[0]!r}; fields: {', '.join(FIELDS)}")
-    defaults = Campaign()
+    hints = typing.get_type_hints(Campaign)
     for k, v in data.items():
-        want = type(getattr(defaults, k))
-        if want is list and not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
-            raise InputError(f"--config {path}: {k} must be a list of strings")
-        if want is int and (not isinstance(v, int) or isinstance(v, bool)):
-            raise InputError(f"--config {path}: {k} must be an integer")
-        if want is float and not isinstance(v, int | float):
-            raise InputError(f"--config {path}: {k} must be a number")
-        if want is str and not isinstance(v, str):
-            raise InputError(f"--config {path}: {k} must be a string")
-    return dataclasses.replace(defaults, **data, config=path)
+        want = _toml_mismatch(hints[k], v)
+        if want:
+            raise InputError(f"--config {path}: {k} must be {want}, not {v!r}")
+    return dataclasses.replace(Campaign(), **data, config=path)
 
 
 def conditions(c: Campaign) -> list[tuple[str, list[str]]]:
-    """(name, perturbations) of every condition, in the order given."""
+    """(name, perturbations) of every condition, in the order given; an
+    InputError for a malformed sweep, a condition named twice, a sweep that
+    repeats a value (``0.5,0.50``), or two conditions that are the same cell."""
     out: list[tuple[str, list[str]]] = []
     for cond in c.condition:
         extra = [] if cond.strip() == DEFAULT_CONDITION else cond.split()
@@ -119,12 +144,24 @@ def conditions(c: Campaign) -> list[tuple[str, list[str]]]:
         vals = [v for v in values.split(",") if v]
         if not sep or not key or not vals:
             raise InputError(f"--sweep {sw!r}: must be KEY=V1,V2,... (e.g. grasp_slip=0,0.25,0.5)")
+        seen: dict[str, str] = {}
+        for v in vals:
+            value = repr(getattr(parse_perturb([f"{key}={v}"]), key.strip()))
+            if value in seen:
+                raise InputError(f"--sweep {sw!r}: {key} takes the value {seen[value]} twice ({seen[value]!r} and {v!r})")
+            seen[value] = v
         out += [(f"{key}={v}", [f"{key}={v}"]) for v in vals]
     out = out or [(DEFAULT_CONDITION, [])]
     names = [n for n, _ in out]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise InputError(f"condition {dup[0]!r} given more than once")
+    cells: dict[str, str] = {}
+    for name, extra in out:
+        cell = json.dumps(parse_perturb(c.perturb + extra).to_dict())
+        if cell in cells:
+            raise InputError(f"conditions {cells[cell]!r} and {name!r} are the same cell; give it once")
+        cells[cell] = name
     return out
 
 
