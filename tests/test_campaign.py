@@ -8,8 +8,10 @@ import re
 import secrets
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -104,6 +106,44 @@ def test_a_sweep_that_repeats_a_value_or_the_same_cell_twice_is_refused(campaign
     with pytest.raises(InputError, match=re.escape(msg)):
         check(load_defaults(str(p)))
     assert not (tmp_path / "c").exists()
+
+
+def _silent_listener():
+    """A TCP port where something listens and never answers (a foreign service)."""
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(8)
+    return s
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("kind", ["dead", "foreign"])
+def test_a_dead_or_foreign_ray_address_is_a_clear_error_within_seconds(kind, tmp_path):
+    pytest.importorskip("ray", reason="Ray is the optional extra: pip install -e '.[ray]'")
+    listener = _silent_listener() if kind == "foreign" else None
+    port = listener.getsockname()[1] if listener else _free_port()
+    out = tmp_path / "c"
+    # Token authentication off: Ray's own wait for a head that never answers is then minutes long.
+    env = dict(os.environ, RAY_AUTH_MODE="disabled")
+    env.pop("RAY_ADDRESS", None)
+    t0 = time.time()
+    try:
+        r = subprocess.run([sys.executable, "-m", "vfi.cli", "campaign", "--policies", "blind", "--sockets", "rj45",
+                            "--episodes", "1", "--backend", "ray", "--ray-address", f"127.0.0.1:{port}", "--out", str(out)],
+                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    finally:
+        if listener:
+            listener.close()
+    assert time.time() - t0 < 30
+    assert r.returncode == 2, r.stderr[-2000:]
+    want = "answers, but not as a Ray cluster's head" if kind == "foreign" else "no Ray cluster answers at"
+    assert f"vfi: error: --ray-address 127.0.0.1:{port}: " in r.stderr and want in r.stderr
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("args,msg", [(["--sockets", "vga"], "unknown socket type"),
@@ -233,15 +273,35 @@ def test_a_killed_worker_is_replaced_and_every_episode_runs_once(one_worker, tmp
     assert _records(c.out) == one_worker
 
 
+def _default_ray_cluster_file() -> str:
+    """Where `ray start` records its head and `ray.init()` looks for one by default."""
+    tmp = os.environ.get("RAY_TMPDIR") or os.environ.get("TMPDIR") or "/tmp"
+    return os.path.join(tmp, "ray", "ray_current_cluster")
+
+
+def _contents(path: str) -> str | None:
+    return open(path).read() if os.path.exists(path) else None
+
+
 @pytest.mark.sim
 def test_the_ray_backend_gives_the_process_pool_records(one_worker, tmp_path):
     pytest.importorskip("ray", reason="Ray is the optional extra: pip install -e '.[ray]'")
     ray_bin = shutil.which("ray", path=os.path.dirname(sys.executable))
     port = 20000 + secrets.randbelow(20000)
     env = dict(os.environ, RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(16))
+    cluster_file = _default_ray_cluster_file()
+    before = _contents(cluster_file)
+    # Ray's own files in a directory of this test's (short: Ray's socket paths
+    # must fit 107 bytes), so no cluster file is left where ray.init() would
+    # look; and the head started elsewhere than the driver, as on a cluster:
+    # its workers run in the head's directory, where the driver's relative
+    # calibration path names nothing.
+    ray_tmp = tempfile.mkdtemp(prefix="vfi-ray-", dir="/tmp")
+    head_dir = tmp_path / "head"
+    head_dir.mkdir()
     # A head started as a cluster would be; --block keeps it ours to stop.
-    head = subprocess.Popen([ray_bin, "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
-                             "--include-dashboard=false", "--disable-usage-stats"], env=env,
+    head = subprocess.Popen([ray_bin, "start", "--head", "--block", f"--port={port}", "--num-cpus=2", f"--temp-dir={ray_tmp}",
+                             "--include-dashboard=false", "--disable-usage-stats"], env=env, cwd=head_dir,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         c = _campaign(tmp_path / "c", workers=2, backend="ray", ray_address=f"127.0.0.1:{port}")
@@ -249,7 +309,8 @@ def test_the_ray_backend_gives_the_process_pool_records(one_worker, tmp_path):
         t0 = time.time()
         while True:
             r = subprocess.run([sys.executable, "-m", "vfi.cli", *argv], cwd=ROOT, env=env, capture_output=True, text=True)
-            if r.returncode == 0 or time.time() - t0 > 120 or "Could not" not in r.stderr + r.stdout:
+            starting = "Could not" in r.stderr + r.stdout or "no Ray cluster answers" in r.stderr
+            if r.returncode == 0 or time.time() - t0 > 120 or not starting:
                 break
             time.sleep(2)  # the head is still starting
         assert r.returncode == 0, r.stderr[-2000:]
@@ -257,4 +318,36 @@ def test_the_ray_backend_gives_the_process_pool_records(one_worker, tmp_path):
         assert _records(c.out) == one_worker
     finally:
         os.killpg(head.pid, signal.SIGTERM)
-        head.wait(timeout=60)
+        try:
+            head.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            # A --block head does not always stop on SIGTERM; its processes are all in its session.
+            os.killpg(head.pid, signal.SIGKILL)
+            head.wait(timeout=30)
+        shutil.rmtree(ray_tmp, ignore_errors=True)
+    assert _contents(cluster_file) == before
+
+
+@pytest.mark.sim
+def test_without_an_address_the_ray_backend_runs_on_a_private_instance(tmp_path):
+    """Neither a cluster file left by a stopped head nor a RAY_ADDRESS of a dead
+    one is joined: without --ray-address the campaign starts its own Ray."""
+    pytest.importorskip("ray", reason="Ray is the optional extra: pip install -e '.[ray]'")
+    ray_tmp = tempfile.mkdtemp(prefix="vfi-ray-", dir="/tmp")
+    try:
+        dead = f"127.0.0.1:{_free_port()}"
+        cluster_file = os.path.join(ray_tmp, "ray", "ray_current_cluster")
+        os.makedirs(os.path.dirname(cluster_file))
+        with open(cluster_file, "w") as f:
+            f.write(dead)
+        env = dict(os.environ, RAY_TMPDIR=ray_tmp, RAY_ADDRESS=dead, RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(16))
+        out = tmp_path / "c"
+        r = subprocess.run([sys.executable, "-m", "vfi.cli", "campaign", "--policies", "blind", "--sockets", "rj45", "--episodes",
+                            "1", "--seed", str(SEED), "--backend", "ray", "--out", str(out)],
+                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert json.loads(r.stdout.strip().splitlines()[-1])["episodes"] == 1
+        assert [rec["episode"] for rec in read_records(str(out / "default" / "blind_rj45.jsonl"))] == [0]
+        assert _contents(cluster_file) == dead
+    finally:
+        shutil.rmtree(ray_tmp, ignore_errors=True)

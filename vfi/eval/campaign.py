@@ -13,15 +13,20 @@ has no side effect but itself. The driver appends each record through
 :mod:`vfi.eval.results` as it arrives, so a killed driver loses only the
 episodes in flight and a re-run of the same command runs exactly those. A
 worker that dies has its episodes re-run in a fresh pool (Ray retries its
-tasks itself); an episode is written once, when its record arrives.
+tasks itself); an episode is written once, when its record arrives. Every
+path a worker reads (the calibration directory) is absolute, resolved
+against the driver's working directory: a Ray worker runs in the directory
+its cluster was started in.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
 import re
+import socket
 import threading
 import time
 import types
@@ -68,8 +73,10 @@ class Campaign:
     backend: Literal["process", "ray"] = "process"
     """'process': a local process pool; 'ray': Ray tasks (pip install -e '.[ray]')."""
     ray_address: str | None = None
-    """Ray cluster to join ('auto' for the one `ray start --head` started on
-    this machine); none starts a private local one."""
+    """Ray cluster to join: HOST:PORT of its head, or 'auto' for the one `ray
+    start --head` started on this machine (checked to answer before anything
+    is written); none starts a private local one for this campaign, whatever
+    RAY_ADDRESS or an earlier `ray start` left behind."""
     force_limit: float = 40.0
     """Wrench bound that stops a motion and fails the episode (N, in (0, 100])."""
     calib_dir: str = "calibration/data"
@@ -195,6 +202,8 @@ def check(c: Campaign) -> tuple[list, list[str]]:
         raise InputError(f"--out {c.out!r} is a file; give a directory")
     if c.backend == "ray":
         _import_ray()
+        if c.ray_address is not None:
+            _probe_ray_head(c.ray_address)
     from policies import POLICIES
 
     plan, skipped = [], []
@@ -216,6 +225,80 @@ def _import_ray():
     except ImportError:
         raise InputError("--backend ray needs Ray: pip install -e '.[ray]'") from None
     return ray
+
+
+RAY_PROBE_TIMEOUT_S = 5.0
+"""How long the check of --ray-address waits for the head to answer (s)."""
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+"""An HTTP/2 client's connection preface and an empty SETTINGS frame: a
+gRPC server (a Ray head's GCS, Ray Client's server) answers with a SETTINGS
+frame of its own."""
+
+
+def _head_address(address: str) -> str:
+    """HOST:PORT of the head ``address`` names (``auto``: the one RAY_ADDRESS
+    or the last `ray start` on this machine names), or an InputError."""
+    if "://" in address:
+        return address.split("://", 1)[1]
+    if address != "auto":
+        return address
+    # Ray's own resolution of 'auto' (RAY_ADDRESS, the last `ray start`'s file, a running head), as ray.init does it.
+    from ray._private.services import canonicalize_bootstrap_address
+
+    try:
+        found = canonicalize_bootstrap_address("auto")
+    except ConnectionError as e:
+        raise InputError(f"--ray-address auto: {e}") from None
+    if found is None:
+        raise InputError("--ray-address auto: no running Ray cluster on this machine (start one with "
+                         "`ray start --head`, or leave out --ray-address for a private one)")
+    return found
+
+
+def _probe_ray_head(address: str) -> None:
+    """An InputError within about twice RAY_PROBE_TIMEOUT_S unless a gRPC
+    server answers at the head ``address`` names: at a dead address, or one
+    where something else listens, ray.init would wait for minutes."""
+    head = _head_address(address)
+    host, _, port = head.rpartition(":")
+    try:
+        conn = socket.create_connection((host.strip("[]"), int(port)), timeout=RAY_PROBE_TIMEOUT_S)
+    except (OSError, ValueError) as e:
+        raise InputError(f"--ray-address {address}: no Ray cluster answers at {head} ({e}); start one with "
+                         "`ray start --head`, or leave out --ray-address for a private one") from None
+    reply = b""
+    with conn:
+        try:
+            conn.sendall(_HTTP2_PREFACE)
+            while len(reply) < 9:
+                chunk = conn.recv(9 - len(reply))
+                if not chunk:
+                    break
+                reply += chunk
+        except OSError:
+            pass  # a reset, or no reply in time: no Ray head either, said below
+    if len(reply) < 9 or reply[3] != 4:
+        raise InputError(f"--ray-address {address}: {head} answers, but not as a Ray cluster's head (no gRPC server)")
+
+
+@contextlib.contextmanager
+def _ray_session(address: str | None):
+    """Ray, joined to the cluster at ``address`` (checked by :func:`check`)
+    or, with none, to a private local instance started for this campaign and
+    stopped with it (never one RAY_ADDRESS or an earlier `ray start` names);
+    a cluster that refuses this driver (another token, say) is an InputError."""
+    ray = _import_ray()
+    try:
+        ray.init(address=address or "local", include_dashboard=False, log_to_driver=False,
+                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}})
+    except ConnectionError as e:
+        if address is None:
+            raise
+        raise InputError(f"--ray-address {address}: the cluster refused this driver: {e}") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
 
 
 # ---------------------------------------------------------------- the worker
@@ -308,20 +391,14 @@ def _run_local(units, record, workers: int) -> None:
                 raise RuntimeError(f"campaign workers died {restarts} times; {len(todo)} episodes not run") from None
 
 
-def _run_ray(units, record, workers: int, address: str | None) -> None:
-    ray = _import_ray()
-    ray.init(address=address, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}})
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=3)(episode_record)
-        pending, queue = [], list(units)
-        while queue or pending:
-            while queue and len(pending) < workers:
-                pending.append(remote.remote(queue.pop(0)))
-            ready, pending = ray.wait(pending, num_returns=1)
-            record(*ray.get(ready[0]))
-    finally:
-        ray.shutdown()
+def _run_ray(ray, units, record, workers: int) -> None:
+    remote = ray.remote(num_cpus=1, max_retries=3)(episode_record)
+    pending, queue = [], list(units)
+    while queue or pending:
+        while queue and len(pending) < workers:
+            pending.append(remote.remote(queue.pop(0)))
+        ready, pending = ray.wait(pending, num_returns=1)
+        record(*ray.get(ready[0]))
 
 
 def run_campaign(c: Campaign, progress: bool = True) -> dict:
@@ -338,6 +415,8 @@ def run_campaign(c: Campaign, progress: bool = True) -> dict:
         print(f"campaign: left out {s}")
     total = len(plan) * c.episodes
     with ExitStack() as stack:
+        # Ray first: a cluster that refuses this driver leaves no file behind.
+        ray = stack.enter_context(_ray_session(c.ray_address)) if c.backend == "ray" else None
         writers = [stack.enter_context(ResultsWriter(t.out, p.config)) for t, p in plan]
         units = _units(plan, writers)
         seated = {pol: [0, 0] for pol in c.policies}
@@ -355,8 +434,8 @@ def run_campaign(c: Campaign, progress: bool = True) -> dict:
             bar.set_postfix_str(" ".join(f"{pol} {a}/{n}" for pol, (a, n) in seated.items()), refresh=False)
             bar.update(1)
 
-        if c.backend == "ray":
-            _run_ray(units, record, c.workers, c.ray_address)
+        if ray is not None:
+            _run_ray(ray, units, record, c.workers)
         else:
             _run_local(units, record, c.workers)
         bar.close()

@@ -89,6 +89,9 @@ class Prepared:
     policy: object
     cell: CellConfig
     calib_dir: str | None
+    """The calibration directory made absolute against the driver's working
+    directory, so that a worker in another directory (a Ray task) reads the
+    same files; the record's ``config`` keeps it as given."""
     config: dict
     seed_split: str
 
@@ -132,7 +135,7 @@ def prepare(cfg: TrialConfig) -> Prepared:
         policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb), cell=cell.to_dict(),
         force_limit=cfg.force_limit, calib_dir=calib_dir, calibration=calibration,
         checkpoints=checkpoint_hashes(checkpoints), code_version=code_version()))
-    return Prepared(policy, cell, calib_dir, config, split)
+    return Prepared(policy, cell, None if calib_dir is None else os.path.abspath(calib_dir), config, split)
 
 
 def load_calibration(path: str):
