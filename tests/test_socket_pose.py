@@ -82,12 +82,47 @@ def test_rect_yaw_on_a_drawn_rectangle(angle):
     img = np.full((200, 200), 150, np.uint8)
     pts = cv2.boxPoints(((100, 100), (120, 40), -angle))  # OpenCV: image v down
     cv2.fillPoly(img, [np.round(pts * 16).astype(np.int32)], 30, lineType=cv2.LINE_AA, shift=4)
-    gamma, centre, _ = sp.rect_yaw(img, 1e-4)
+    gamma, centre, _, _ = sp.rect_yaw(img, 1e-4)
     want = (angle + 90) % 180 - 90
     assert np.degrees(gamma) == pytest.approx(want, abs=0.3)
     assert np.allclose(centre, (100, 100), atol=1.2)
     # The <180 deg prior: a reference near 180 deg picks the other direction.
     assert np.degrees(sp.rect_yaw(img, 1e-4, gamma_ref=np.pi)[0]) == pytest.approx(want + 180, abs=0.3)
+
+
+def test_yaw_check_flags_a_skewed_outline():
+    """The yaw check (issue 24, section 2) on drawn front views: a clean
+    rectangle's long sides fit parallel; an outline with one long side turned
+    3 deg (a wall seen through the opening bending it) is flagged."""
+    opts = sp.PoseOptions()
+    for skew in (0.0, 3.0):
+        img = np.full((200, 200), 150, np.uint8)
+        dy = 60 * np.tan(np.radians(skew))
+        quad = np.array([[40, 80], [160, 80], [160, 120 + dy], [40, 120 - dy]], float)
+        cv2.fillPoly(img, [np.round(quad * 16).astype(np.int32)], 30, lineType=cv2.LINE_AA, shift=4)
+        spread = np.degrees(sp.rect_yaw(img, 1e-4)[3])
+        assert spread == pytest.approx(skew, abs=0.3)
+        assert (sp.yaw_check(spread, None, opts) > 1.0) == (skew > opts.yaw_max_spread_deg)
+    assert sp.yaw_check(0.0, 0.0, opts) == 0.0
+    assert sp.yaw_check(0.0, -1.5 * opts.yaw_max_aspect_error, opts) == pytest.approx(1.5)
+
+
+def test_yaw_check_flags_an_aspect_off_the_drawing():
+    """An HDMI-shaped opening measured against its own drawing is reliable
+    (its outline grown by about 1 mm on every side: the check takes that
+    out), against the USB-A drawing (sides 12.50 x 5.12 vs 14.00 x 4.55 mm)
+    it is flagged; without a drawing the aspect is not checked."""
+    from vfi.connectors import get_spec
+
+    w, h = get_spec("hdmi").opening_wh
+    rgb, depth, box = synthetic_frame(socket_in_camera((5, -5, 0)), w=w, h=h)
+    opts = sp.PoseOptions(superres="bicubic")
+    own = sp.estimate_socket_pose(rgb, depth, K, box, options=opts, opening_wh=(w, h))
+    other = sp.estimate_socket_pose(rgb, depth, K, box, options=opts, opening_wh=get_spec("usb-a").opening_wh)
+    none = sp.estimate_socket_pose(rgb, depth, K, box, options=opts)
+    assert abs(own.aspect_error) < 0.08 and not own.yaw_unreliable
+    assert other.aspect_error > 0.2 and other.yaw_unreliable
+    assert none.aspect_error is None and none.yaw_score == own.side_spread_deg / opts.yaw_max_spread_deg
 
 
 def test_front_warp_maps_face_points_to_their_pixels():
@@ -321,3 +356,34 @@ def test_candidates_order_and_the_fixture_check():
     assert off_fixture(X @ make_pose(rot_x(np.radians(25.0))), cell, cad) == "off_fixture_tilt"
     assert off_fixture(make_pose(p=np.array([0.0, 0.0, -0.03])) @ X, cell, cad) == "off_fixture_position"
     assert off_fixture(make_pose(p=np.array([0.0, 0.15, 0.0])) @ X, cell, cad) == "off_fixture_position"
+
+
+@pytest.mark.sim
+def test_flagged_yaw_takes_a_second_look():
+    """Issue 24, section 2, on a development episode whose first look the
+    yaw check flags (USB-A, seed 7008: the long sides' fits 8.6 deg apart,
+    the yaw 4.3 deg off): locate looks again from above the socket, takes
+    that estimate and says so in its extra; without the second look the
+    flagged estimate is what it returns."""
+    from policies.vision import SECOND_LOOK_HEIGHT, VisionOnlyPolicy
+    from tasks.interface import CellArm
+    from vfi.config import CellConfig
+    from vfi.eval.trial import episode_context
+
+    env = make_env("usb-a", CellConfig())
+    yaw_err = {}
+    for second in (False, True):
+        env.reset(seed=7008)
+        arm = CellArm(env)
+        X_Ws, _, failure, extra = VisionOnlyPolicy(second_look=second).locate(episode_context(env, arm, None, "calibration/data"))
+        assert failure is None and extra["yaw_flag"] and extra["yaw_spread_deg"] > 2.0
+        X_true = min((X for t, X in zip(env.layout.types, env.socket_poses()) if t == "usb-a"),
+                     key=lambda X: np.linalg.norm(X[:3, 3] - X_Ws[:3, 3]))
+        D = inv(X_true) @ X_Ws
+        yaw_err[second] = abs(np.degrees(np.arctan2(D[1, 0], D[0, 0])))
+        assert extra["second_look"] == ("taken" if second else None)
+    assert extra["yaw_second_deg"] is not None and extra["yaw_score_second"] < 1.0
+    X_WC = env.true_camera_pose("wrist")
+    assert X_WC[2, 3] - X_true[2, 3] == pytest.approx(SECOND_LOOK_HEIGHT, abs=0.01)
+    assert yaw_err[False] > 3.0 and yaw_err[True] < 1.0, yaw_err
+    env.close()

@@ -63,6 +63,12 @@ class PoseOptions:
     """RANSAC inlier distance along the optical axis (m)."""
     max_plane_points: int = 800
     """Points kept (randomly) for the plane fit."""
+    yaw_max_spread_deg: float = 1.2
+    """Yaw check: the most the two long sides' line fits may disagree (deg;
+    chosen on development seeds, docs/socket_pose.md)."""
+    yaw_max_aspect_error: float = 0.10
+    """Yaw check: the most the rectangle's aspect may be off the drawing's
+    (:attr:`PoseEstimate.aspect_error`; chosen with the spread's)."""
 
 
 @dataclass
@@ -85,6 +91,22 @@ class PoseEstimate:
     face (m): the size of the opening's outline, to check against the
     drawing; None when the outline runs out of the front view (a dark shell
     as dark as the opening: no size to read)."""
+    side_spread_deg: float | None = None
+    """Angle between the line fits to the rectangle's two long sides (deg;
+    90 when a side has too few points): parallel on the drawing."""
+    aspect_error: float | None = None
+    """The rectangle's aspect against the drawing's with the outline's
+    uniform growth taken out (blur and threshold widen every side alike, by
+    0.3-1 mm): (long - short side) less the drawing's, over the drawing's
+    short side. None when no drawing was given or the outline is not closed."""
+    yaw_score: float = 0.0
+    """The worst of the yaw checks as a fraction of its threshold
+    (:func:`yaw_check`): above 1 the yaw is flagged."""
+
+    @property
+    def yaw_unreliable(self) -> bool:
+        """The pipeline's own doubt about its yaw: a check over its threshold."""
+        return self.yaw_score > 1.0
 
     @property
     def t_s(self) -> float:
@@ -209,12 +231,13 @@ def crop_intrinsics(K: np.ndarray, u0: int, v0: int, scale: int) -> np.ndarray:
 
 
 def rect_yaw(front_grey: np.ndarray, res: float, gamma_ref: float = 0.0, min_feature: float = 6e-4,
-             face_margin: int = 25) -> tuple[float, np.ndarray, tuple]:
+             face_margin: int = 25) -> tuple[float, np.ndarray, tuple, float]:
     """Yaw step (Algorithm 1, line 9) on the front view (``res`` m per pixel):
     Gaussian blur, inverse binary threshold, the contour at the view centre,
     its minimum-area rectangle. Returns (gamma in (gamma_ref - 90,
-    gamma_ref + 90] deg, in rad, y up), the rectangle centre (px) and the
-    rectangle. The long side is the socket x axis; of its two directions the
+    gamma_ref + 90] deg, in rad, y up), the rectangle centre (px), the
+    rectangle and the angle (rad) between the two long sides' line fits
+    (:func:`refine_long_side`). The long side is the socket x axis; of its two directions the
     one within 90 deg of ``gamma_ref`` is taken (Zhang et al.: orientation
     uncertainty below 180 deg).
 
@@ -239,19 +262,22 @@ def rect_yaw(front_grey: np.ndarray, res: float, gamma_ref: float = 0.0, min_fea
     if cv2.pointPolygonTest(best, c, True) < -0.1 * front_grey.shape[0]:
         raise PoseEstimationError("yaw", "no_contour_at_socket")
     rect = cv2.minAreaRect(best)
-    theta = refine_long_side(best[:, 0, :].astype(float), rect, max(2.0, min_feature / res / 2))
+    theta, spread = refine_long_side(best[:, 0, :].astype(float), rect, max(2.0, min_feature / res / 2))
     gamma = -theta  # image v is down, y_F up
     gamma = gamma_ref + (gamma - gamma_ref + np.pi / 2) % np.pi - np.pi / 2
-    return gamma, np.array(rect[0]), rect
+    return gamma, np.array(rect[0]), rect, spread
 
 
-def refine_long_side(pts: np.ndarray, rect: tuple, band: float, iters: int = 4) -> float:
+def refine_long_side(pts: np.ndarray, rect: tuple, band: float, iters: int = 4) -> tuple[float, float]:
     """Angle (image axes) of the rectangle's long sides refined by robust line
     fits (cv2.fitLine, Huber) to the contour points along each of them,
     re-selected around the fitted line each pass; the side with more support
     weighs more. minAreaRect alone tilts when a corner of the outline is
     missing (a wall as bright as the face seen through the opening); the
-    straight parts of the sides do not."""
+    straight parts of the sides do not. Returns (angle, spread): spread is
+    the angle (rad) between the two sides' fits, which are parallel on the
+    drawing (pi / 2, the most two lines can, when a side has too few points
+    to fit): the yaw check."""
     (cx, cy), (w, h), _ = rect
     q = cv2.boxPoints(rect)
     e = q[1] - q[0] if np.linalg.norm(q[1] - q[0]) >= np.linalg.norm(q[2] - q[1]) else q[2] - q[1]
@@ -273,20 +299,26 @@ def refine_long_side(pts: np.ndarray, rect: tuple, band: float, iters: int = 4) 
         if n_sel >= 8:
             angles.append(th)
             counts.append(n_sel)
-    return float(np.average(angles, weights=counts)) if angles else th0
+    if not angles:
+        return th0, np.pi / 2
+    spread = abs((angles[0] - angles[-1] + np.pi / 2) % np.pi - np.pi / 2) if len(angles) == 2 else np.pi / 2
+    return float(np.average(angles, weights=counts)), float(spread)
 
 
 def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box, *,
                          options: PoseOptions | None = None, sr_model=None, x_ref_C=(1.0, 0.0, 0.0),
-                         opening_centre_s=(0.0, 0.0),
+                         opening_centre_s=(0.0, 0.0), opening_wh=None,
                          rng: np.random.Generator | None = None) -> PoseEstimate:
     """Algorithm 1 of Zhang et al. on one frame: X_Cs of the socket in ``box``
     (u0, v0, u1, v1), a box centred on the socket (the detector's boxes are
     the shell outline, symmetric about the socket origin); ``opening_centre_s``
     the centre of the opening's rectangle in the socket frame
     (`ConnectorSpec.opening_centre`); ``x_ref_C`` the expected
-    direction of the socket x axis in C (the <180 deg prior). Never raises on
-    bad data: a failure reason is returned instead."""
+    direction of the socket x axis in C (the <180 deg prior); ``opening_wh``
+    the drawing's opening (`ConnectorSpec.opening_wh`) when the outline the
+    yaw step traces is the opening, for the yaw check's aspect (None: the
+    check by the long sides alone). Never raises on bad data: a failure
+    reason is returned instead."""
     rng = np.random.default_rng(0) if rng is None else rng
     options = PoseOptions() if options is None else options
     times: dict[str, float] = {}
@@ -318,7 +350,7 @@ def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box,
         front = cv2.warpPerspective(up, H, (size, size), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                     borderMode=cv2.BORDER_REPLICATE)
         xr = R_CF.T @ np.asarray(x_ref_C, float)
-        gamma, c_px, rect = rect_yaw(cv2.cvtColor(front, cv2.COLOR_RGB2GRAY), res, float(np.arctan2(xr[1], xr[0])))
+        gamma, c_px, rect, spread = rect_yaw(cv2.cvtColor(front, cv2.COLOR_RGB2GRAY), res, float(np.arctan2(xr[1], xr[0])))
         R_Cs = R_CF @ rot_z(gamma)
         if options.centre == "contour":
             c = (size - 1) / 2
@@ -338,7 +370,26 @@ def estimate_socket_pose(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, box,
     corners = cv2.boxPoints(rect)
     closed = bool(np.all(corners >= 2) and np.all(corners <= size - 3))
     wh = (max(rect[1]) * res, min(rect[1]) * res) if closed else None
-    return PoseEstimate(X_Cs, None, times, abg, n_pts, n_inl, wh)
+    spread_deg = float(np.degrees(spread))
+    aspect_err = None
+    if wh is not None and opening_wh is not None:
+        aspect_err = ((wh[0] - wh[1]) - (max(opening_wh) - min(opening_wh))) / min(opening_wh)
+    return PoseEstimate(X_Cs, None, times, abg, n_pts, n_inl, wh, spread_deg, aspect_err,
+                        yaw_check(spread_deg, aspect_err, options))
+
+
+def yaw_check(spread_deg: float, aspect_error: float | None, options: PoseOptions) -> float:
+    """Score of the yaw step's reliability from its own image data, no truth:
+    the larger of the long sides' disagreement and the aspect's error, each
+    over its threshold (``PoseOptions.yaw_max_*``); above 1 the yaw is
+    unreliable. The minimum-area rectangle's two long sides are parallel and
+    its aspect is the drawing's when the outline is the opening's; a wall or
+    chamfer seen through the opening that merges with the outline bends one
+    side or stretches the rectangle, and turns it (issue 24, section 2)."""
+    score = spread_deg / options.yaw_max_spread_deg
+    if aspect_error is not None:
+        score = max(score, abs(aspect_error) / options.yaw_max_aspect_error)
+    return float(score)
 
 
 def outline_type(wh_m: tuple[float, float], specs) -> str:
