@@ -139,7 +139,7 @@ def test_train_and_eval_check_every_files_seeds_and_spare_shipped_checkpoints(tm
     ck = str(tmp_path / "n.pt")
     run_train_force(TrainForce(data=[tr], out=ck))
     assert not [f for f in tmp_path.iterdir() if ".tmp" in f.name]  # written atomically, nothing left behind
-    with pytest.raises(ValueError, match="train.jsonl: collected on train seeds; evaluate on development or test"):
+    with pytest.raises(ValueError, match="train.jsonl: collected on training seeds; evaluate on development or test"):
         run_eval_force(EvalForce(checkpoint=ck, data=[dev, tr], out=str(tmp_path / "ev")))
 
 

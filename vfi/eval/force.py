@@ -23,6 +23,7 @@ import numpy as np
 from vfi.config import check_range
 from vfi.connectors import get_spec
 from vfi.control.probe import PROBE_DESIGNS
+from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
 from vfi.provenance import ROOT, check_calibration, code_version, command_line, parse_calib_dir
@@ -147,7 +148,7 @@ def run_collect_force(a: CollectForce) -> dict:
         check_range(name, v, lo, hi)
     check_force_limit(a.force_limit)
     if a.probe not in PROBE_DESIGNS:
-        raise ValueError(f"--probe {a.probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+        raise InputError(f"--probe {a.probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
     if a.seed >= TRAIN.stop:
         split = check_evaluation_seeds(a.seed, a.episodes)
     else:
@@ -155,10 +156,10 @@ def run_collect_force(a: CollectForce) -> dict:
         split = "train"
     cell = parse_perturb(a.perturb)
     if not cell.approach_cameras:
-        raise ValueError("collect force labels presses with the fixed cameras; this cell has none (approach_cameras=False)")
+        raise InputError("collect force labels presses with the fixed cameras; this cell has none (approach_cameras=False)")
     calib_dir = parse_calib_dir(a.calib_dir)
     if calib_dir is None:
-        raise ValueError("--calib-dir none: the labelling look needs the taught stereo.json")
+        raise InputError("--calib-dir none: the labelling look needs the taught stereo.json")
     hashes = check_calibration(calib_dir, ("stereo.json",), cell.hardware())
     check_output_path(a.out)
     cal = StereoCalibration.load(os.path.join(calib_dir, "stereo.json"))
@@ -226,7 +227,7 @@ class TrainForce:
 def _check_splits(d, allowed: tuple[str, ...], what: str) -> None:
     for path, split in d.splits.items():
         if split not in allowed:
-            raise ValueError(f"{path}: collected on {split} seeds; {what}")
+            raise InputError(f"{path}: collected on {'training' if split == 'train' else split} seeds; {what}")
 
 
 def run_train_force(a: TrainForce) -> dict:
@@ -237,13 +238,13 @@ def run_train_force(a: TrainForce) -> dict:
     from vfi.provenance import sha256
 
     if not 0 < a.val_frac < 1:
-        raise ValueError(f"--val-frac {a.val_frac}: must be within (0, 1)")
+        raise InputError(f"--val-frac {a.val_frac}: must be within (0, 1)")
     check_range("--hidden", a.hidden, 4, 512)
     if a.probe is not None and a.probe not in PROBE_DESIGNS:
-        raise ValueError(f"--probe {a.probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+        raise InputError(f"--probe {a.probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
     shipped = os.path.join(ROOT, "checkpoints")
     if not a.overwrite and os.path.exists(a.out) and os.path.realpath(a.out).startswith(os.path.realpath(shipped) + os.sep):
-        raise ValueError(f"--out {a.out}: a shipped checkpoint; write elsewhere or pass --overwrite")
+        raise InputError(f"--out {a.out}: a shipped checkpoint; write elsewhere or pass --overwrite")
     check_output_path(a.out)
     torch.set_num_threads(1)
     check_range("--max-episodes", a.max_episodes, 0, 100_000)
@@ -353,7 +354,7 @@ def run_eval_force(a: EvalForce) -> dict:
     d = load_force_data(a.data, meta["labels"], probe)
     _check_splits(d, ("development", "test"), "evaluate on development or test presses")
     if d.meta["socket"] != meta["socket"]:
-        raise ValueError(f"{a.data[0]} holds {d.meta['socket']} presses; the network is for {meta['socket']}")
+        raise InputError(f"{a.data[0]} holds {d.meta['socket']} presses; the network is for {meta['socket']}")
     t = time.perf_counter()
     corr = {"network": predict(net, d.X)}
     per_ms = (time.perf_counter() - t) * 1e3 / len(d.X)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vfi.control.probe import PROBE_DESIGNS, feature_columns, n_features
+from vfi.errors import InputError
 from vfi.eval.results import ResultsError, read_records
 
 SCHEMA = "vfi.force_dataset"
@@ -85,9 +86,9 @@ def load_force_data(paths: list[str], labels: str = "vision", probe: str | None 
     corrupt file, files of different collection settings, a design a file's
     presses do not include, or no presses at all are clear errors."""
     if labels not in LABELS:
-        raise ValueError(f"--labels {labels!r}: expected one of {', '.join(LABELS)}")
+        raise InputError(f"--labels {labels!r}: expected one of {', '.join(LABELS)}")
     if probe is not None and probe not in PROBE_DESIGNS:
-        raise ValueError(f"--probe {probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+        raise InputError(f"--probe {probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
     X, rows, meta, splits, times = [], [], None, {}, []
     for p in paths:
         recs = read_records(p, required=("config", "key"))
@@ -145,7 +146,7 @@ def split_by_episode(episode: np.ndarray, val_frac: float, seed: int) -> tuple[n
     rng = np.random.default_rng(seed)
     n_val = max(1, int(round(val_frac * len(eps))))
     if len(eps) < 2:
-        raise ValueError(f"need presses from at least 2 episodes for a validation split, got {len(eps)}")
+        raise InputError(f"need presses from at least 2 episodes for a validation split, got {len(eps)}")
     val_eps = set(rng.choice(eps, size=min(n_val, len(eps) - 1), replace=False).tolist())
     val = np.array([e in val_eps for e in episode])
     return ~val, val

@@ -20,12 +20,13 @@ from torch import nn
 
 from vfi.calib_io import check_schema
 from vfi.control.probe import N_STRAIGHT, PROBE_DESIGNS, n_features
+from vfi.errors import InputError
 
 CHECKPOINT_SCHEMA = "vfi.force_net"
 CHECKPOINT_VERSION = 1
 
 
-class ForceNetError(ValueError):
+class ForceNetError(InputError):
     """A force-network checkpoint is missing, corrupt or foreign."""
 
 
