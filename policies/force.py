@@ -128,7 +128,7 @@ def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: in
         rd = press_probe(arm, X_Ws, off[0], off[1], off[2], spec.insertion_depth, ctx.force_limit)
         peak = max(peak, rd.peak_force)
         step = dict(offset=[off[0] * 1e3, off[1] * 1e3, float(np.degrees(off[2]))], depth_mm=rd.depth * 1e3,
-                    seated=rd.went_in, wrench_s=rd.wrench_s.tolist(), failure=rd.failure,
+                    seated=rd.went_in, wrench_s=rd.wrench_s.tolist(), failure=rd.failure, t_contact_s=rd.t_contact,
                     X_WT=probe_pose(X_Ws, *off, 0.0).tolist())
         steps.append(step)
         if rd.failure is not None:

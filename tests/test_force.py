@@ -291,3 +291,20 @@ def test_a_face_probe_whose_reading_saturates_gives_a_failure_not_a_correction()
     c, info = stall_correction(arm, np.eye(4), np.zeros(3), rd, spec, 40.0, None, face_net, "corner")
     assert info["failure"] == "ft_saturated" and info["probe"] == "corner" and not np.any(np.isfinite(c))
     assert len(info["tilted_depth_mm"]) == 1  # the probe stopped at the press that saturated
+
+
+def test_the_demo_strip_marks_each_press_at_its_frame(tmp_path):
+    """The filmed strip's captions come from the record: a press that stalled
+    (its probe and correction), then one that went in, each at its frame."""
+    from vfi.eval.demo import press_marks, write_strip
+
+    rec = dict(force_steps=[
+        dict(seated=False, depth_mm=0.05, t_contact_s=0.6, probe="corner", correction=[0.4, -0.8, 1.25]),
+        dict(seated=True, depth_mm=8.9, t_contact_s=3.0)])
+    marks = press_marks(rec, 0.02)
+    assert marks == [(9, "press 1: stall 0.05 mm | corner: +0.40 -0.80 mm +1.25 deg"), (49, "press 2: in")]
+    import cv2
+
+    frames = [np.full((40, 60, 3), i, np.uint8) for i in range(60)]
+    write_strip(str(tmp_path / "s.png"), frames, marks)
+    assert cv2.imread(str(tmp_path / "s.png")).shape == (20, 4 * 30, 3)  # start, two presses, end

@@ -63,6 +63,8 @@ class ProbeReading:
     """Duration of the press (simulated s), hover to hover."""
     tare: np.ndarray
     """The free-space reading the wrench was tared against (raw, sensor frame)."""
+    t_contact: float = 0.0
+    """The arm's clock (``arm.t``, simulated s) when the press stalled or went in."""
 
     def features(self, set_force: float = 0.0) -> np.ndarray:
         """The network's input: wrench (6), depth (mm), set force (N)."""
@@ -128,6 +130,7 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
             break
         if z_meas - z > stall_gap:
             break
+    t_contact = arm.t
     if failure is None:
         for _ in range(dwell_steps):
             rd = np.atleast_2d(arm.step(probe_pose(X_Ws, dx, dy, yaw, z, tilt)))
@@ -146,7 +149,7 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
         wrench_s = np.zeros(6)
     if retreat and not seated:
         move_linear(arm, X_hover, speed=0.02, **tol)
-    return ProbeReading(wrench_s, depth_reached, seated, failure, watch.peak, arm.t - t0, watch.tare)
+    return ProbeReading(wrench_s, depth_reached, seated, failure, watch.peak, arm.t - t0, watch.tare, t_contact)
 
 
 TILT = np.radians(5.0)

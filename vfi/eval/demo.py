@@ -4,7 +4,9 @@ A short paired campaign of `vision-only`, `vision-approach` and
 `vision-force` on two socket types, in the default cell and in one condition
 vision alone cannot fix, on a process pool; its report (HTML and markdown);
 the cell's three camera views; and the first vision-force episode of the
-default cell filmed from the camera beside the target socket (MP4 and a PNG strip).
+condition filmed from the camera beside the target socket (MP4, and a PNG
+strip captioning each press: stalled or in, its depth, the probe that read
+it and the correction).
 """
 
 from __future__ import annotations
@@ -28,10 +30,12 @@ class Demo:
 
     sockets: list[str] = field(default_factory=lambda: ["hdmi", "usb-a"])
     """Connector types compared (each needs its shipped force network)."""
-    condition: str = "grasp_slip=0.0005"
+    condition: str = "grasp_pos_err=0.0015 grasp_rot_err_deg=2"
     """The condition beside the default cell, as space-separated KEY=VALUE: by
-    default the plug slipping up to 0.5 mm in the fingers at first contact,
-    after every look (no camera can see it)."""
+    default the plug held up to 1.5 mm / 2 deg off its nominal grasp, where
+    vision-only seats a few in ten and the force stage has to act (the filmed
+    episode runs in it). ``grasp_slip=0.0005``, a slip at first contact that
+    no camera sees, is another."""
     episodes: int = 4
     """Episodes per policy, socket type and condition."""
     workers: int = 2
@@ -86,10 +90,43 @@ def write_views(socket: str, cell, seed: int, path: str) -> dict:
     return dict(path=path, depth_valid_fraction=round(float((d > 0).mean()), 3))
 
 
+def press_marks(rec: dict, dt: float) -> list[tuple[int, str]]:
+    """(frame index, caption) of each press of a force policy's record: when
+    it went in or stalled, how deep, which probe read it, the correction."""
+    from vfi.eval.trial import VIDEO_EVERY
+
+    marks = []
+    for k, st in enumerate(rec.get("force_steps") or [], start=1):
+        frame = max(0, int(round(st.get("t_contact_s", 0.0) / dt)) // VIDEO_EVERY - 1)
+        if st["seated"]:
+            text = f"press {k}: in"
+        else:
+            text = f"press {k}: stall {st['depth_mm']:.2f} mm"
+            if st.get("correction"):
+                c = st["correction"]
+                text += f" | {st.get('probe', 'straight')}: {c[0]:+.2f} {c[1]:+.2f} mm {c[2]:+.2f} deg"
+        marks.append((frame, text))
+    return marks
+
+
+def write_strip(path: str, frames: list, marks: list[tuple[int, str]]) -> None:
+    """A PNG strip: the first frame, one per mark (captioned), the last."""
+    import cv2
+
+    picks = [(0, "start")] + [(min(i, len(frames) - 1), t) for i, t in marks] + [(len(frames) - 1, "end")]
+    tiles = []
+    for i, text in picks:
+        tile = np.ascontiguousarray(frames[i][::2, ::2])
+        cv2.putText(tile, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 0), 1, cv2.LINE_AA)
+        tiles.append(tile)
+    cv2.imwrite(path, cv2.cvtColor(np.concatenate(tiles, axis=1), cv2.COLOR_RGB2BGR))
+
+
 def film_episode(socket: str, perturb: list[str], seed: int, out: str) -> dict:
     """One vision-force episode filmed from the insertion camera: MP4, PNG
-    strip and its record (in ``out``)."""
+    strip marking each press and correction, and its record (in ``out``)."""
     from tasks import make_env
+    from tasks.interface import CellArm
     from vfi.eval.results import write_records
     from vfi.eval.trial import TrialConfig, _write_video, prepare, run_episode
 
@@ -101,7 +138,7 @@ def film_episode(socket: str, perturb: list[str], seed: int, out: str) -> dict:
     env.close()
     mp4, png = os.path.join(out, "insertion.mp4"), os.path.join(out, "insertion_strip.png")
     _write_video(mp4, frames)
-    _write_video(png, frames)
+    write_strip(png, frames, press_marks(rec, CellArm.dt))
     write_records(os.path.join(out, "filmed_episode.jsonl"), [dict(rec, config=p.config)])
     return dict(video=mp4, strip=png, seated=bool(rec["success"]), seed=seed, socket=socket, perturb=perturb)
 
@@ -126,7 +163,7 @@ def run_demo(a: Demo) -> dict:
     views = write_views(a.sockets[0], parse_perturb(a.perturb), a.seed, os.path.join(a.out, "views.png"))
     res = run_campaign(c)
     rep = write_report([c.out], os.path.join(a.out, "report"))
-    film = film_episode(a.sockets[0], a.perturb, a.seed, a.out)
+    film = film_episode(a.sockets[0], a.perturb + a.condition.split(), a.seed, a.out)
     print(summary_table(res["summary"]))
     return dict(command="demo", out=a.out, report=rep["html"], views=views["path"], video=film["video"],
                 strip=film["strip"], filmed_seated=film["seated"], wall_s=round(time.time() - t0, 1),

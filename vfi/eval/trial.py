@@ -285,7 +285,11 @@ def video_path(path: str, episode: int, n_recorded: int) -> str:
     return f"{stem}_ep{episode}{ext}"
 
 
-def _attach_video(env, arm, on_arm_step, camera: str, every: int = 3) -> list:
+VIDEO_EVERY = 3
+"""Control steps per filmed frame."""
+
+
+def _attach_video(env, arm, on_arm_step, camera: str, every: int = VIDEO_EVERY) -> list:
     frames: list = []
     cam = env.scene.human_render_cameras[camera].camera._render_cameras[0]
 
