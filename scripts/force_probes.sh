@@ -6,7 +6,10 @@
 #   2. table: per design, the network (vision labels), the linear and the kNN
 #             fit on the training presses, one correction's residual on the
 #             development presses against the truth;
-#   3. curve: the chosen design's network against the number of training episodes.
+#   3. curve: the chosen design's network against the number of training
+#             episodes, on the presses of every design's file and, where there
+#             is one, a file of that design alone (OUT/SOCKET_DESIGN_train.jsonl,
+#             collected as in stage 1 with --probe DESIGN on other seeds).
 #   bash scripts/force_probes.sh [STAGE: data|table|curve|all] [SOCKET] [OUT] [TRAIN_EPISODES] [DESIGN]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,6 +21,8 @@ design=${5:-corner}
 vfi=.venv/bin/vfi
 train="$out/${socket}_all_train.jsonl"
 dev="$out/${socket}_all_dev.jsonl"
+more="$out/${socket}_${design}_train.jsonl"
+[ -f "$more" ] || more=""
 if [ "$stage" = data ] || [ "$stage" = all ]; then
   $vfi collect force --socket "$socket" --probe all --episodes "$n_train" --presses 30 --seed 100 --max-yaw-deg 3 \
     --near-frac 0.25 --near-mm 0.5 --out "$train" | tail -n 1 &
@@ -33,9 +38,9 @@ if [ "$stage" = table ] || [ "$stage" = all ]; then
   .venv/bin/python scripts/force_probe_table.py "$out"/eval_"${socket}"_*/eval.json
 fi
 if [ "$stage" = curve ] || [ "$stage" = all ]; then
+  # shellcheck disable=SC2086  # $more is one path or nothing
   for n in 2 4 8 16 32; do
-    [ "$n" -le "$n_train" ] || break
-    $vfi train force --probe "$design" --max-episodes "$n" --data "$train" --out "$out/curve_${socket}_$n.pt" > /dev/null
+    $vfi train force --probe "$design" --max-episodes "$n" --data "$train" $more --out "$out/curve_${socket}_$n.pt" > /dev/null
     $vfi eval force --checkpoint "$out/curve_${socket}_$n.pt" --data "$dev" --out "$out/eval_curve_${socket}_$n" > /dev/null
   done
   .venv/bin/python scripts/force_probe_table.py "$out"/eval_curve_"${socket}"_*/eval.json

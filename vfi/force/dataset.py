@@ -74,9 +74,12 @@ def _check_record(rec: dict, path: str) -> None:
             raise ResultsError(f"{path}: record {rec.get('key')!r}: {key} must be {n} finite numbers")
 
 
-_NOT_SETTINGS = ("seeds", "command", "code_version", "probe", "version")
-"""Config keys that may differ between files trained on together (the probe
-design may: each file gives the presses the requested design names)."""
+_NOT_SETTINGS = ("seeds", "command", "code_version", "probe", "version", "presses", "max_offset_mm", "max_yaw_deg",
+                 "near_frac", "near_mm")
+"""Config keys that may differ between files trained on together: the probe
+design (each file gives the presses the requested design names) and how the
+starts were drawn (a set of near starts beside a uniform one); the cell, its
+calibration, the socket type and the force limit may not."""
 
 
 def load_force_data(paths: list[str], labels: str = "vision", probe: str | None = None) -> ForceData:
