@@ -117,8 +117,10 @@ def test_checkpoint_errors(tmp_path):
     torch.save(dict(ck, meta={k: v for k, v in ck["meta"].items() if k != "types"}), tmp_path / "m.pt")
     with pytest.raises(DetectorError, match="meta.types"):
         load_detector(tmp_path / "m.pt")
-    with pytest.raises(DetectorError, match="RGB uint8"):
+    # A wrong image is the caller's bug, not a bad file: a plain ValueError.
+    with pytest.raises(ValueError, match="RGB uint8") as e:
         _detector().detect(np.zeros((480, 640), np.uint8))
+    assert not isinstance(e.value, DetectorError)
 
 
 def test_scoring():
