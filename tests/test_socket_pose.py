@@ -214,8 +214,10 @@ def test_espcn_round_trip_and_checkpoint_errors(tmp_path):
     torch.save({"schema": "vfi-espcn-v1", "channels": 3, "scale": 4, "state_dict": sd}, tmp_path / "shape.pt")
     with pytest.raises(SuperResError, match="layer shapes"):
         load_espcn(str(tmp_path / "shape.pt"))
-    with pytest.raises(SuperResError, match="needs a loaded"):
+    # No model given is the caller's bug, not a bad file: a plain ValueError.
+    with pytest.raises(ValueError, match="needs a loaded") as e:
         upscale(None, img, "espcn")
+    assert not isinstance(e.value, SuperResError)
     assert psnr(img, img) == float("inf")
 
 
