@@ -117,7 +117,9 @@ def write_strip(path: str, frames: list, marks: list[tuple[int, str]]) -> None:
     tiles = []
     for i, text in picks:
         tile = np.ascontiguousarray(frames[i][::2, ::2])
-        cv2.putText(tile, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 0), 1, cv2.LINE_AA)
+        # One line per part of the caption: a tile is too narrow for the whole.
+        for k, line in enumerate(text.split(" | ")):
+            cv2.putText(tile, line, (6, 18 + 16 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 0), 1, cv2.LINE_AA)
         tiles.append(tile)
     cv2.imwrite(path, cv2.cvtColor(np.concatenate(tiles, axis=1), cv2.COLOR_RGB2BGR))
 
