@@ -39,7 +39,12 @@ if [ "$stage" = table ] || [ "$stage" = all ]; then
 fi
 if [ "$stage" = curve ] || [ "$stage" = all ]; then
   # shellcheck disable=SC2086  # $more is one path or nothing
+  episodes=$(cat "$train" $more | .venv/bin/python -c "import json, sys; print(len({json.loads(l).get('episode') for l in sys.stdin}))")
+  prev=0
   for n in 2 4 8 16 32; do
+    # Once a point takes every episode, a larger one would train the same network again.
+    [ "$prev" -lt "$episodes" ] || break
+    prev=$n
     $vfi train force --probe "$design" --max-episodes "$n" --data "$train" $more --out "$out/curve_${socket}_$n.pt" > /dev/null
     $vfi eval force --checkpoint "$out/curve_${socket}_$n.pt" --data "$dev" --out "$out/eval_curve_${socket}_$n" > /dev/null
   done

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, move_linear, pose_gap, tare
+from vfi.errors import InputError
 from vfi.geometry import make_pose, rot_x, rot_y, rot_z
 from vfi.sensors import FT_RANGE, filter_step, make_ft_filter
 
@@ -185,6 +186,13 @@ N_TILTED = 7
 """Features of a tilted press: wrench (6) and the depth its tip reached (mm)."""
 
 
+def check_design(design: str) -> str:
+    """``design`` if it names a probe design, else the option's clear error."""
+    if design not in PROBE_DESIGNS:
+        raise InputError(f"--probe {design!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+    return design
+
+
 def n_features(design: str) -> int:
     """Length of a design's feature vector."""
     return N_STRAIGHT + N_TILTED * len(PROBE_DESIGNS[design])
@@ -210,7 +218,6 @@ class ProbeSet:
 
     straight: ProbeReading
     tilted: list[ProbeReading]
-    design: str
 
     @property
     def failure(self) -> str | None:
@@ -233,10 +240,9 @@ def run_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, dept
     there); if it stalled with a reading that can be trusted, the design's
     tilted presses at the same offset and yaw, each from its own hover, then
     back to the straight press's hover. A straight press that went in stays in."""
-    if design not in PROBE_DESIGNS:
-        raise ValueError(f"--probe {design!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+    check_design(design)
     first = first or press_probe(arm, X_Ws, dx, dy, yaw, depth, force_limit)
-    out = ProbeSet(first, [], design)
+    out = ProbeSet(first, [])
     if first.went_in or first.failure is not None:
         return out
     for tilt in PROBE_DESIGNS[design]:

@@ -22,7 +22,7 @@ import numpy as np
 
 from vfi.config import check_range
 from vfi.connectors import get_spec
-from vfi.control.probe import PROBE_DESIGNS
+from vfi.control.probe import check_design
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
@@ -147,8 +147,7 @@ def run_collect_force(a: CollectForce) -> dict:
                             ("--near-frac", a.near_frac, 0, 1.0), ("--near-mm", a.near_mm, 0, 3.0)):
         check_range(name, v, lo, hi)
     check_force_limit(a.force_limit)
-    if a.probe not in PROBE_DESIGNS:
-        raise InputError(f"--probe {a.probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+    check_design(a.probe)
     if a.seed >= TRAIN.stop:
         split = check_evaluation_seeds(a.seed, a.episodes)
     else:
@@ -240,8 +239,8 @@ def run_train_force(a: TrainForce) -> dict:
     if not 0 < a.val_frac < 1:
         raise InputError(f"--val-frac {a.val_frac}: must be within (0, 1)")
     check_range("--hidden", a.hidden, 4, 512)
-    if a.probe is not None and a.probe not in PROBE_DESIGNS:
-        raise InputError(f"--probe {a.probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+    if a.probe is not None:
+        check_design(a.probe)
     shipped = os.path.join(ROOT, "checkpoints")
     if not a.overwrite and os.path.exists(a.out) and os.path.realpath(a.out).startswith(os.path.realpath(shipped) + os.sep):
         raise InputError(f"--out {a.out}: a shipped checkpoint; write elsewhere or pass --overwrite")

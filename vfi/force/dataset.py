@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vfi.control.probe import PROBE_DESIGNS, feature_columns, n_features
+from vfi.control.probe import PROBE_DESIGNS, check_design, feature_columns, n_features
 from vfi.errors import InputError
 from vfi.eval.results import ResultsError, read_records
 
@@ -90,8 +90,8 @@ def load_force_data(paths: list[str], labels: str = "vision", probe: str | None 
     presses do not include, or no presses at all are clear errors."""
     if labels not in LABELS:
         raise InputError(f"--labels {labels!r}: expected one of {', '.join(LABELS)}")
-    if probe is not None and probe not in PROBE_DESIGNS:
-        raise InputError(f"--probe {probe!r}: expected one of {', '.join(PROBE_DESIGNS)}")
+    if probe is not None:
+        check_design(probe)
     X, rows, meta, splits, times = [], [], None, {}, []
     for p in paths:
         recs = read_records(p, required=("config", "key"))
