@@ -494,6 +494,9 @@ class PanelInsertEnv(BaseEnv):
         self.image_model = ImageNoiseModel()
         self.ft_buffer: list[np.ndarray] = []
         self._disturbance = None
+        # Each camera's last render, valid while the scene stands still: a
+        # simulation step or a reset empties it.
+        self._still: dict[str, Any] = {}
         self._aim_insertion_view()
 
     # ---------------------------------------------------------- truth (scoring)
@@ -617,6 +620,7 @@ class PanelInsertEnv(BaseEnv):
         slip = getattr(self, "slip", None)
         if slip is not None and not slip["done"]:
             self._slip_at_first_contact()
+        self._still.clear()
 
     def _slip_at_first_contact(self) -> None:
         """Move the plug in the grasp by the episode's slip the first time it
@@ -638,21 +642,31 @@ class PanelInsertEnv(BaseEnv):
         return out
 
     def render_cameras(self, names=("wrist", "mono1", "mono2")) -> dict[str, CameraFrame]:
-        """Render and apply the sensor models; nominal intrinsics attached."""
+        """Render and apply the sensor models; nominal intrinsics attached.
+
+        A scene that has not moved since a camera's last exposure is not
+        rendered again: the irradiance is the same, and each exposure still
+        draws its own sensor noise (the approach step's three acquisitions per
+        position are three exposures of a still scene)."""
         frames = {}
         for name in names:
             if name == "wrist":
-                self.scene.update_render()
-                cam = self.scene.sensors[name].camera._render_cameras[0]
-                cam.take_picture()
-                z = -cam.get_picture("Position")[..., 2]
+                if name not in self._still:
+                    self.scene.update_render()
+                    cam = self.scene.sensors[name].camera._render_cameras[0]
+                    cam.take_picture()
+                    self._still[name] = (_rgb8(cam), -cam.get_picture("Position")[..., 2])
+                rgb, z = self._still[name]
                 depth = self.depth_model.apply(z, self.noise_rng, self.cell.depth_noise_scale)
-                img = self.image_model.apply(_rgb8(cam), self.noise_rng, self.cell.image_noise_scale)
+                img = self.image_model.apply(rgb, self.noise_rng, self.cell.image_noise_scale)
                 frames[name] = CameraFrame(img, WRIST_K_NOMINAL.copy(), depth)
             elif name in ("mono1", "mono2"):
                 if not self.cell.approach_cameras:
                     raise ValueError(f"camera {name!r}: this cell has no fixed cameras (approach_cameras=False)")
-                frames[name] = self._render_mono(name)
+                if name not in self._still:
+                    self._still[name] = self._render_mono(name)
+                img = self.image_model.apply(self._still[name], self.noise_rng, self.cell.image_noise_scale)
+                frames[name] = CameraFrame(img, mono_K(MONO_F_NOMINAL))
             else:
                 raise ValueError(f"unknown camera {name!r}; cameras: wrist, mono1, mono2")
         return frames
@@ -665,9 +679,10 @@ class PanelInsertEnv(BaseEnv):
         self.scene.set_ambient_light([a * k for a in self.ambient])
         self.scene.update_render()
 
-    def _render_mono(self, name: str) -> CameraFrame:
-        """One strobed exposure: full frame, the tool window supersampled and
-        area-integrated, lens blur, monochrome CCD noise."""
+    def _render_mono(self, name: str) -> np.ndarray:
+        """The irradiance of one strobed exposure, before the sensor's noise:
+        full frame, the tool window supersampled and area-integrated, lens
+        blur, monochrome."""
         i = int(name[-1]) - 1
         strobe = self.mono_strobes[i]
         self._mono_exposure(strobe, True)
@@ -695,8 +710,7 @@ class PanelInsertEnv(BaseEnv):
         self._mono_exposure(strobe, False)
         mono = cv2.GaussianBlur(to_mono(np.clip(np.round(rgb), 0, 255).astype(np.uint8)).astype(np.float32), (0, 0),
                                 MONO_PSF_SIGMA_PX)
-        img = self.image_model.apply(np.clip(np.round(mono), 0, 255).astype(np.uint8), self.noise_rng, self.cell.image_noise_scale)
-        return CameraFrame(img, mono_K(MONO_F_NOMINAL))
+        return np.clip(np.round(mono), 0, 255).astype(np.uint8)
 
     def observe(self, cameras=()) -> Observation:
         arti = self.agent.robot._objs[0]
