@@ -87,7 +87,13 @@ OPENCV_TO_RENDERER_K = np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
 """Renderer K minus OpenCV K: SAPIEN's pixel i spans [i, i + 1] (its principal
 point is in pixel-edge coordinates; tests/test_sim.py), OpenCV's is centred on i."""
 MONO_WINDOW_PX = 112
-"""Side of the mono cameras' supersampled window around the tool (px, ~35 mm)."""
+"""Side of the mono cameras' readout window around the tool (px, ~35 mm),
+rendered supersampled: the approach measurement's edge windows, the opening
+search (+-4.5 mm) and the plug's visible length lie inside it."""
+MONO_CAMERAS = ("mono1", "mono2", "mono1_full", "mono2_full")
+"""The fixed cameras' readouts: ``monoN`` reads the window around the tool
+(`MONO_WINDOW_PX`, what the approach measurement reads); ``monoN_full`` the
+whole frame (illustrations)."""
 MONO_PSF_SIGMA_PX = 0.6
 """Lens blur of the mono cameras (Gaussian sigma, px)."""
 MONO_STROBE_RGB = (1.2, 1.2, 1.15)
@@ -660,15 +666,15 @@ class PanelInsertEnv(BaseEnv):
                 depth = self.depth_model.apply(z, self.noise_rng, self.cell.depth_noise_scale)
                 img = self.image_model.apply(rgb, self.noise_rng, self.cell.image_noise_scale)
                 frames[name] = CameraFrame(img, WRIST_K_NOMINAL.copy(), depth)
-            elif name in ("mono1", "mono2"):
+            elif name in MONO_CAMERAS:
                 if not self.cell.approach_cameras:
                     raise ValueError(f"camera {name!r}: this cell has no fixed cameras (approach_cameras=False)")
                 if name not in self._still:
-                    self._still[name] = self._render_mono(name)
+                    self._still[name] = self._render_mono(name[:5], full=name.endswith("_full"))
                 img = self.image_model.apply(self._still[name], self.noise_rng, self.cell.image_noise_scale)
                 frames[name] = CameraFrame(img, mono_K(MONO_F_NOMINAL))
             else:
-                raise ValueError(f"unknown camera {name!r}; cameras: wrist, mono1, mono2")
+                raise ValueError(f"unknown camera {name!r}; cameras: wrist, {', '.join(MONO_CAMERAS)}")
         return frames
 
     def _mono_exposure(self, strobe, on: bool) -> None:
@@ -679,26 +685,37 @@ class PanelInsertEnv(BaseEnv):
         self.scene.set_ambient_light([a * k for a in self.ambient])
         self.scene.update_render()
 
-    def _render_mono(self, name: str) -> np.ndarray:
+    def _readout_window(self, i: int) -> tuple[int, int]:
+        """Top-left pixel of mono camera ``i``'s readout window: centred where
+        the drawing's camera sees the plug tip the joint encoders and the
+        kinematic model put (what any policy knows too), pushed down to
+        include the face below the tool."""
+        ctrl = self.agent.controller.controllers["arm"]
+        X_WH = ctrl.model.frame_pose(ctrl.joint_positions(), "panda_hand")
+        p_Wt = (X_WH @ self.X_HP_nominal)[:3, 3] - np.array([0.0, 0.0, 0.006])
+        p_Ct = transform_points(inv(mono_camera_poses(self.cell.panel_xyz)[i]), p_Wt[None])[0]
+        K, n = mono_K(MONO_F_NOMINAL), MONO_WINDOW_PX
+        uv = K[:2, :2] @ (p_Ct[:2] / p_Ct[2]) + K[:2, 2]
+        return (int(np.clip(round(uv[0]) - n // 2, 0, MONO_W - n)),
+                int(np.clip(round(uv[1]) - n // 2, 0, MONO_H - n)))
+
+    def _render_mono(self, name: str, full: bool) -> np.ndarray:
         """The irradiance of one strobed exposure, before the sensor's noise:
-        full frame, the tool window supersampled and area-integrated, lens
-        blur, monochrome."""
+        the readout window around the tool supersampled and area-integrated,
+        and with ``full`` the rest of the frame (else dark: a machine-vision
+        camera's region-of-interest readout), lens blur, monochrome."""
         i = int(name[-1]) - 1
         strobe = self.mono_strobes[i]
         self._mono_exposure(strobe, True)
-        cam = self.scene.sensors[name].camera._render_cameras[0]
-        cam.take_picture()
-        rgb = _rgb8(cam).astype(np.float32)
+        if full:
+            cam = self.scene.sensors[name].camera._render_cameras[0]
+            cam.take_picture()
+            rgb = _rgb8(cam).astype(np.float32)
+        else:
+            rgb = np.zeros((MONO_H, MONO_W, 3), np.float32)
         K = self.hw["K_mono"][i]
         s, n = MONO_SUPERSAMPLE, MONO_WINDOW_PX
-        # Window around the nominal tool point (robot kinematics, what any
-        # policy knows too), pushed down to include the face below the tool.
-        X_WH = _mat(self.agent.robot.links_map["panda_hand"].pose)
-        p_Wt = (X_WH @ self.X_HP_nominal)[:3, 3] - np.array([0.0, 0.0, 0.006])
-        p_Ct = transform_points(inv(self.true_camera_pose(name)), p_Wt[None])[0]
-        uv = K[:2, :2] @ (p_Ct[:2] / p_Ct[2]) + K[:2, 2]
-        u0 = int(np.clip(round(uv[0]) - n // 2, 0, MONO_W - n))
-        v0 = int(np.clip(round(uv[1]) - n // 2, 0, MONO_H - n))
+        u0, v0 = self._readout_window(i)
         win = self.scene.sensors[f"{name}_window"].camera._render_cameras[0]
         win.set_focal_lengths(s * K[0, 0], s * K[1, 1])
         # SAPIEN's principal point is in pixel-edge coordinates (pixel i spans

@@ -109,7 +109,7 @@ def test_mono_pixels_reproject_with_the_nominal_K_convention(hdmi_env):
     is the nominal one (a half-pixel slip here shifts every drawn outline)."""
     u = hdmi_env.unwrapped
     hdmi_env.reset(seed=2)
-    u.render_cameras(("mono2",))
+    u.render_cameras(("mono2_full",))
     cam = u.scene.sensors["mono2"].camera._render_cameras[0]
     pos, model = cam.get_picture("Position"), cam.get_model_matrix()
     vs, us = np.mgrid[250:330:20, 300:460:40]

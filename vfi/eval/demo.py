@@ -80,7 +80,8 @@ def write_views(socket: str, cell, seed: int, path: str) -> dict:
     X_nom[:3, 3] = np.asarray(env.cell.panel_xyz)
     X_nom[:3, :3] = arm.tool_pose()[:3, :3]
     move_linear(arm, pre_insertion_pose(X_nom, 0.2))
-    frames = env.render_cameras()
+    frames = env.render_cameras(("wrist", "mono1_full", "mono2_full"))
+    frames = dict(wrist=frames["wrist"], mono1=frames["mono1_full"], mono2=frames["mono2_full"])
     d = frames["wrist"].depth
     dvis = cv2.applyColorMap(np.clip((d - 0.15) / 0.35 * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
     dvis[d == 0] = 0
