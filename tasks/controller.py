@@ -1,10 +1,13 @@
 """The Cartesian impedance law wrapped as a ManiSkill controller.
 
-Thin: each simulation substep reads q, dq from the articulation, evaluates
-:func:`vfi.control.impedance.cartesian_impedance_torque` with pinocchio terms and
-writes joint torques (drives of the arm joints have zero stiffness and damping).
-Runs at the simulation rate (500 Hz): the law is stable at 500 Hz and 1 kHz,
-marginal at 250 Hz (docs/cell.md). CPU simulation only (one environment).
+Thin: at the first simulation substep of each control period it evaluates the
+law's configuration-dependent terms with pinocchio
+(:func:`vfi.control.impedance.impedance_terms`); every substep reads q, dq from
+the articulation, closes the loop with those terms held
+(:func:`vfi.control.impedance.held_impedance_torque`) and writes joint torques
+(drives of the arm joints have zero stiffness and damping). The loop runs at
+the simulation rate (500 Hz): the law is stable at 500 Hz and 1 kHz, marginal
+at 250 Hz (docs/cell.md). CPU simulation only (one environment).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from mani_skill.agents.controllers.base_controller import BaseController, ControllerConfig
 
-from vfi.control.impedance import cartesian_impedance_torque, pose_error_twist, stiffness_sqrt
+from vfi.control.impedance import ImpedanceTerms, held_impedance_torque, impedance_terms, pose_error_twist, stiffness_sqrt
 from vfi.control.robot_model import ARM_DOF, HOME_Q, TAU_MAX, PandaModel
 from vfi.geometry import R_to_rotvec, make_pose, rotvec_to_R
 
@@ -39,6 +42,7 @@ class CartesianImpedanceController(BaseController):
         self.v_d = np.zeros(6)
         self._X_from = None
         self._k = 0
+        self._terms: ImpedanceTerms | None = None
         self._px = self.articulation._objs[0]
 
     @property
@@ -49,8 +53,9 @@ class CartesianImpedanceController(BaseController):
 
     @K.setter
     def K(self, K: np.ndarray) -> None:
-        self._K = K
+        self._K = np.diag(K) if np.ndim(K) == 1 else np.asarray(K)
         self._K_sqrt = stiffness_sqrt(K)
+        self._terms = None
 
     def set_drive_property(self):
         for joint in self.joints:
@@ -61,9 +66,11 @@ class CartesianImpedanceController(BaseController):
     def set_tool(self, X_HT: np.ndarray) -> None:
         """Controlled point/frame relative to the hand (e.g. the plug tip)."""
         self.model.set_tool(X_HT)
+        self._terms = None
 
     def set_payload(self, mass: float, p_Hcom: np.ndarray) -> None:
         self.model.set_payload(mass, p_Hcom)
+        self._terms = None
 
     def set_stiffness(self, K: np.ndarray, R_Wk: np.ndarray | None = None) -> None:
         """Diagonal stiffness K (6) given in frame k (default world axes)."""
@@ -88,6 +95,7 @@ class CartesianImpedanceController(BaseController):
         self.v_d = np.zeros(6)
         self._X_from = None
         self._k = 0
+        self._terms = None
 
     def set_action(self, action):
         a = np.asarray(action, float).reshape(-1)[:6]
@@ -116,15 +124,20 @@ class CartesianImpedanceController(BaseController):
             self.X_WD = self.model.tool_pose(q)
         if self._X_from is not None:
             self._k = min(self._k + 1, self._sim_steps)
-            s = self._k / self._sim_steps
-            X = make_pose(rotvec_to_R(s * self._twist[3:]) @ self._X_from[:3, :3], self._X_from[:3, 3] + s * self._twist[:3])
-            self.X_WD = X
-        st = self.model.state(q, dq)
-        e = pose_error_twist(st.X_WT, self.X_WD)
-        tau = cartesian_impedance_torque(
-            st.J, st.M, st.h, e, dq[:ARM_DOF], self.K, q[:ARM_DOF], self.q_null,
-            zeta=self.zeta, k_null=self.config.k_null, tau_max=TAU_MAX, v_d=self.v_d, K_sqrt=self._K_sqrt,
-        )
+        # The model's terms once per control period (its first substep):
+        # they move with the configuration, which a period barely changes.
+        if self._terms is None or self._k <= 1:
+            st = self.model.state(q, dq)
+            self._terms = impedance_terms(st.X_WT, st.J, st.M, st.h, q[:ARM_DOF], self._K_sqrt, self.zeta)
+            X_from = self.X_WD if self._X_from is None else self._X_from
+            self._e_from = pose_error_twist(st.X_WT, X_from)
+        # The target's error moves along the period's twist (rotation vectors
+        # added: first order, the twist being a period's small step).
+        e_0 = self._e_from if self._X_from is None else self._e_from + (self._k / self._sim_steps) * self._twist
+        if self._X_from is not None and self._k == self._sim_steps:
+            self.X_WD = self._X_to
+        tau = held_impedance_torque(self._terms, e_0, q[:ARM_DOF], dq[:ARM_DOF], self._K, self.q_null,
+                                    k_null=self.config.k_null, tau_max=TAU_MAX, v_d=self.v_d)
         qf = np.zeros(len(q))
         qf[:ARM_DOF] = tau
         self._px.set_qf(qf)

@@ -499,6 +499,7 @@ class PanelInsertEnv(BaseEnv):
         self.depth_model = DepthNoiseModel()
         self.image_model = ImageNoiseModel()
         self.ft_buffer: list[np.ndarray] = []
+        self._ft_pending: list[np.ndarray] = []
         self._disturbance = None
         # Each camera's last render, valid while the scene stands still: a
         # simulation step or a reset empties it.
@@ -566,30 +567,28 @@ class PanelInsertEnv(BaseEnv):
         return self._elapsed_steps[0].item() / CONTROL_FREQ
 
     def _ft_links(self) -> tuple:
-        """(articulation, index of the sensor's link, its joint frame X_HJ,
-        flange and hand links): looked up once per scene, as ft_true runs at
-        the simulation rate."""
+        """(articulation, index of the sensor's link, R and p of its joint
+        frame in the sensor frame F): looked up once per scene, as ft_true
+        runs at the simulation rate. The hand is fixed to the flange (its
+        joint's parent), so X_FJ is that joint's pose in its parent."""
         cache = getattr(self, "_ft_cache", None)
         arti = self.agent.robot._objs[0]
         if cache is None or cache[0] is not arti:
             link = self.agent.robot.links_map[FT_LINK]._objs[0]
-            cache = (arti, arti.get_links().index(link), _mat(link.joint.get_pose_in_child()),
-                     self.agent.robot.links_map[FLANGE_LINK]._objs[0], link)
+            assert link.joint.parent_link.name.endswith(FLANGE_LINK), link.joint.parent_link.name
+            X_FJ = _mat(link.joint.get_pose_in_parent())
+            cache = (arti, arti.get_links().index(link), X_FJ[:3, :3].copy(), X_FJ[:3, 3].tolist())
             self._ft_cache = cache
         return cache
 
     def ft_true(self) -> np.ndarray:
         """Ideal wrench the hand (tool side) exerts on the sensor, in F."""
-        arti, index, X_HJ, flange, hand = self._ft_links()
+        arti, index, R, (px, py, pz) = self._ft_links()
         w = arti.get_link_incoming_joint_forces()[index]
-        X_WF = _mat(flange.entity_pose)
-        X_WH = _mat(hand.entity_pose)
-        X_FJ = inv(X_WF) @ X_WH @ X_HJ
-        R = X_FJ[:3, :3]
         f = R @ w[:3]
         # p x f written out in Python floats (the same arithmetic): np.cross
         # costs more than the rest of this function.
-        (px, py, pz), (fx, fy, fz) = X_FJ[:3, 3].tolist(), f.tolist()
+        fx, fy, fz = f.tolist()
         tau = R @ w[3:] + np.array([py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx])
         # Joint force is parent -> child; the sensor carries its negative.
         return -np.concatenate([f, tau])
@@ -608,7 +607,15 @@ class PanelInsertEnv(BaseEnv):
         return dict(mass=m_tot, com_F=mc / m_tot, bias=self.ft_sensor.bias + self.ft_sensor.drift)
 
     def read_ft(self) -> np.ndarray:
+        self._measure_pending_ft()
         return self.ft_sensor.measure(self.ft_true(), 1.0 / SIM_FREQ)
+
+    def _measure_pending_ft(self) -> None:
+        """Pass the true wrenches sampled since the last reading through the
+        sensor model, in their order (one batch per control period)."""
+        if self._ft_pending:
+            self.ft_buffer.extend(self.ft_sensor.measure_batch(np.array(self._ft_pending), 1.0 / SIM_FREQ))
+            self._ft_pending = []
 
     def apply_disturbance(self, force_W: np.ndarray | None, point_W: np.ndarray | None = None) -> None:
         """A persistent external force on the hand at a world point (test
@@ -621,8 +628,9 @@ class PanelInsertEnv(BaseEnv):
             self.agent.robot.links_map["panda_hand"]._objs[0].add_force_at_point(d[0], d[1])
 
     def _after_simulation_step(self):
-        # The F/T sensor samples at the simulation rate (500 Hz).
-        self.ft_buffer.append(self.read_ft())
+        # The F/T sensor samples at the simulation rate (500 Hz); its model is
+        # applied when the samples are read.
+        self._ft_pending.append(self.ft_true())
         slip = getattr(self, "slip", None)
         if slip is not None and not slip["done"]:
             self._slip_at_first_contact()
@@ -643,6 +651,7 @@ class PanelInsertEnv(BaseEnv):
 
     def drain_ft(self) -> np.ndarray:
         """F/T readings taken since the last call, (n, 6)."""
+        self._measure_pending_ft()
         out = np.array(self.ft_buffer) if self.ft_buffer else self.read_ft()[None]
         self.ft_buffer = []
         return out

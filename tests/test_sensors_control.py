@@ -2,7 +2,13 @@ import numpy as np
 import pytest
 
 from vfi.config import CellConfig, parse_perturb
-from vfi.control.impedance import cartesian_impedance_torque, pose_error_twist
+from vfi.control.impedance import (
+    cartesian_impedance_torque,
+    held_impedance_torque,
+    impedance_terms,
+    pose_error_twist,
+    stiffness_sqrt,
+)
 from vfi.control.motion import interpolate_poses, rectangular_search_path
 from vfi.geometry import make_pose, rot_z
 from vfi.sensors import DepthNoiseModel, FTSensorModel, filter_step, make_ft_filter
@@ -41,6 +47,26 @@ def test_ft_model_quantises_and_filter_converges():
     assert out[2] == pytest.approx(10.0, abs=0.1)
 
 
+def test_a_batch_of_ft_readings_is_the_model_in_time_order():
+    """measure_batch: one reading is measure's; a long batch of a constant
+    wrench has the model's white noise around it and a drift that walks on
+    from where the batch started and is carried to the next reading."""
+    w = np.array([0.0, 0.0, 10.0, 0.0, 0.0, 0.0])
+    a, b = FTSensorModel(rng=np.random.default_rng(3)), FTSensorModel(rng=np.random.default_rng(3))
+    assert np.array_equal(a.measure(w, 0.002), b.measure_batch(w[None], 0.002)[0])
+    s = FTSensorModel(rng=np.random.default_rng(4), drift_sigma=np.zeros(6))
+    r = s.measure_batch(np.tile(w, (4000, 1)), 0.002)
+    assert np.allclose(r.std(axis=0)[:3], s.noise_sigma[:3], rtol=0.1)
+    assert np.allclose(r.mean(axis=0), w, atol=0.01)
+    d = FTSensorModel(rng=np.random.default_rng(5), noise_sigma=np.zeros(6), resolution=np.full(6, 1e-12))
+    r = d.measure_batch(np.zeros((2500, 6)), 0.002)
+    # A random walk: steps of drift_sigma * sqrt(dt); after 5 s a spread of
+    # drift_sigma * sqrt(5); the model keeps its end for the next reading.
+    steps = np.diff(r, axis=0) / (d.drift_sigma * np.sqrt(0.002))
+    assert np.allclose(steps.std(axis=0), 1.0, rtol=0.1) and np.allclose(d.drift, r[-1])
+    assert np.all(np.abs(r[-1]) < 5 * d.drift_sigma * np.sqrt(5))
+
+
 def test_impedance_law_zero_error_gives_gravity_and_pulls_towards_target():
     rng = np.random.default_rng(0)
     J = rng.normal(size=(6, 7))
@@ -56,6 +82,34 @@ def test_impedance_law_zero_error_gives_gravity_and_pulls_towards_target():
     # Task-space force J^+T (tau - h) equals K e.
     F = np.linalg.pinv(J.T) @ (tau - h)
     assert np.allclose(F, K * e, atol=1e-6)
+
+
+def test_the_held_law_is_the_full_law_at_its_configuration_and_first_order_off_it():
+    """The two-rate law: with the terms of q_0, at q_0 it gives the full law's
+    torque; a small joint motion dq_j moves the tool by J dq_j and the held law
+    sees the pose error that motion leaves (the full law evaluated with the
+    error carried by J), while the motion's damping acts through J dq."""
+    from vfi.control.robot_model import HOME_Q, PandaModel
+
+    model = PandaModel()
+    q0 = np.r_[HOME_Q, 0.02, 0.02]
+    dq = np.r_[0.05 * np.ones(7), 0.0, 0.0]
+    st = model.state(q0, dq)
+    K = np.diag([2000.0] * 3 + [60.0] * 3)
+    X_WD = make_pose(rot_z(0.01) @ st.X_WT[:3, :3], st.X_WT[:3, 3] + np.array([0.002, -0.001, 0.0005]))
+    t = impedance_terms(st.X_WT, st.J, st.M, st.h, q0[:7], stiffness_sqrt(K))
+    full = cartesian_impedance_torque(st.J, st.M, st.h, pose_error_twist(st.X_WT, X_WD), dq[:7], K, q0[:7], q0[:7])
+    e0 = pose_error_twist(st.X_WT, X_WD)
+    assert np.allclose(held_impedance_torque(t, e0, q0[:7], dq[:7], K, q0[:7]), full, atol=1e-9)
+    dq_j = np.r_[1e-4 * np.arange(1, 8)]
+    q1 = q0[:7] + dq_j
+    e1 = e0 - st.J @ dq_j
+    expect = cartesian_impedance_torque(st.J, st.M, st.h, e1, dq[:7], K, q1, q0[:7])
+    assert np.allclose(held_impedance_torque(t, e0, q1, dq[:7], K, q0[:7]), expect, atol=1e-9)
+    # And first order: the full law at q1 differs by far less than the error's own torque.
+    st1 = model.state(np.r_[q1, 0.02, 0.02], dq)
+    e_true = pose_error_twist(st1.X_WT, X_WD)
+    assert np.linalg.norm(e_true - e1) < 1e-2 * np.linalg.norm(e1)
 
 
 def test_pose_error_twist_and_interpolation():

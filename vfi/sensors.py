@@ -111,10 +111,18 @@ class FTSensorModel:
 
     def measure(self, wrench: np.ndarray, dt: float) -> np.ndarray:
         """One reading of the true wrench after ``dt`` seconds since the last."""
-        self.drift = self.drift + self.scale * self.drift_sigma * math.sqrt(max(dt, 0.0)) * self.rng.standard_normal(6)
-        w = np.asarray(wrench, float) + self.bias + self.drift + self.scale * self.noise_sigma * self.rng.standard_normal(6)
-        # np.clip without its wrapper's cost: this runs at the simulation rate.
-        return np.minimum(np.maximum(np.round(w / self.resolution) * self.resolution, -FT_RANGE), FT_RANGE)
+        return self.measure_batch(np.asarray(wrench, float)[None], dt)[0]
+
+    def measure_batch(self, wrenches: np.ndarray, dt: float) -> np.ndarray:
+        """Readings (n, 6) of n true wrenches taken ``dt`` apart, the first
+        ``dt`` after the last reading: the model of :meth:`measure` drawn for
+        the batch at once (the drift's steps, then the white noise)."""
+        n = len(wrenches)
+        steps = self.scale * self.drift_sigma * math.sqrt(max(dt, 0.0)) * self.rng.standard_normal((n, 6))
+        drift = self.drift + np.cumsum(steps, axis=0)
+        self.drift = drift[-1].copy()
+        w = wrenches + self.bias + drift + self.scale * self.noise_sigma * self.rng.standard_normal((n, 6))
+        return np.clip(np.round(w / self.resolution) * self.resolution, -FT_RANGE, FT_RANGE)
 
 
 def make_ft_filter(dt: float, process_sigma: float = 50.0, meas_sigma: float = 0.1) -> KalmanFilter:
