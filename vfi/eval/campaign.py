@@ -334,10 +334,17 @@ def episode_record(unit: dict) -> tuple[int, dict]:
     return unit["trial"], rec
 
 
-def _worker_init(parent: int) -> None:
-    """A pool process: one render thread (N workers share N cores; set before
-    the renderer loads), and gone when the driver is."""
-    os.environ.setdefault("LP_NUM_THREADS", "1")
+def render_threads(workers: int) -> int:
+    """Render threads per worker: the machine's cores shared out, so that N
+    workers on N cores each render on one (lavapipe otherwise starts a thread
+    per core in every worker, and they contend)."""
+    return max(1, (os.cpu_count() or 1) // workers)
+
+
+def _worker_init(parent: int, threads: int) -> None:
+    """A pool process: its share of the render threads (set before the
+    renderer loads), and gone when the driver is."""
+    os.environ.setdefault("LP_NUM_THREADS", str(threads))
 
     def watch():
         while os.getppid() == parent:
@@ -377,7 +384,7 @@ def _run_local(units, record, workers: int) -> None:
     while todo:
         try:
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                     initargs=(os.getpid(),)) as pool:
+                                     initargs=(os.getpid(), render_threads(workers))) as pool:
                 futs = [pool.submit(episode_record, u) for u in todo.values()]
                 for f in as_completed(futs):
                     k, rec = f.result()
