@@ -52,6 +52,65 @@ def _bench_approach(u, repeats: int) -> list[float]:
     return out
 
 
+RENDERS = ("wrist", "mono1", "mono2", "mono1_full", "mono1_again")
+"""Timed readouts: the wrist RGB-D, each fixed camera's window around the tool
+(what the approach reads), a whole fixed-camera frame, and a second exposure
+of a scene that has not moved (sensor noise only, no render)."""
+
+
+def _bench_sim_step(u, seed: int) -> dict[str, float]:
+    """Mean wall-clock per simulation step of each stage (ms) over a 5 cm
+    move: the impedance law (with the model's terms once per control
+    period), the F/T model, the PhysX step, and the whole step with
+    ManiSkill's bookkeeping."""
+    from tasks.interface import CellArm
+    from vfi.control.motion import move_linear
+    from vfi.geometry import make_pose
+
+    u.reset(seed=seed)
+    arm = CellArm(u)
+    ctrl = u.agent.controller.controllers["arm"]
+    spent = dict(law=0.0, ft_model=0.0, physx=0.0)
+
+    def timed(stage, f):
+        def g(*args):
+            t0 = time.perf_counter()
+            out = f(*args)
+            spent[stage] += time.perf_counter() - t0
+            return out
+        return g
+
+    # Instance attributes over the bound methods, for this measurement only.
+    ctrl.before_simulation_step = timed("law", ctrl.before_simulation_step)
+    u._after_simulation_step = timed("ft_model", u._after_simulation_step)
+    u.drain_ft = timed("ft_model", u.drain_ft)
+    u.scene.step = timed("physx", u.scene.step)
+    n0, t0 = arm.steps, time.perf_counter()
+    move_linear(arm, arm.tool_pose() @ make_pose(p=np.array([0.05, 0.0, 0.0])))
+    total = time.perf_counter() - t0
+    for name in ("before_simulation_step",):
+        del ctrl.__dict__[name]
+    for name in ("_after_simulation_step", "drain_ft"):
+        del u.__dict__[name]
+    del u.scene.__dict__["step"]
+    n = (arm.steps - n0) * 10
+    return dict({k: v / n * 1e3 for k, v in spent.items()}, total=total / n * 1e3)
+
+
+def _bench_oracle_rtf(u, a: Bench) -> list[float]:
+    """Real-time factor (simulated seconds per wall second) of oracle
+    episodes, the physics-bound end of a campaign."""
+    from policies import make_policy
+    from vfi.eval.trial import run_episode
+
+    pol, out = make_policy("oracle"), []
+    for i in range(max(1, a.repeats // 4)):
+        t0 = time.perf_counter()
+        run_episode(u, pol, i, a.seed + i, "development", None, 40.0)
+        out.append(u._sim_time() / (time.perf_counter() - t0))
+    return out
+
+
 def run_bench(a: Bench) -> dict:
     from tqdm import tqdm
 
@@ -62,7 +121,7 @@ def run_bench(a: Bench) -> dict:
     env = make_env(a.socket)
     t_make = time.time() - t
     u = env
-    resets, steps, renders = [], [], {n: [] for n in ("wrist", "mono1", "mono2")}
+    resets, steps, renders = [], [], {n: [] for n in RENDERS}
     # The first render of a process compiles the shaders (5-15 s here): warm
     # up once so the medians time rendering, not compilation.
     env.reset(seed=a.seed)
@@ -80,9 +139,14 @@ def run_bench(a: Bench) -> dict:
             arm.step(X)
             steps.append(time.perf_counter() - t)
         for n in renders:
+            cams = (n.removesuffix("_again"),)
+            if n.endswith("_again"):
+                u.render_cameras(cams)
             t = time.perf_counter()
-            u.render_cameras((n,))
+            u.render_cameras(cams)
             renders[n].append(time.perf_counter() - t)
+    sim_stages = _bench_sim_step(u, a.seed)
+    rtf = _bench_oracle_rtf(u, a)
     stages = _bench_pose_pipeline(u, a)
     approach_ms = _bench_approach(u, a.repeats)
     env.close()
@@ -92,6 +156,8 @@ def run_bench(a: Bench) -> dict:
                reset_s_median=round(statistics.median(resets), 4),
                step_s_median=round(statistics.median(steps), 4),
                sim_substeps_per_step=10,
+               **{f"sim_step_{k}_ms": round(v, 4) for k, v in sim_stages.items()},
+               oracle_real_time_factor_median=round(statistics.median(rtf), 2),
                **{f"render_{n}_s_median": round(statistics.median(v), 4) for n, v in renders.items()})
     with open(os.path.join(a.out, "bench.json"), "w") as f:
         json.dump(res, f, indent=1)
