@@ -102,7 +102,7 @@ def stall_correction(arm, X_Ws: np.ndarray, off: np.ndarray, rd: ProbeReading, s
 
     ps = run_probe(arm, X_Ws, off[0], off[1], off[2], spec.insertion_depth, force_limit, face_probe, first=rd)
     c = predict(face_net, ps.features()[None])[0] if ps.failure is None else np.full(3, np.nan)
-    return c, dict(probe=face_probe, tilted_depth_mm=[r.depth * 1e3 for r in ps.tilted], lateral_held=False,
+    return c, dict(probe=face_probe, tilted_depth_mm=[r.depth * 1e3 for r in ps.steps], lateral_held=False,
                    correction=[float(v) for v in c], peak_force=ps.peak_force, failure=ps.failure)
 
 

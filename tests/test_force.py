@@ -308,3 +308,81 @@ def test_the_demo_strip_marks_each_press_at_its_frame(tmp_path):
     frames = [np.full((40, 60, 3), i, np.uint8) for i in range(60)]
     write_strip(str(tmp_path / "s.png"), frames, marks)
     assert cv2.imread(str(tmp_path / "s.png")).shape == (20, 4 * 30, 3)  # start, two presses, end
+
+
+def test_slide_designs_count_and_pick_their_columns(tmp_path):
+    """A slide's features are ``N_SLIDE`` long; ``slide+`` is read from a
+    ``slide`` collection by the slides it names (x+ and y+: the first and
+    third of four)."""
+    from vfi.control.probe import N_SLIDE, feature_columns, n_features
+
+    assert n_features("slide") == 8 + 4 * N_SLIDE and n_features("slide+") == 8 + 2 * N_SLIDE
+    cols = feature_columns("slide", "slide+")
+    assert list(cols) == list(range(8 + N_SLIDE)) + list(range(8 + 2 * N_SLIDE, 8 + 3 * N_SLIDE))
+    d = load_force_data([_probe_file(tmp_path / "s.jsonl", probe="slide")], probe="slide+")
+    assert d.X.shape == (12, 8 + 2 * N_SLIDE) and d.X[0, 8 + N_SLIDE] == 8 + 2 * N_SLIDE
+    with pytest.raises(ResultsError, match="probe 'slide' needs presses that probe 'slide\\+' did not make"):
+        load_force_data([_probe_file(tmp_path / "p.jsonl", probe="slide+")], probe="slide")
+
+
+def test_slide_features_resample_the_path_and_locate_the_catch():
+    """Along a +x slide from -1.25 mm: the position, height, force and
+    moment at the resampling points, held past the stop, and where the
+    force against the slide peaked (the catch); a slide whose start press
+    entered the chamfer reads its start."""
+    from vfi.control.probe import N_SLIDE, SLIDE_SAMPLES, SlideReading, slide_features
+
+    s = np.arange(1, 21) * 0.1e-3  # stopped after 2.0 of the 2.5 mm
+    path = np.zeros((20, 10))
+    path[:, 0] = s
+    path[:, 1] = -1.25e-3 + 0.8 * s  # lagging behind the command
+    path[:, 3] = -0.08e-3
+    path[:, 4] = -0.2
+    path[12, 4] = -0.9  # a catch at the 13th step
+    sr = SlideReading(0, 1.0, path, True, None, 3.0, 2.5, 0.07e-3)
+    f = slide_features(sr)
+    assert f.shape == (N_SLIDE,)
+    along = f[:SLIDE_SAMPLES]
+    assert along[0] == pytest.approx(-1.25 + 0.08) and along[-1] == pytest.approx(-1.25 + 0.8 * 2.0)  # held
+    assert np.allclose(f[SLIDE_SAMPLES:2 * SLIDE_SAMPLES], -0.08)
+    assert f[-4] == 1.0 and f[-3] == pytest.approx(-1.25 + 0.8 * 1.3) and f[-2] == pytest.approx(-0.9)
+    assert f[-1] == pytest.approx(0.07)
+    # The same slide toward -x reads as its mirror: the catch holds it back, negative.
+    mirror = path.copy()
+    mirror[:, 1] *= -1
+    mirror[:, 4] *= -1
+    fm = slide_features(SlideReading(0, -1.0, mirror, True, None, 3.0, 2.5, 0.07e-3))
+    assert np.allclose(fm, f)
+    entered = slide_features(SlideReading(1, 1.0, np.zeros((0, 10)), True, None, 3.0, 1.0, 0.3e-3))
+    assert np.allclose(entered[:SLIDE_SAMPLES], -1.25) and entered[-4] == 1.0
+
+
+def test_a_slide_whose_reading_is_saturated_or_implausible_gives_a_failure_reason():
+    """On a kinematic fake arm the slide slides; where the moment reads at
+    the sensor's range it fails ``ft_saturated``, where the tool stops
+    following the command (wedged) ``ft_implausible``, never a path to read."""
+    from test_motion_fake import FakeArm
+
+    from vfi.control.probe import SLIDE_SWEEP, slide_probe
+
+    sr = slide_probe(FakeArm(floor_z=0.0), np.eye(4), 0.0, 0.0, 0.0, 0, True, 40.0)
+    assert sr.failure is None and not sr.dropped and len(sr.path) == 25
+    assert sr.path[-1, 1] == pytest.approx(0.5 * SLIDE_SWEEP)
+
+    class Saturating(FakeArm):
+        def step(self, X_WD):
+            r = super().step(X_WD)
+            if X_WD[0, 3] > -1e-3 and r[0, 2] > 0:
+                r[0, 4] = FT_RANGE[4]
+            return r
+
+    class Wedged(FakeArm):
+        def step(self, X_WD):
+            X = X_WD.copy()
+            if self.X[2, 3] < 1e-3:  # on the face: x cannot pass -1 mm
+                X[0, 3] = min(X[0, 3], -1.0e-3)
+            return super().step(X)
+
+    assert slide_probe(Saturating(floor_z=0.0), np.eye(4), 0.0, 0.0, 0.0, 0, True, 40.0).failure == "ft_saturated"
+    assert slide_probe(Wedged(floor_z=0.0), np.eye(4), 0.0, 0.0, 0.0, 0, True, 40.0).failure == "ft_implausible"
+

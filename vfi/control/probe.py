@@ -10,6 +10,12 @@ impedance then pushes with about ``K_z * stall_gap`` (the set force); the
 wrench is averaged over a short dwell at that press, Kalman-filtered
 (``vfi.sensors.make_ft_filter``), tared against the reading in free space and
 expressed in the estimated socket's axes.
+
+The probe designs (``PROBE_DESIGNS``) follow a straight press that stalled
+with more presses at the same offset: tilted-edge presses (``press_probe``
+with a tilt), or press-and-slides (``slide_probe``), which slide the lightly
+pressed plug along the face and log the encoder-measured tool position and
+the wrench along the path.
 """
 
 from __future__ import annotations
@@ -66,6 +72,8 @@ class ProbeReading:
     """The free-space reading the wrench was tared against (raw, sensor frame)."""
     t_contact: float = 0.0
     """The arm's clock (``arm.t``, simulated s) when the press stalled or went in."""
+    z_hold: float = 0.0
+    """Commanded tip height (m, estimated socket frame) the press held at."""
 
     def features(self, set_force: float = 0.0) -> np.ndarray:
         """The network's input: wrench (6), depth (mm), set force (N)."""
@@ -150,7 +158,7 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
         wrench_s = np.zeros(6)
     if retreat and not seated:
         move_linear(arm, X_hover, speed=0.02, **tol)
-    return ProbeReading(wrench_s, depth_reached, seated, failure, watch.peak, arm.t - t0, watch.tare, t_contact)
+    return ProbeReading(wrench_s, depth_reached, seated, failure, watch.peak, arm.t - t0, watch.tare, t_contact, z)
 
 
 TILT = np.radians(5.0)
@@ -169,21 +177,44 @@ FREE_SPACE_STIFFNESS = (2000.0, 2000.0, 2000.0, 60.0, 60.0, 60.0)
 """The controller's free-space stiffness (``tasks.controller``'s default), for
 the moves between tilted presses."""
 
-PROBE_DESIGNS: dict[str, tuple[tuple[float, float], ...]] = {
+SLIDES = ("x+", "x-", "y+", "y-")
+"""The slides a design may name: along the estimated socket's x or y axis,
+toward + or - (``slide_probe``)."""
+
+PROBE_DESIGNS: dict[str, tuple] = {
     "straight": (),
     "tilted": ((TILT, 0.0), (-TILT, 0.0), (0.0, TILT), (0.0, -TILT)),
     "corner": ((TILT, TILT), (TILT, -TILT), (-TILT, TILT), (-TILT, -TILT)),
+    "slide": SLIDES,
+    "slide+": ("x+", "y+"),
 }
-"""The probes: a straight press, then tilted-edge presses at the same offset
-and yaw, each tilted (about the socket x, then y axis) so that one edge
-(``tilted``: the four sides) or one corner (``corner``: the four corners)
-leads. ``all`` (collection only) makes every press of every design so that
-the designs are compared on the same presses."""
+"""The probes: a straight press, then presses at the same offset and yaw.
+A tilted step (tilt about the socket x, then y axis, rad) presses with one
+edge (``tilted``: the four sides) or one corner (``corner``: the four
+corners) leading; a slide step (``SLIDES``) presses lightly and slides the
+plug along one socket axis through the offset (``slide``: each axis both
+ways; ``slide+``: each axis once, toward +). ``all`` (collection only) makes
+every tilted press of both tilted designs so that they are compared on the
+same presses; ``slide`` serves ``slide+`` the same way."""
 PROBE_DESIGNS["all"] = PROBE_DESIGNS["tilted"] + PROBE_DESIGNS["corner"]
 N_STRAIGHT = 8
 """Features of the straight press (``ProbeReading.features``)."""
 N_TILTED = 7
 """Features of a tilted press: wrench (6) and the depth its tip reached (mm)."""
+SLIDE_SAMPLES = 8
+"""Points of a slide's path its features are resampled to (every 0.36 mm of
+the commanded sweep)."""
+SLIDE_CHANNELS = 4
+"""Per point of a slide: the measured position along the slide, the tip
+height, the force along the slide, the moment about the axis across it."""
+N_SLIDE = SLIDE_CHANNELS * SLIDE_SAMPLES + 4
+"""Features of a slide: its resampled path, then whether it passed the rim,
+where along the slide the force against it peaked, that peak, and the depth
+of the press that started it."""
+
+
+def _step_features(step) -> int:
+    return N_SLIDE if isinstance(step, str) else N_TILTED
 
 
 def check_design(design: str) -> str:
@@ -195,7 +226,7 @@ def check_design(design: str) -> str:
 
 def n_features(design: str) -> int:
     """Length of a design's feature vector."""
-    return N_STRAIGHT + N_TILTED * len(PROBE_DESIGNS[design])
+    return N_STRAIGHT + sum(_step_features(t) for t in PROBE_DESIGNS[design])
 
 
 def feature_columns(source: str, design: str) -> np.ndarray:
@@ -205,60 +236,199 @@ def feature_columns(source: str, design: str) -> np.ndarray:
     missing = [t for t in PROBE_DESIGNS[design] if t not in src]
     if missing:
         raise ValueError(f"probe {design!r} needs presses that probe {source!r} did not make")
+    starts = np.cumsum([N_STRAIGHT] + [_step_features(t) for t in src])
     cols = list(range(N_STRAIGHT))
     for t in PROBE_DESIGNS[design]:
-        i = N_STRAIGHT + N_TILTED * src.index(t)
-        cols += list(range(i, i + N_TILTED))
+        i = starts[src.index(t)]
+        cols += list(range(i, i + _step_features(t)))
     return np.array(cols)
 
 
 @dataclass
 class ProbeSet:
-    """What a probe tells: its straight press and its tilted presses."""
+    """What a probe tells: its straight press and the design's steps after it."""
 
     straight: ProbeReading
-    tilted: list[ProbeReading]
+    steps: list
+    """``ProbeReading`` of each tilted press, ``SlideReading`` of each slide,
+    in the design's order (fewer where one failed)."""
 
     @property
     def failure(self) -> str | None:
-        return next((r.failure for r in [self.straight, *self.tilted] if r.failure is not None), None)
+        return next((r.failure for r in [self.straight, *self.steps] if r.failure is not None), None)
 
     @property
     def peak_force(self) -> float:
-        return max(r.peak_force for r in [self.straight, *self.tilted])
+        return max(r.peak_force for r in [self.straight, *self.steps])
 
     def features(self) -> np.ndarray:
         """The design's network input: the straight press's features, then
-        each tilted press's wrench and depth (mm), in the design's order."""
+        each tilted press's wrench and depth (mm) and each slide's
+        ``slide_features``, in the design's order."""
         return np.concatenate([self.straight.features(SET_FORCE_N)]
-                              + [np.r_[r.wrench_s, r.depth * 1e3] for r in self.tilted])
+                              + [slide_features(r) if isinstance(r, SlideReading) else np.r_[r.wrench_s, r.depth * 1e3]
+                                 for r in self.steps])
 
 
 def run_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, depth: float, force_limit: float,
               design: str = "straight", first: ProbeReading | None = None) -> ProbeSet:
     """The straight press at (dx, dy, yaw) (or ``first``, one already made
     there); if it stalled with a reading that can be trusted, the design's
-    tilted presses at the same offset and yaw, each from its own hover, then
-    back to the straight press's hover. A straight press that went in stays in."""
+    steps at the same offset and yaw, each from its own hover, then back to
+    the straight press's hover. A straight press that went in stays in."""
     check_design(design)
     first = first or press_probe(arm, X_Ws, dx, dy, yaw, depth, force_limit)
     out = ProbeSet(first, [])
     if first.went_in or first.failure is not None:
         return out
-    for tilt in PROBE_DESIGNS[design]:
+    for step in PROBE_DESIGNS[design]:
         # Stiff in free space for the move to the hover (it settles in half the
-        # time); the press itself sets the insertion stiffness. The tilted
-        # presses' hovers settle to HOVER_TOL only: what they read is the
-        # encoder height and the wrench at the stall, not the start.
+        # time); the press itself sets the insertion stiffness. The steps'
+        # hovers settle to HOVER_TOL only: what they read is the encoder
+        # height and the wrench at the stall or along the slide, not the start.
         arm.set_stiffness(FREE_SPACE_STIFFNESS)
-        rd = press_probe(arm, X_Ws, dx, dy, yaw, TILTED_DEPTH, force_limit, hover_dz=TILTED_HOVER_DZ, tilt=tilt,
-                         hover_tol=HOVER_TOL)
-        out.tilted.append(rd)
+        if isinstance(step, str):
+            rd = slide_probe(arm, X_Ws, dx, dy, yaw, "xy".index(step[0]), step[1] == "+", force_limit)
+        else:
+            rd = press_probe(arm, X_Ws, dx, dy, yaw, TILTED_DEPTH, force_limit, hover_dz=TILTED_HOVER_DZ, tilt=step,
+                             hover_tol=HOVER_TOL)
+        out.steps.append(rd)
         if rd.failure is not None:
             return out
-    if out.tilted:
+    if out.steps:
         X_hover = probe_pose(X_Ws, dx, dy, yaw, PROBE_HOVER_DZ)
         r = move_linear(arm, X_hover, speed=0.05, pos_tol=HOVER_TOL[0], ang_tol=HOVER_TOL[1])
         if not r.ok and not (r.reason == "not_converged" and _settled_near(arm, X_hover)):
-            out.tilted[-1].failure = r.reason
+            out.steps[-1].failure = r.reason
+    return out
+
+
+SLIDE_SWEEP = 2.5e-3
+"""Length of a slide (m), centred on the probe's offset: from any start in
++-1.25 mm of a rim the slide crosses it."""
+SLIDE_SPEED = 5e-3
+"""Slide speed along the face (m/s): 0.1 mm per control step."""
+SLIDE_DROP = 0.15e-3
+"""Fall of the tip below the slide's contact height that declares the rim
+passed (m): half HDMI's 0.3 mm chamfer, 50 times the encoder scatter."""
+SLIDE_MAX_LAG = 2.0e-3
+"""Largest plausible lag of the measured tool behind the commanded slide (m):
+the sliding friction of the light press (0.15 x ~2.7 N) holds it ~0.6 mm
+behind at the 400 N/m lateral stiffness, a catch on a rim ~1.2 mm (HDMI,
+development script); beyond 2 mm the reading is not of a plug sliding."""
+
+
+@dataclass
+class SlideReading:
+    """What one press-and-slide tells, along its path."""
+
+    axis: int
+    """Socket axis slid along (0: x, 1: y)."""
+    sign: float
+    """Direction along it (+1 or -1)."""
+    path: np.ndarray
+    """(n, 10) per control step: commanded position along the slide from its
+    start (m), the tool's measured x, y, z in the estimated socket frame
+    relative to the probe's offset (m, kinematics), the tared, filtered
+    wrench in the socket's axes (6)."""
+    dropped: bool
+    """The tip fell ``SLIDE_DROP`` below the contact height (it passed the
+    rim into the chamfer), or the press that started the slide stopped that
+    deep or went in (then it did not slide)."""
+    failure: str | None
+    peak_force: float
+    t: float
+    """Duration (simulated s), hover to hover."""
+    depth: float = 0.0
+    """Depth of the press that started the slide (m)."""
+
+
+def slide_features(sr: SlideReading) -> np.ndarray:
+    """A slide's features (``N_SLIDE``): at ``SLIDE_SAMPLES`` points of the
+    commanded sweep, the measured position along the slide (mm, from the
+    probe's offset), the tip height (mm), the force along the slide (N) and
+    the moment about the axis across it (N m), position, force and moment
+    signed along the slide's direction, each held at its last value
+    past a stop; then whether it passed the rim, the measured position where
+    the force against the slide peaked (a catch on the rim) and that force,
+    and the start press's depth (mm). A slide that never slid (its start
+    press entered the chamfer) reads its start everywhere."""
+    s_k = np.linspace(0.0, SLIDE_SWEEP, SLIDE_SAMPLES)
+    start = -0.5 * SLIDE_SWEEP
+    P = sr.path
+    if len(P) == 0:
+        along = np.full(SLIDE_SAMPLES, start * 1e3)
+        prof = np.r_[along, np.full(SLIDE_SAMPLES, -sr.depth * 1e3), np.zeros(2 * SLIDE_SAMPLES)]
+        return np.r_[prof, float(sr.dropped), start * 1e3, 0.0, sr.depth * 1e3]
+    a, c = sr.axis, 1 - sr.axis
+    # Signed along the slide's direction, so that a slide toward - reads as
+    # its mirror toward +: a catch on a rim holds the plug back, negative.
+    along = P[:, 1 + a] * 1e3 * sr.sign
+    f_along = P[:, 4 + a] * sr.sign
+    m_across = P[:, 7 + c] * sr.sign
+    prof = [np.interp(s_k, P[:, 0], v) for v in (along, P[:, 3] * 1e3, f_along, m_across)]
+    i = int(np.argmin(f_along))
+    return np.r_[np.concatenate(prof), float(sr.dropped), along[i], f_along[i], sr.depth * 1e3]
+
+
+def slide_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, axis: int, positive: bool,
+                force_limit: float, sweep: float = SLIDE_SWEEP, speed: float = SLIDE_SPEED,
+                drop: float = SLIDE_DROP) -> SlideReading:
+    """Press-and-slide (docs/force.md, "Press-and-slide"): press at
+    ``sweep / 2`` before (dx, dy) along the socket ``axis`` until the plug
+    stalls on the face (the light press, ~2.7 N), then slide it ``sweep``
+    along the axis (toward + if ``positive``) at the stalled press's
+    commanded height, logging the encoder-measured tool position and the
+    wrench at every control step; stop where the tip falls ``drop`` below
+    its contact height (it passed the rim), then back to the hover. A slide
+    whose reading is saturated, non-finite or lags implausibly far behind
+    its command fails with ``ft_saturated`` / ``ft_implausible``."""
+    t0 = arm.t
+    sign = 1.0 if positive else -1.0
+    e = np.zeros(2)
+    e[axis] = sign
+    start = np.array([dx, dy]) - 0.5 * sweep * e
+    rd = press_probe(arm, X_Ws, start[0], start[1], yaw, TILTED_DEPTH, force_limit, retreat=False,
+                     hover_tol=HOVER_TOL)
+    out = SlideReading(axis, sign, np.zeros((0, 10)), False, rd.failure, rd.peak_force, 0.0, rd.depth)
+    if rd.failure is None and (rd.went_in or rd.depth > drop):
+        # The press at the slide's start entered the chamfer or the opening
+        # (a yaw jam, or in): the rim lies there, and sliding a plug caught
+        # in it would drag it along the wall.
+        out.dropped = True
+    elif rd.failure is None:
+        X_sW = np.linalg.inv(X_Ws)
+        watch = ForceWatch(rd.tare, force_limit)
+        watch.peak = rd.peak_force
+        R_sW = X_Ws[:3, :3].T
+        kf, rows, raw = None, [], []
+        n = int(np.ceil(sweep / (speed * arm.dt)))
+        for s in np.minimum(np.arange(1, n + 1) * speed * arm.dt, sweep):
+            p = start + s * e
+            rds = np.atleast_2d(arm.step(probe_pose(X_Ws, p[0], p[1], yaw, rd.z_hold)))
+            raw.append(rds)
+            if watch.update(rds) > force_limit:
+                out.failure = "force_limit"
+                break
+            kf = kf or make_ft_filter(arm.dt / len(rds))
+            w = np.array([filter_step(kf, r) for r in rds])[-1] - watch.tare
+            R = R_sW @ arm.tool_R_WF()
+            x, y, z = (X_sW @ arm.tool_pose())[:3, 3]
+            rows.append(np.r_[s, x - dx, y - dy, z, R @ w[:3], R @ w[3:]])
+            if z < -rd.depth - drop:
+                out.dropped = True
+                break
+        out.path = np.array(rows).reshape(-1, 10)
+        out.peak_force = watch.peak
+        if out.failure is None and raw:
+            out.failure = ft_check(np.vstack(raw))
+        if out.failure is None and len(rows):
+            lag = out.path[:, 0] - (out.path[:, 1 + axis] - start[axis] + (dx, dy)[axis]) * sign
+            if not np.all(np.isfinite(out.path)) or np.max(np.abs(lag)) > SLIDE_MAX_LAG:
+                out.failure = "ft_implausible"
+    X_hover = probe_pose(X_Ws, dx, dy, yaw, PROBE_HOVER_DZ)
+    r = move_linear(arm, X_hover, speed=0.02, pos_tol=HOVER_TOL[0], ang_tol=HOVER_TOL[1])
+    if out.failure is None and not r.ok and not (r.reason == "not_converged" and _settled_near(arm, X_hover)):
+        out.failure = r.reason
+    out.t = arm.t - t0
     return out

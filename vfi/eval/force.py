@@ -69,7 +69,9 @@ class CollectForce:
     """Probe design (``vfi.control.probe.PROBE_DESIGNS``): ``straight`` (one
     press), ``tilted`` or ``corner`` (the straight press, then four
     tilted-edge presses), ``all`` (every press of both, to compare the designs
-    on the same presses)."""
+    on the same presses), ``slide`` (the straight press, then four
+    press-and-slides: each axis both ways; it serves ``slide+``, each axis
+    toward + only)."""
 
 
 def _truth_offset(env) -> list[float]:
@@ -121,8 +123,8 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
         stalled = not rd.went_in and ps.failure is None
         out.append(dict(key=f"{seed}/{k}", episode=seed, k=k, features=ps.features().tolist() if stalled else None,
                         seated=rd.went_in, failure=ps.failure, depth_mm=rd.depth * 1e3,
-                        tilted_depth_mm=[r.depth * 1e3 for r in ps.tilted], probe_s=arm.t - t0,
-                        press_s=[r.t for r in [rd, *ps.tilted]],
+                        tilted_depth_mm=[r.depth * 1e3 for r in ps.steps], probe_s=arm.t - t0,
+                        press_s=[r.t for r in [rd, *ps.steps]],
                         commanded=[dx * 1e3, dy * 1e3, float(np.degrees(yaw))],
                         label_vision=[(E_s[0] + dx) * 1e3, (E_s[1] + dy) * 1e3, float(np.degrees(yaw))],
                         label_truth=truth, look_E_s_mm=[float(v) * 1e3 for v in E_s], q=arm.observe().q.tolist()))
