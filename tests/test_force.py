@@ -358,9 +358,10 @@ def test_slide_features_resample_the_path_and_locate_the_catch():
 
 
 def test_a_slide_whose_reading_is_saturated_or_implausible_gives_a_failure_reason():
-    """On a kinematic fake arm the slide slides; where the moment reads at
-    the sensor's range it fails ``ft_saturated``, where the tool stops
-    following the command (wedged) ``ft_implausible``, never a path to read."""
+    """On a kinematic fake arm the slide slides, and a plug caught on a rim
+    is a reading; where the moment reads at the sensor's range it fails
+    ``ft_saturated``, where the encoders put the tool where no slide could
+    take it ``ft_implausible``, never a path to read."""
     from test_motion_fake import FakeArm
 
     from vfi.control.probe import SLIDE_SWEEP, slide_probe
@@ -377,12 +378,50 @@ def test_a_slide_whose_reading_is_saturated_or_implausible_gives_a_failure_reaso
             return r
 
     class Wedged(FakeArm):
+        """A plug that cannot pass x = -1 mm: caught on a rim, it lags its command."""
+
         def step(self, X_WD):
             X = X_WD.copy()
-            if self.X[2, 3] < 1e-3:  # on the face: x cannot pass -1 mm
+            if self.X[2, 3] < 1e-3:
                 X[0, 3] = min(X[0, 3], -1.0e-3)
             return super().step(X)
 
-    assert slide_probe(Saturating(floor_z=0.0), np.eye(4), 0.0, 0.0, 0.0, 0, True, 40.0).failure == "ft_saturated"
-    assert slide_probe(Wedged(floor_z=0.0), np.eye(4), 0.0, 0.0, 0.0, 0, True, 40.0).failure == "ft_implausible"
+    class Glitching(FakeArm):
+        """Encoders that report the tool 3 mm ahead of where any slide could take it."""
 
+        def tool_pose(self):
+            X = super().tool_pose()
+            if X[0, 3] > -1.0e-3:
+                X[0, 3] += 3e-3
+            return X
+
+    wedged = slide_probe(Wedged(floor_z=0.0), np.eye(4), 0.0, 0.0, 0.0, 0, True, 40.0)
+    assert wedged.failure is None and wedged.path[-1, 1] == pytest.approx(-1.0e-3)  # a reading, not a failure
+    assert slide_probe(Saturating(floor_z=0.0), np.eye(4), 0.0, 0.0, 0.0, 0, True, 40.0).failure == "ft_saturated"
+    assert slide_probe(Glitching(floor_z=0.0), np.eye(4), 0.0, 0.0, 0.0, 0, True, 40.0).failure == "ft_implausible"
+
+
+
+@pytest.mark.sim
+def test_a_slide_reads_where_the_rim_is_where_the_straight_press_reads_the_same():
+    """HDMI 1 mm off in x and 0.6 or 1.0 mm off in y: the straight presses
+    stall flat on the face at the same height, while the +y slide catches
+    on the same rim of the socket both times, so its catch, measured from
+    the probe's offset, moves by the 0.4 mm between the offsets."""
+    from vfi.control.probe import SLIDE_SAMPLES, press_probe, slide_features, slide_probe
+
+    env, arm, X_Ws = _hdmi_above_its_taught_seat()
+    depth, catch = [], []
+    for dy in (0.6e-3, 1.0e-3):
+        rd = press_probe(arm, X_Ws, 1.0e-3, dy, 0.0, env.connector.insertion_depth, 40.0)
+        assert not rd.went_in and rd.failure is None
+        depth.append(rd.depth)
+        sr = slide_probe(arm, X_Ws, 1.0e-3, dy, 0.0, 1, True, 40.0)
+        assert sr.failure is None and not sr.dropped, sr
+        f = slide_features(sr)
+        assert f[-2] < -0.5, f  # a catch: the face holds the plug back
+        catch.append(f[-3])
+        assert np.ptp(f[SLIDE_SAMPLES:2 * SLIDE_SAMPLES]) < 0.05  # the height along the path says little
+    env.close()
+    assert abs(depth[0] - depth[1]) < 0.01e-3, depth
+    assert 0.25 < catch[0] - catch[1] < 0.55, catch

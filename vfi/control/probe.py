@@ -311,11 +311,13 @@ SLIDE_SPEED = 5e-3
 SLIDE_DROP = 0.15e-3
 """Fall of the tip below the slide's contact height that declares the rim
 passed (m): half HDMI's 0.3 mm chamfer, 50 times the encoder scatter."""
-SLIDE_MAX_LAG = 2.0e-3
-"""Largest plausible lag of the measured tool behind the commanded slide (m):
-the sliding friction of the light press (0.15 x ~2.7 N) holds it ~0.6 mm
-behind at the 400 N/m lateral stiffness, a catch on a rim ~1.2 mm (HDMI,
-development script); beyond 2 mm the reading is not of a plug sliding."""
+SLIDE_MAX_LAG = 0.5e-3
+"""How far the measured tool may be from where the commanded slide could take
+it (m): anywhere from not moved at all (the plug caught on a rim from the
+start; HDMI's 1 mm off in one axis holds it there, 2.4 mm behind its
+command at the 400 N/m lateral stiffness) to level with the command, give
+or take this. Beyond it the encoders or the reading are not of a plug
+sliding."""
 
 
 @dataclass
@@ -381,8 +383,9 @@ def slide_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, ax
     commanded height, logging the encoder-measured tool position and the
     wrench at every control step; stop where the tip falls ``drop`` below
     its contact height (it passed the rim), then back to the hover. A slide
-    whose reading is saturated, non-finite or lags implausibly far behind
-    its command fails with ``ft_saturated`` / ``ft_implausible``."""
+    whose reading is saturated fails ``ft_saturated``; one whose path is
+    non-finite or runs where the command cannot take it (``SLIDE_MAX_LAG``)
+    ``ft_implausible``."""
     t0 = arm.t
     sign = 1.0 if positive else -1.0
     e = np.zeros(2)
@@ -424,7 +427,8 @@ def slide_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, ax
             out.failure = ft_check(np.vstack(raw))
         if out.failure is None and len(rows):
             lag = out.path[:, 0] - (out.path[:, 1 + axis] - start[axis] + (dx, dy)[axis]) * sign
-            if not np.all(np.isfinite(out.path)) or np.max(np.abs(lag)) > SLIDE_MAX_LAG:
+            if (not np.all(np.isfinite(out.path)) or np.min(lag) < -SLIDE_MAX_LAG
+                    or np.max(lag - out.path[:, 0]) > SLIDE_MAX_LAG):
                 out.failure = "ft_implausible"
     X_hover = probe_pose(X_Ws, dx, dy, yaw, PROBE_HOVER_DZ)
     r = move_linear(arm, X_hover, speed=0.02, pos_tol=HOVER_TOL[0], ang_tol=HOVER_TOL[1])
