@@ -403,15 +403,19 @@ def test_a_slide_whose_reading_is_saturated_or_implausible_gives_a_failure_reaso
 
 
 @pytest.mark.sim
-def test_a_slide_reads_where_the_rim_is_where_the_straight_press_reads_the_same():
-    """HDMI 1 mm off in x and 0.6 or 1.0 mm off in y: the straight presses
-    stall flat on the face at the same height, while the +y slide catches
-    on the same rim of the socket both times, so its catch, measured from
-    the probe's offset, moves by the 0.4 mm between the offsets."""
-    from vfi.control.probe import SLIDE_SAMPLES, press_probe, slide_features, slide_probe
+def test_a_slide_runs_along_the_face_against_its_friction():
+    """HDMI 1 mm off in x, 0.6 or 1.0 mm off in y: the straight presses stall
+    flat on the face at the same height; the +y slide from there stays on
+    the face (no drop: x is beyond the capture range), moves the plug along
+    its command (lagging it under the low lateral stiffness) and reads the
+    face's friction against the motion. Where along the path the force
+    peaks is not asserted: on the flat face it is the argmin of a friction
+    plateau, and a micrometre change of the arm's path moves it by tenths
+    of a millimetre (docs/notebook.md)."""
+    from vfi.control.probe import SLIDE_SAMPLES, SLIDE_SWEEP, press_probe, slide_features, slide_probe
 
     env, arm, X_Ws = _hdmi_above_its_taught_seat()
-    depth, catch = [], []
+    depth = []
     for dy in (0.6e-3, 1.0e-3):
         rd = press_probe(arm, X_Ws, 1.0e-3, dy, 0.0, env.connector.insertion_depth, 40.0)
         assert not rd.went_in and rd.failure is None
@@ -419,9 +423,10 @@ def test_a_slide_reads_where_the_rim_is_where_the_straight_press_reads_the_same(
         sr = slide_probe(arm, X_Ws, 1.0e-3, dy, 0.0, 1, True, 40.0)
         assert sr.failure is None and not sr.dropped, sr
         f = slide_features(sr)
-        assert f[-2] < -0.5, f  # a catch: the face holds the plug back
-        catch.append(f[-3])
-        assert np.ptp(f[SLIDE_SAMPLES:2 * SLIDE_SAMPLES]) < 0.05  # the height along the path says little
+        along = f[:SLIDE_SAMPLES]
+        assert along[-1] - along[0] > 0.3 * SLIDE_SWEEP * 1e3, along  # it slid, toward +y
+        assert along[-1] < 0.5 * SLIDE_SWEEP * 1e3, along  # behind its command
+        assert np.ptp(f[SLIDE_SAMPLES:2 * SLIDE_SAMPLES]) < 0.05  # on the face all along
+        assert np.mean(f[2 * SLIDE_SAMPLES:3 * SLIDE_SAMPLES]) < -0.1, f  # friction against the motion
     env.close()
     assert abs(depth[0] - depth[1]) < 0.01e-3, depth
-    assert 0.25 < catch[0] - catch[1] < 0.55, catch
