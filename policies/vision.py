@@ -50,6 +50,19 @@ SEARCH_W, SEARCH_H, SEARCH_ROWS = 0.08, 0.06, 3
 """Rectangular search trajectory (Zhang et al., III-A) around the detection pose."""
 
 
+_MODELS: dict = {}
+
+
+def _shared(name: str, load):
+    """The shipped model ``name``, loaded once per process: the policy host
+    makes a fresh policy for every episode, and loading the detector and
+    the super-resolution network (about 0.2 s) each time would cost a tenth
+    of an episode. Both are only ever evaluated, never changed."""
+    if name not in _MODELS:
+        _MODELS[name] = load()
+    return _MODELS[name]
+
+
 def wrist_camera(calib_dir: str | None):
     """(K, X_HC, source): ``calib_dir``/wrist.json (schema-checked; a missing
     or corrupt file is an error), or with ``calib_dir`` None the data-sheet
@@ -137,11 +150,11 @@ class VisionOnlyPolicy:
         if self._detector is None:
             from vfi.perception.detector import load_detector
 
-            self._detector = load_detector()
+            self._detector = _shared("detector", load_detector)
         if self._sr is None and self.options.superres == "espcn":
             from vfi.perception.superres import load_espcn
 
-            self._sr = load_espcn()
+            self._sr = _shared("espcn", load_espcn)
 
     def estimate(self, ctx: EpisodeContext, frame, q: np.ndarray, K: np.ndarray, X_HC: np.ndarray, rng):
         """Detect and estimate on one frame: (X_Ws or None, failure, seconds

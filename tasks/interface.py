@@ -1,10 +1,12 @@
-"""The narrow arm a policy drives: step, tool pose, stiffness, observe, time.
+"""The narrow arm the cell serves: step, tool pose, stiffness, observe, time.
 
 A :class:`CellArm` holds no simulator object. It carries an integer handle;
 the environment and its ManiSkill controller sit in this module's private
-table, reachable only by code that imports ``tasks`` (which policies may not:
-``tests/test_boundary.py`` checks both the imports and, by walking every
-attribute reachable from an ``EpisodeContext``, what a policy is handed).
+table. Trials and campaigns never hand it to a policy: the runner
+(``vfi.eval.cell``) carries out a policy's commands on it, and the policy,
+in a process of its own, drives a ``vfi.client.ClientArm`` over the cell
+protocol. The component evaluations (``vfi eval pose``, ``vfi eval
+approach``, ``vfi bench``, calibration) drive it directly.
 """
 
 from __future__ import annotations
@@ -58,11 +60,12 @@ class CellArm:
         ctrl.hold_current()
         self.steps = 0
 
-    def step(self, X_WD: np.ndarray) -> np.ndarray:
-        """Command the tool target for one control period; returns the raw F/T
-        readings taken during it, (n, 6), in the sensor frame."""
+    def step(self, X_WD: np.ndarray, gripper: float | None = None) -> np.ndarray:
+        """Command the tool target for one control period (and the fingers'
+        opening, None: hold the grasp); returns the raw F/T readings taken
+        during it, (n, 6), in the sensor frame."""
         link = _LINKS[self._handle]
-        a = np.concatenate([CartesianImpedanceController.action_from_pose(X_WD), [GRIPPER_CMD]])
+        a = np.concatenate([CartesianImpedanceController.action_from_pose(X_WD), [GRIPPER_CMD if gripper is None else gripper]])
         link.env.step(a)
         self.steps += 1
         if link.on_step is not None:
@@ -72,6 +75,10 @@ class CellArm:
     def tool_pose(self) -> np.ndarray:
         """Tool pose from the joint encoders and the software's kinematic model."""
         return _LINKS[self._handle].ctrl.tool_pose()
+
+    def joint_positions(self) -> np.ndarray:
+        """The encoders' joint positions (9: seven arm joints, two fingers)."""
+        return _LINKS[self._handle].ctrl.joint_positions()
 
     def tool_R_WF(self) -> np.ndarray:
         """Rotation of the F/T sensor frame in the world (kinematic model)."""

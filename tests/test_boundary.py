@@ -140,3 +140,105 @@ def test_nothing_reachable_from_an_episode_context_is_simulator_or_truth():
 def test_observation_carries_sensor_data_only():
     assert {f.name for f in dataclasses.fields(Observation)} == {"t", "q", "dq", "ft", "cameras"}
     assert {f.name for f in dataclasses.fields(CameraFrame)} == {"image", "K", "depth"}
+
+
+# ---------------------------------------------------------------- the policy as a client of the cell
+
+@pytest.fixture(scope="module")
+def hdmi_env():
+    from tasks import make_env
+
+    env = make_env("hdmi")
+    yield env
+    env.close()
+
+
+def _served(env, policy: str, seed: int = 1000) -> dict:
+    """One episode of ``policy`` in the policy host, as the runner serves it; its outcome's extra."""
+    from tasks.interface import CellArm
+    from vfi.eval.cell import policy_host
+    from vfi.eval.trial import episode_start
+
+    env.reset(seed=seed)
+    arm = CellArm(env)
+    done, _ = policy_host().run(policy, arm, lambda truth: episode_start(env, arm, 0, None, 40.0, truth))
+    return done.extra
+
+
+def _in_process(env, policy, seed: int = 1000) -> dict:
+    """The same policy run the old way, in the cell's process (``run_episode``
+    held ``env`` in its frame like this function does)."""
+    from tasks.interface import CellArm
+    from vfi.eval.trial import episode_context
+
+    env.reset(seed=seed)
+    arm = CellArm(env)
+    return policy.run(episode_context(env, arm, policy, None)).extra
+
+
+def _truths(env) -> list[np.ndarray]:
+    """The poses a policy must never hold: every true socket pose and the plug's, and their positions."""
+    poses = [env.target_socket_pose, *env.socket_poses(), env.plug_pose()]
+    return poses + [X[:3, 3] for X in poses]
+
+
+def _holds_truth(found: list, truths: list[np.ndarray]) -> bool:
+    return any(np.shape(a) == T.shape and np.allclose(a, T, rtol=0, atol=1e-12) for a in found for T in truths)
+
+
+@pytest.mark.sim
+def test_a_spy_policy_finds_no_simulator_object_module_or_true_pose(hdmi_env):
+    """Loaded by import path, the spy walks its frames, gc.get_objects() (and
+    what those objects hold) and sys.modules in the policy's process."""
+    found = _served(hdmi_env, "policy_spy:SpyPolicy")
+    assert found["modules"] == [] and found["frame_hits"] == [] and found["gc_hits"] == []
+    assert found["n_objects"] > 1000 and len(found["poses"]) > 10
+    assert not _holds_truth(found["poses"], _truths(hdmi_env))
+
+
+@pytest.mark.sim
+def test_the_spy_can_find_what_it_looks_for(hdmi_env):
+    """Not vacuous: the spy told the true pose (uses_truth) finds it, and the
+    spy run in the cell's process (the old boundary) finds the simulator."""
+    from policy_spy import SpyPolicy
+
+    told = _served(hdmi_env, "policy_spy:SpyOraclePolicy")
+    assert _holds_truth(told["poses"], [hdmi_env.target_socket_pose]) and told["modules"] == []
+    old = _in_process(hdmi_env, SpyPolicy())
+    assert "sapien" in old["modules"] and "tasks.interface" in old["modules"]
+    assert any(h.startswith("tasks.") for h in old["gc_hits"]) and any(h.endswith(":env") for h in old["frame_hits"])
+
+
+@pytest.mark.sim
+def test_the_old_bypasses_no_longer_reach_the_env(hdmi_env):
+    """The caller's frame, the private table of tasks.interface and a gc walk:
+    each read the true target pose in the cell's process; none reaches it
+    from the policy's."""
+    from policy_spy import BypassPolicy
+
+    old = _in_process(hdmi_env, BypassPolicy())
+    true = hdmi_env.target_socket_pose
+    assert all(old[k] is not None and np.allclose(old[k], true) for k in ("frame", "table", "gc")), old
+    assert _served(hdmi_env, "policy_spy:BypassPolicy") == dict(frame=None, table=None, gc=None)
+
+
+@pytest.mark.sim
+def test_the_documented_user_policy_runs_by_import_path(tmp_path, monkeypatch):
+    """docs/policies.md's policy, as a user would save it, in a campaign beside
+    `blind`: it runs in the policy host, its records are scored like any
+    policy's, and it inserts at the same drawing pose as `blind` does."""
+    import re
+
+    from vfi.eval.campaign import Campaign, run_campaign
+    from vfi.eval.results import read_records
+
+    code = re.search(r"```python\n(.*?)```", (ROOT / "docs" / "policies.md").read_text(), re.S).group(1)
+    (tmp_path / "my_policy.py").write_text(code)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    c = Campaign(policies=["blind", "my_policy:NominalPolicy"], sockets=["hdmi"], episodes=1, seed=1000,
+                 calib_dir="none", out=str(tmp_path / "out"))
+    res = run_campaign(c, progress=False)
+    mine, blind = (read_records(f)[0] for f in sorted(res["files"], key=lambda f: "blind" in f))
+    assert mine["config"]["policy"] == "my_policy:NominalPolicy" and mine["uses_truth"] is False
+    assert mine["eps_pos_mm"] == blind["eps_pos_mm"] > 0 and mine["eps_ori_deg"] == blind["eps_ori_deg"]
+    assert mine["failure"] in (None, "not_seated", "force_limit") and mine["t_insert_s"] > 1.0

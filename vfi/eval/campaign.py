@@ -52,7 +52,7 @@ class Campaign:
     of these fields; options given on the command line override it."""
 
     policies: list[str] = field(default_factory=lambda: ["vision-only", "vision-approach"])
-    """Policies to compare (see policies.POLICIES)."""
+    """Policies to compare (see policies.POLICIES), or package.module:Class for your own."""
     sockets: list[str] = field(default_factory=lambda: ["hdmi"])
     """Target connector types."""
     episodes: int = 10
@@ -181,7 +181,7 @@ def trials(c: Campaign) -> list[TrialConfig]:
     """Every trial of the campaign, one results file each."""
     return [TrialConfig(policy=pol, socket=sock, episodes=c.episodes, seed=c.seed, perturb=c.perturb + extra,
                         force_limit=c.force_limit, calib_dir=c.calib_dir,
-                        out=os.path.join(c.out, condition_dir(name), f"{pol}_{sock}.jsonl"))
+                        out=os.path.join(c.out, condition_dir(name), f"{condition_dir(pol)}_{sock}.jsonl"))
             for name, extra in conditions(c) for sock in c.sockets for pol in c.policies]
 
 
@@ -204,12 +204,11 @@ def check(c: Campaign) -> tuple[list, list[str]]:
         _import_ray()
         if c.ray_address is not None:
             _probe_ray_head(c.ray_address)
-    from policies import POLICIES
+    from policies import policy_class
 
     plan, skipped = [], []
     for t in trials(c):
-        # The class's flag: prepare() builds the policy (and refuses unknown names).
-        needs = getattr(POLICIES.get(t.policy), "needs_approach_cameras", False)
+        needs = getattr(policy_class(t.policy, "--policies"), "needs_approach_cameras", False)
         if needs and not parse_perturb(t.perturb).approach_cameras:
             skipped.append(f"{t.policy}/{t.socket} [{' '.join(t.perturb)}]: needs the fixed cameras")
             continue
@@ -304,7 +303,6 @@ def _ray_session(address: str | None):
 # ---------------------------------------------------------------- the worker
 
 _ENVS: OrderedDict = OrderedDict()
-_POLICIES: dict = {}
 MAX_ENVS = 3
 """Environments a worker keeps built (least recently used closed first)."""
 BLOCK = 10
@@ -315,10 +313,12 @@ def episode_record(unit: dict) -> tuple[int, dict]:
     """Run one episode of a campaign: ``unit`` names the trial (its index, the
     policy, socket type, cell settings, calibration, force limit) and the
     episode. The worker's environment for that socket type and cell is built
-    on first use and kept; the record depends only on ``unit``."""
-    from policies import make_policy
+    on first use and kept, as is its policy host (started first, so that
+    its imports overlap the first build); the record depends only on ``unit``."""
     from tasks import make_env
+    from vfi.eval.cell import policy_host
 
+    policy_host()
     cell = parse_perturb(unit["perturb"])
     key = (unit["socket"], repr(cell.to_dict()))
     if key not in _ENVS:
@@ -326,10 +326,7 @@ def episode_record(unit: dict) -> tuple[int, dict]:
             _ENVS.popitem(last=False)[1].close()
         _ENVS[key] = make_env(unit["socket"], cell)
     _ENVS.move_to_end(key)
-    pkey = (unit["policy"], unit["socket"])
-    if pkey not in _POLICIES:
-        _POLICIES[pkey] = make_policy(unit["policy"])
-    rec, _ = run_episode(_ENVS[key], _POLICIES[pkey], unit["episode"], unit["seed"], unit["seed_split"],
+    rec, _ = run_episode(_ENVS[key], unit["policy"], unit["episode"], unit["seed"], unit["seed_split"],
                          unit["calib_dir"], unit["force_limit"])
     return unit["trial"], rec
 

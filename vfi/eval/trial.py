@@ -10,6 +10,7 @@ hashes, and the code version (``-dirty`` for uncommitted code).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -40,7 +41,8 @@ class TrialConfig:
     """One campaign: a policy on a socket type over seeded episodes."""
 
     policy: str = "oracle"
-    """Policy name (see policies.POLICIES)."""
+    """Policy name (see policies.POLICIES), or package.module:Class for your own
+    (docs/policies.md); it runs in a process of its own."""
     socket: str = "hdmi"
     """Target connector type."""
     episodes: int = 10
@@ -86,7 +88,9 @@ def check_force_limit(value: float) -> float:
 class Prepared:
     """A trial's checked inputs: nothing is built or written before these pass."""
 
-    policy: object
+    policy: type
+    """The policy's class (its declarations: truth, calibration files,
+    checkpoints, cameras); it runs in the policy host, never here."""
     cell: CellConfig
     calib_dir: str | None
     """The calibration directory made absolute against the driver's working
@@ -99,12 +103,13 @@ class Prepared:
 def prepare(cfg: TrialConfig) -> Prepared:
     """Validate every option of ``cfg`` and the files it names (an InputError
     naming the option if one is bad); the resume key."""
-    from policies import POLICIES, make_policy
+    from policies import policy_class
 
-    # Checked here so that an unknown name is an input error (make_policy's is a plain ValueError).
-    if cfg.policy not in POLICIES:
-        raise InputError(f"unknown policy {cfg.policy!r}; known policies: {', '.join(sorted(POLICIES))}")
-    policy = make_policy(cfg.policy)
+    cls = policy_class(cfg.policy)
+    # The class's declarations only: the policy runs in its own process
+    # (vfi.eval.cell); an instance is made here only to ask one that says
+    # which checkpoints it loads for a socket type.
+    policy = cls() if hasattr(cls, "extra_checkpoints") else cls
     get_spec(cfg.socket)
     check_range("--episodes", cfg.episodes, 1, 100_000)
     split = check_evaluation_seeds(cfg.seed, cfg.episodes)
@@ -135,7 +140,7 @@ def prepare(cfg: TrialConfig) -> Prepared:
         policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb), cell=cell.to_dict(),
         force_limit=cfg.force_limit, calib_dir=calib_dir, calibration=calibration,
         checkpoints=checkpoint_hashes(checkpoints), code_version=code_version()))
-    return Prepared(policy, cell, None if calib_dir is None else os.path.abspath(calib_dir), config, split)
+    return Prepared(cls, cell, None if calib_dir is None else os.path.abspath(calib_dir), config, split)
 
 
 def load_calibration(path: str):
@@ -162,6 +167,20 @@ def episode_context(env, arm, policy, calib_dir: str | None = None, force_limit:
     return EpisodeContext(arm=arm, spec=env.connector, cell=env.cell.nominal(), X_panel_s_cad=port_poses_in_panel(env.layout),
                           port_types=list(env.layout.types), calib_dir=calib_dir, force_limit=force_limit,
                           oracle_X_Ws=env.target_socket_pose if getattr(policy, "uses_truth", False) else None)
+
+
+def episode_start(env, arm, episode: int, calib_dir: str | None, force_limit: float, uses_truth: bool):
+    """The first message of an episode to the policy's process: what
+    :func:`episode_context` hands an in-process policy, as plain data; the
+    true target pose only for a class that declares ``uses_truth``."""
+    from tasks.builders import port_poses_in_panel
+    from vfi.eval.cell import arm_state
+    from vfi.protocol import EpisodeStart
+
+    return EpisodeStart(episode=episode, socket=env.connector.name, cell=dataclasses.asdict(env.cell.nominal()),
+                        X_panel_s_cad=port_poses_in_panel(env.layout), port_types=list(env.layout.types),
+                        calib_dir=calib_dir, force_limit=force_limit, dt=arm.dt, state=arm_state(arm),
+                        oracle_X_Ws=env.target_socket_pose if uses_truth else None)
 
 
 def score_episode(env, outcome) -> dict:
@@ -224,26 +243,32 @@ def _approach_score(env, outcome) -> dict:
                 approach_captured=bool(abs(r[0]) < cap[0] and abs(r[1]) < cap[1]))
 
 
-def run_episode(env, policy, episode: int, seed: int, seed_split: str, calib_dir: str | None, force_limit: float,
+def run_episode(env, policy: str, episode: int, seed: int, seed_split: str, calib_dir: str | None, force_limit: float,
                 video: str | None = None) -> tuple[dict, list | None]:
-    """One episode on a built ``env``: reset to ``seed``, the policy's run, the
-    truth-side score. The record depends on the seed and the trial's inputs
-    only, never on what the env ran before (a campaign's workers rely on it).
-    Returns (record without ``config``, the frames of the camera named by
-    ``video`` if given)."""
+    """One episode on a built ``env``: reset to ``seed``, the run of a fresh
+    ``policy`` (a registered name or ``package.module:Class``) in this
+    process's policy host (:mod:`vfi.eval.cell`), the truth-side score. The
+    record depends on the seed and the trial's inputs only, never on what the
+    env or the host ran before (a campaign's workers rely on it). Returns
+    (record without ``config``, the frames of the camera named by ``video``
+    if given)."""
     import torch
 
+    from policies.base import PolicyOutcome
     from tasks.interface import CellArm, on_arm_step
+    from vfi.eval.cell import policy_host
 
     # One torch thread wherever an episode runs: the thread count changes the
     # detector's float sums and, through RANSAC, a pose estimate.
     torch.set_num_threads(1)
+    host = policy_host()
     t_wall = time.time()
     env.reset(seed=seed)
     arm = CellArm(env)
     frames = _attach_video(env, arm, on_arm_step, video) if video else None
-    outcome = policy.run(episode_context(env, arm, policy, calib_dir, force_limit))
-    rec = dict(episode=episode, seed=seed, seed_split=seed_split, uses_truth=bool(getattr(policy, "uses_truth", False)),
+    done, uses_truth = host.run(policy, arm, lambda truth: episode_start(env, arm, episode, calib_dir, force_limit, truth))
+    outcome = PolicyOutcome(**{f.name: getattr(done, f.name) for f in dataclasses.fields(done)})
+    rec = dict(episode=episode, seed=seed, seed_split=seed_split, uses_truth=uses_truth,
                ports=list(env.layout.types), panel_offset=env.panel_offset, grasp_error=env.grasp_error,
                **score_episode(env, outcome))
     rec["wall_s"] = time.time() - t_wall
@@ -255,14 +280,18 @@ def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
     from tqdm import tqdm
 
     from tasks import make_env
+    from vfi.eval.cell import policy_host
 
     p = prepare(cfg)
     with ResultsWriter(cfg.out, p.config) as out:
         todo = [i for i in range(cfg.episodes) if i not in out.done]
+        if todo:
+            # Started first: its interpreter and imports overlap the env's build.
+            policy_host()
         env = make_env(cfg.socket, p.cell) if todo else None
         for i in tqdm(todo, desc=f"{cfg.policy}/{cfg.socket}", disable=not progress):
             video = cfg.video_camera if cfg.video and i in cfg.video_episodes else None
-            rec, frames = run_episode(env, p.policy, i, cfg.seed + i, p.seed_split, p.calib_dir, cfg.force_limit, video)
+            rec, frames = run_episode(env, cfg.policy, i, cfg.seed + i, p.seed_split, p.calib_dir, cfg.force_limit, video)
             out.append(rec)
             if frames is not None:
                 _write_video(video_path(cfg.video, i, len(cfg.video_episodes)), frames)
