@@ -81,7 +81,8 @@ def test_bad_config_files_are_refused(text, msg, tmp_path, capsys):
 
 @pytest.mark.parametrize("text,msg", [("backend = 'pool'\n", "backend must be one of 'process', 'ray', not 'pool'"),
                                       ("force_limit = true\n", "force_limit must be a number, not True"),
-                                      ("ray_address = 6379\n", "ray_address must be a string, not 6379")])
+                                      ("ray_address = 6379\n", "ray_address must be a string, not 6379"),
+                                      ("allow_truth_labels = 1\n", "allow_truth_labels must be true or false, not 1")])
 def test_config_files_are_checked_like_the_command_line(text, msg, tmp_path, capsys):
     p = tmp_path / "c.toml"
     p.write_text(text)

@@ -86,6 +86,30 @@ def test_a_missing_force_network_is_refused(tmp_path, capsys, monkeypatch):
     assert "force_usb-a.pt, which does not exist" in err and not out.exists()
 
 
+def test_a_truth_labelled_force_network_is_refused_unless_asked(tmp_path, capsys, monkeypatch):
+    """`vfi train force --labels truth` makes the ablation's network: no cell
+    has truth labels, so a policy runs it only with --allow-truth-labels, and
+    its records then name it."""
+    import policies.force
+    from vfi.control.probe import n_features
+    from vfi.eval.trial import TrialConfig, prepare
+    from vfi.force.network import ForceNet, save_force_net
+
+    monkeypatch.setattr(policies.force, "ROOT", str(tmp_path))
+    save_force_net(ForceNet(4, n_features("straight")), str(tmp_path / "checkpoints" / "force_usb-a.pt"),
+                   dict(labels="truth", socket="usb-a"))
+    out = tmp_path / "r.jsonl"
+    err = _error(capsys, ["trial", "--policy", "wrist-force", "--socket", "usb-a", "--out", str(out)])
+    assert "force_usb-a.pt, a force network trained on the simulator's truth labels" in err
+    assert "give --allow-truth-labels" in err and not out.exists()
+    cfg = TrialConfig(policy="wrist-force", socket="usb-a", out=str(out), allow_truth_labels=True)
+    assert prepare(cfg).config["truth_labelled"] == ["force_usb-a.pt"]
+    # A network of vision labels runs as before, its records unchanged.
+    save_force_net(ForceNet(4, n_features("straight")), str(tmp_path / "checkpoints" / "force_usb-a.pt"),
+                   dict(labels="vision", socket="usb-a"))
+    assert "truth_labelled" not in prepare(cfg).config
+
+
 def test_calibration_that_is_missing_corrupt_or_of_another_cell_is_refused(tmp_path, capsys):
     out = tmp_path / "r.jsonl"
     cal = tmp_path / "cal"

@@ -81,6 +81,8 @@ class Campaign:
     """Wrench bound that stops a motion and fails the episode (N, in (0, 100])."""
     calib_dir: str = "calibration/data"
     """Directory of the calibration files ('none' for the data-sheet values)."""
+    allow_truth_labels: bool = False
+    """Run policies whose force network was trained on truth labels (the ablation)."""
     out: str = "out/campaign"
     """Output directory (one results file per trial; a re-run resumes)."""
     config: str | None = None
@@ -103,6 +105,8 @@ def _toml_mismatch(hint, v) -> str | None:
         (hint,) = [a for a in args if a is not type(None)]
         return _toml_mismatch(hint, v)
     number = isinstance(v, int | float) and not isinstance(v, bool)
+    if hint is bool:
+        return None if isinstance(v, bool) else "true or false"
     if hint is int:
         return None if number and isinstance(v, int) else "an integer"
     if hint is float:
@@ -180,7 +184,7 @@ def condition_dir(name: str) -> str:
 def trials(c: Campaign) -> list[TrialConfig]:
     """Every trial of the campaign, one results file each."""
     return [TrialConfig(policy=pol, socket=sock, episodes=c.episodes, seed=c.seed, perturb=c.perturb + extra,
-                        force_limit=c.force_limit, calib_dir=c.calib_dir,
+                        force_limit=c.force_limit, calib_dir=c.calib_dir, allow_truth_labels=c.allow_truth_labels,
                         out=os.path.join(c.out, condition_dir(name), f"{condition_dir(pol)}_{sock}.jsonl"))
             for name, extra in conditions(c) for sock in c.sockets for pol in c.policies]
 

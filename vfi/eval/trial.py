@@ -70,6 +70,10 @@ class TrialConfig:
     video_camera: Literal["insertion", "overview"] = "insertion"
     """'insertion': beside the target socket, level with its face (the plug
     going in); 'overview': the whole cell (the hand hides the opening)."""
+    allow_truth_labels: bool = False
+    """Run a policy whose force network was trained on the simulator's truth
+    labels (`vfi train force --labels truth`, the ablation); refused otherwise.
+    The records then name those networks (config.truth_labelled)."""
 
 
 FORCE_LIMIT_MAX = 100.0
@@ -136,11 +140,27 @@ def prepare(cfg: TrialConfig) -> Prepared:
     if missing:
         raise InputError(f"--policy {cfg.policy} --socket {cfg.socket} needs {missing[0]}, which does not exist "
                          "(the force network is made by `vfi collect force` + `vfi train force`)")
+    truth = truth_labelled_checkpoints(checkpoints)
+    if truth and not cfg.allow_truth_labels:
+        raise InputError(f"--policy {cfg.policy} --socket {cfg.socket} loads {truth[0]}, a force network trained on the "
+                         "simulator's truth labels (the ablation: no cell has them); give --allow-truth-labels to run it")
     config = normalise(dict(
         policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb), cell=cell.to_dict(),
         force_limit=cfg.force_limit, calib_dir=calib_dir, calibration=calibration,
         checkpoints=checkpoint_hashes(checkpoints), code_version=code_version()))
+    if truth:
+        # Only when used: the resume key of every other run stays as it was.
+        config["truth_labelled"] = [os.path.basename(p) for p in truth]
     return Prepared(cls, cell, None if calib_dir is None else os.path.abspath(calib_dir), config, split)
+
+
+def truth_labelled_checkpoints(paths) -> list[str]:
+    """Those of ``paths`` that are force networks trained on truth labels."""
+    if not any(p.endswith(".pt") for p in paths):
+        return []
+    from vfi.force.network import truth_labelled
+
+    return [p for p in paths if p.endswith(".pt") and truth_labelled(p)]
 
 
 def load_calibration(path: str):

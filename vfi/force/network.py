@@ -137,6 +137,18 @@ def save_force_net(net: ForceNet, path: str, meta: dict) -> str:
     return path
 
 
+def truth_labelled(path: str) -> bool:
+    """Whether ``path`` is a force network trained on the simulator's truth
+    labels (``vfi train force --labels truth``: an ablation, no cell has
+    them), by its own record (``meta.labels``); False for any other file."""
+    try:
+        d = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # not a torch file (or a foreign one): not a force network either
+        return False
+    return (isinstance(d, dict) and d.get("schema") == CHECKPOINT_SCHEMA and isinstance(d.get("meta"), dict)
+            and d["meta"].get("labels") == "truth")
+
+
 def checkpoint_probe(meta: dict) -> str:
     """The probe design a network reads (checkpoints before designs existed: the straight press)."""
     return meta.get("probe", "straight") if isinstance(meta, dict) else "straight"
