@@ -2,6 +2,7 @@
 refused with a clear message before anything is built or written."""
 
 import json
+import pathlib
 import shutil
 
 import pytest
@@ -122,7 +123,9 @@ def test_calibration_that_is_missing_corrupt_or_of_another_cell_is_refused(tmp_p
     err = _error(capsys, ["trial", "--policy", "vision-only", "--calib-dir", str(cal), "--out", str(out)])
     assert "wrist.json" in err and "missing field" in err
     err = _error(capsys, ["trial", "--policy", "vision-only", "--perturb", "hardware_seed=8", "--out", str(out)])
-    assert "was taught on another cell (hardware_seed 7, this cell 8)" in err
+    from vfi.provenance import cell_id
+
+    assert f"was taught on another cell ({cell_id(7)}, this cell {cell_id(8)})" in err and ": 7" not in err
     (cal / "wrist.json").write_text("{ not json")
     assert "is corrupt" in _error(capsys, ["trial", "--policy", "vision-only", "--calib-dir", str(cal), "--out", str(out)])
     assert "is a directory" in _error(capsys, ["trial", "--out", str(tmp_path)])
@@ -140,6 +143,32 @@ def test_the_fixed_cameras_are_part_of_the_stereo_calibrations_identity_only():
             check_calibration("calibration/data", ("stereo.json",), cell.hardware())
     with pytest.raises(ProvenanceError, match="wrist.json' was taught on another cell .camera_mount_err"):
         check_calibration("calibration/data", wrist, CellConfig(camera_mount_err=0.001).hardware())
+
+
+def test_calibration_files_name_their_cell_by_an_id_that_is_not_its_seed(tmp_path):
+    """The shipped files name the cell by cell_id (a slow hash), never by the
+    hardware seed the simulator draws the cell's errors from; a file of the
+    old form (the seed) is still read, and checked against the same id."""
+    from vfi.config import CellConfig
+    from vfi.provenance import ProvenanceError, cell_id, check_calibration
+
+    files = ("wrist.json", "wrist_intrinsics.json", "stereo.json")
+    for name in files:
+        text = (pathlib.Path("calibration/data") / name).read_text()
+        assert "hardware_seed" not in text and json.loads(text)["provenance"]["cell"] == cell_id(7)
+    assert cell_id(7) != cell_id(8)
+    old = json.loads((pathlib.Path("calibration/data") / "wrist.json").read_text())
+    prov = old["provenance"]
+    del prov["cell"]
+    prov["hardware_seed"] = 7
+    (tmp_path / "wrist.json").write_text(json.dumps(old))
+    assert set(check_calibration(str(tmp_path), ("wrist.json",), CellConfig().hardware())) == {"wrist.json"}
+    with pytest.raises(ProvenanceError, match=f"another cell .{cell_id(7)}, this cell {cell_id(9)}"):
+        check_calibration(str(tmp_path), ("wrist.json",), CellConfig(hardware_seed=9).hardware())
+    del prov["hardware_seed"]
+    (tmp_path / "wrist.json").write_text(json.dumps(old))
+    with pytest.raises(ProvenanceError, match="does not record the cell it was taught on"):
+        check_calibration(str(tmp_path), ("wrist.json",), CellConfig().hardware())
 
 
 def test_report_smallest_invocation(tmp_path, capsys):
@@ -194,8 +223,11 @@ def test_detector_commands_smallest_invocation(tmp_path, capsys):
 @pytest.mark.sim
 def test_calibrate_ft_and_eval_approach_smallest_invocations(tmp_path, capsys):
     res = _run(capsys, ["calibrate", "ft", "--poses", "6", "--out", str(tmp_path / "cal")])
+    from vfi.provenance import cell_id
+
     prov = json.loads((tmp_path / "cal" / "ft.json").read_text())["provenance"]
-    assert prov["hardware_seed"] == 7 and prov["command"].startswith("vfi") and res["mass_kg"] > 0
+    assert prov["cell"] == cell_id(7) and prov["command"].startswith("vfi") and res["mass_kg"] > 0
+    assert "hardware_seed" not in (tmp_path / "cal" / "ft.json").read_text()
     res = _run(capsys, ["eval", "approach", "--points", "4", "--incl-points", "0", "--acquisitions", "1",
                         "--out", str(tmp_path / "ap")])
     assert res["position"]["n"] == 4 and len(res["calibration"]) == 1
@@ -214,7 +246,9 @@ def test_eval_pose_train_superres_and_wrist_calibration_smallest_invocations(tmp
     assert res["test_pairs"] == 1 and (tmp_path / "sr.pt").exists()
     cal = tmp_path / "cal"
     res = _run(capsys, ["calibrate", "intrinsics", "--views", "6", "--out", str(cal)])
-    assert res["views"] == 6 and json.loads((cal / "wrist_intrinsics.json").read_text())["provenance"]["hardware_seed"] == 7
+    from vfi.provenance import cell_id
+
+    assert res["views"] == 6 and json.loads((cal / "wrist_intrinsics.json").read_text())["provenance"]["cell"] == cell_id(7)
     res = _run(capsys, ["calibrate", "hand-eye", "--views", "6", "--out", str(cal)])
     assert json.loads((cal / "wrist.json").read_text())["provenance"]["command"].startswith("vfi calibrate hand-eye")
 

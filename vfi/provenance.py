@@ -4,6 +4,7 @@ made on, and the check that a calibration belongs to the cell it is used on."""
 from __future__ import annotations
 
 import datetime
+import functools
 import hashlib
 import json
 import os
@@ -56,12 +57,42 @@ def command_line() -> str:
     return "vfi " + " ".join(shlex.quote(x) for x in (sys.argv[1:] if _ARGV is None else _ARGV))
 
 
+CELL_ID_ITERATIONS = 200_000
+"""PBKDF2 rounds of :func:`cell_id`: slow on purpose, since hardware seeds
+(below 2**31) are few enough to search through a plain hash."""
+
+
+@functools.lru_cache(maxsize=64)
+def cell_id(hardware_seed: int) -> str:
+    """The name files give a cell: a slow one-way hash of its hardware seed.
+    The seed itself would let anything that reads the file (a policy reads
+    its calibration) draw the cell's true errors again, as the simulator
+    does; the name only tells two cells apart."""
+    key = hashlib.pbkdf2_hmac("sha256", str(int(hardware_seed)).encode(), b"vfi.cell", CELL_ID_ITERATIONS)
+    return "cell-" + key.hex()[:16]
+
+
 def provenance(cell_hardware: dict, command: str | None = None) -> dict:
-    """What a calibration file records about its making: the cell's hardware
-    (``CellConfig.hardware()``), code version, command and date."""
-    return dict(hardware_seed=int(cell_hardware["hardware_seed"]), cell_hardware=dict(cell_hardware),
-                code_version=code_version(), command=command or command_line(),
+    """What a calibration file records about its making: the cell it was
+    taught on (:func:`cell_id`, never the hardware seed), the rest of that
+    cell's hardware (``CellConfig.hardware()``: error magnitudes, no
+    errors), code version, command and date."""
+    hardware = {k: v for k, v in cell_hardware.items() if k != "hardware_seed"}
+    return dict(cell=cell_id(cell_hardware["hardware_seed"]), cell_hardware=hardware, code_version=code_version(),
+                command=command or command_line(),
                 date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
+
+
+def taught_on(prov) -> str | None:
+    """The :func:`cell_id` a file's provenance names: its ``cell``, or for a
+    file written before cells were named so, the id of its ``hardware_seed``
+    (such files stay readable); None if it names no cell."""
+    if not isinstance(prov, dict):
+        return None
+    if isinstance(prov.get("cell"), str):
+        return prov["cell"]
+    seed = prov.get("hardware_seed")
+    return cell_id(seed) if isinstance(seed, int) and not isinstance(seed, bool) else None
 
 
 class ProvenanceError(InputError):
@@ -82,16 +113,16 @@ STEREO_FILE = "stereo.json"
 def check_calibration(calib_dir: str | None, files: tuple[str, ...], cell_hardware: dict) -> dict[str, str]:
     """Check, before anything is built, that each of ``files`` is in
     ``calib_dir``, is a JSON object that records its provenance, and was
-    taught on a cell with this hardware (``CellConfig.hardware()``: the
-    hardware seed and error magnitudes; the fixed cameras' fields count for
-    stereo.json only); returns {file: sha256}. With
+    taught on this cell (:func:`taught_on`: the file's cell id) with this
+    hardware (``CellConfig.hardware()``: the error magnitudes; the fixed
+    cameras' fields count for stereo.json only); returns {file: sha256}. With
     ``calib_dir`` None (the data-sheet ablation) nothing is read."""
     from vfi.config import FIXED_CAMERA_IDENTITY, CellConfig
 
-    hardware_seed = cell_hardware["hardware_seed"]
-    default_hardware = CellConfig().hardware()
     if calib_dir is None:
         return {}
+    this_cell = cell_id(cell_hardware["hardware_seed"])
+    default_hardware = CellConfig().hardware()
     if not os.path.isdir(calib_dir):
         what = "is a file, not a directory" if os.path.exists(calib_dir) else "does not exist"
         raise ProvenanceError(f"--calib-dir {calib_dir!r} {what} (give 'none' for the data-sheet values)")
@@ -107,15 +138,18 @@ def check_calibration(calib_dir: str | None, files: tuple[str, ...], cell_hardwa
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise ProvenanceError(f"calibration file {path!r} is corrupt: {e}") from None
         prov = data.get("provenance") if isinstance(data, dict) else None
-        if not isinstance(prov, dict) or not isinstance(prov.get("hardware_seed"), int):
+        taught_cell = taught_on(prov)
+        if taught_cell is None:
             raise ProvenanceError(f"calibration file {path!r} does not record the cell it was taught on "
-                                  "(provenance.hardware_seed); re-teach it with `vfi calibrate`")
-        if prov["hardware_seed"] != hardware_seed:
-            raise ProvenanceError(f"calibration file {path!r} was taught on another cell (hardware_seed "
-                                  f"{prov['hardware_seed']}, this cell {hardware_seed}); re-teach it on this cell")
+                                  "(provenance.cell); re-teach it with `vfi calibrate`")
+        if taught_cell != this_cell:
+            raise ProvenanceError(f"calibration file {path!r} was taught on another cell ({taught_cell}, this cell "
+                                  f"{this_cell}); re-teach it on this cell")
         # A field the file does not name had its default then (it did not exist yet).
         taught = dict(default_hardware, **prov.get("cell_hardware", {}))
-        relevant = {k: v for k, v in cell_hardware.items() if name == STEREO_FILE or k not in FIXED_CAMERA_IDENTITY}
+        # The seed is the cell's name, checked above; the other fields here.
+        relevant = {k: v for k, v in cell_hardware.items() if k != "hardware_seed"
+                    and (name == STEREO_FILE or k not in FIXED_CAMERA_IDENTITY)}
         differ = [k for k, v in relevant.items() if taught.get(k) != v]
         if differ:
             k = differ[0]
