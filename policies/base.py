@@ -17,6 +17,7 @@ import numpy as np
 
 from vfi.config import NominalCell
 from vfi.connectors import ConnectorSpec
+from vfi.paths import DEFAULT_FORCE_LIMIT
 
 
 @dataclass
@@ -35,7 +36,7 @@ class EpisodeContext:
     calib_dir: str | None = None
     """Directory of the calibration files the runner checked (provenance, cell,
     schema) before the episode; None asks for the data-sheet ablation."""
-    force_limit: float = 40.0
+    force_limit: float = DEFAULT_FORCE_LIMIT
     """Wrench bound that stops a motion (N)."""
     oracle_X_Ws: np.ndarray | None = None
     """True target socket pose: set for the oracle policy only."""

@@ -31,13 +31,11 @@ from vfi.control.motion import camera_above_pose, move_linear, rectangular_searc
 from vfi.control.robot_model import PandaModel
 from vfi.geometry import R_to_euler_xyz, inv, project
 from vfi.hardware import DETECT_HEIGHT, WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
+from vfi.paths import DETECTOR_CHECKPOINT, ESPCN_CHECKPOINT, WRIST_FILE
 from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, outline_type, world_pose
-from vfi.provenance import ROOT
 
-CHECKPOINTS = tuple(os.path.join(ROOT, "checkpoints", n) for n in ("detector.pt", "espcn_x4.pt"))
+CHECKPOINTS = (DETECTOR_CHECKPOINT, ESPCN_CHECKPOINT)
 """The shipped detector and super-resolution weights the policy loads."""
-WRIST_FILE = "wrist.json"
-"""The wrist camera's calibration (K, distortion, X_HC) in the calibration directory."""
 SECOND_LOOK_HEIGHT = 0.22
 """Camera height (m) of the second look, straight above the first look's
 socket: of five second views measured (0.22 m above; 0.25 m above, 3 cm

@@ -12,6 +12,7 @@ from tasks.interface import CellArm
 from tasks.panel_insert import PanelInsertEnv
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
 from vfi.geometry import make_pose
+from vfi.paths import DEFAULT_FORCE_LIMIT
 
 
 @dataclass
@@ -22,7 +23,7 @@ class ScriptedResult:
     reason: str | None
 
 
-def scripted_insert(env: PanelInsertEnv, offset_xy=(0.0, 0.0), force_limit: float = 40.0,
+def scripted_insert(env: PanelInsertEnv, offset_xy=(0.0, 0.0), force_limit: float = DEFAULT_FORCE_LIMIT,
                     speed: float = 0.01, start_dz: float = 0.01) -> ScriptedResult:
     """Insert at the true target socket pose shifted by ``offset_xy`` (m, in
     the socket frame)."""

@@ -8,6 +8,7 @@ import shutil
 import pytest
 
 from vfi.cli import COMMANDS, main, resolve
+from vfi.errors import InputError
 
 
 def _run(capsys, argv) -> dict:
@@ -169,6 +170,20 @@ def test_calibration_files_name_their_cell_by_an_id_that_is_not_its_seed(tmp_pat
     (tmp_path / "wrist.json").write_text(json.dumps(old))
     with pytest.raises(ProvenanceError, match="does not record the cell it was taught on"):
         check_calibration(str(tmp_path), ("wrist.json",), CellConfig().hardware())
+
+
+def test_the_default_calibration_is_the_shipped_one_from_any_working_directory(tmp_path, monkeypatch):
+    """--calib-dir's default names the shipped files wherever the command
+    runs; the records keep the name as given (their resume key unchanged)."""
+    from vfi.eval.trial import TrialConfig, prepare
+    from vfi.paths import SHIPPED_CALIBRATION
+
+    monkeypatch.chdir(tmp_path)
+    p = prepare(TrialConfig(policy="vision-only", out=str(tmp_path / "r.jsonl")))
+    assert p.calib_dir == SHIPPED_CALIBRATION and p.config["calib_dir"] == "calibration/data"
+    assert set(p.config["calibration"]) == {"wrist.json"} and set(p.config["checkpoints"]) == {"detector.pt", "espcn_x4.pt"}
+    with pytest.raises(InputError, match="--calib-dir 'mine' does not exist"):
+        prepare(TrialConfig(policy="vision-only", calib_dir="mine", out=str(tmp_path / "r.jsonl")))
 
 
 def test_report_smallest_invocation(tmp_path, capsys):

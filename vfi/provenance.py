@@ -13,10 +13,7 @@ import subprocess
 import sys
 
 from vfi.errors import InputError
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHIPPED_CALIBRATION = os.path.join(ROOT, "calibration", "data")
-"""The calibration files taught on the default cell and shipped with vfi."""
+from vfi.paths import ROOT, SHIPPED_CALIBRATION, STEREO_FILE  # noqa: F401  (their old home; importers use them)
 
 
 def code_version() -> str:
@@ -104,10 +101,6 @@ def parse_calib_dir(value: str | None) -> str | None:
     if value is None or value.strip().lower() == "none":
         return None
     return value
-
-
-STEREO_FILE = "stereo.json"
-"""The fixed cameras' calibration: the one file whose identity includes them."""
 
 
 def check_calibration(calib_dir: str | None, files: tuple[str, ...], cell_hardware: dict) -> dict[str, str]:

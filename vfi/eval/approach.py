@@ -23,6 +23,7 @@ from vfi.connectors import get_spec
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, write_records
 from vfi.eval.stats import wilson_interval
+from vfi.paths import DEFAULT_CALIB_DIR, calib_path
 from vfi.provenance import check_calibration, code_version, parse_calib_dir
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
@@ -166,7 +167,7 @@ class EvalApproach:
     parallel gripper centres the plug between its jaws)."""
     capture_acquisitions: int = 1
     """Image pairs per look in the capture test."""
-    calib_dir: str = "calibration/data"
+    calib_dir: str = DEFAULT_CALIB_DIR
     """Calibration files: stereo.json for every test, wrist.json too for the
     capture test; 'none' for the drawing's G and the data-sheet wrist camera."""
     out: str = "out/approach"
@@ -185,7 +186,7 @@ def _check(a: EvalApproach) -> tuple[str | None, dict, str]:
         if not (np.isfinite(v) and 0 <= v <= hi) or (name == "--half-range-mm" and v == 0):
             raise InputError(f"{name} {v}: must be within {'(0' if name == '--half-range-mm' else '[0'}, {hi}]")
     split = check_evaluation_seeds(a.seed, max(1, a.capture_trials))
-    calib_dir = parse_calib_dir(a.calib_dir)
+    calib_dir = calib_path(parse_calib_dir(a.calib_dir))
     files = ("stereo.json",) + (("wrist.json",) if a.capture_trials else ())
     hashes = check_calibration(calib_dir, files, parse_perturb([]).hardware())
     if os.path.exists(a.out) and not os.path.isdir(a.out):

@@ -39,6 +39,7 @@ from vfi.config import check_range, parse_perturb
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, read_records
 from vfi.eval.trial import TrialConfig, check_force_limit, prepare, run_episode, summarize, summary_table
+from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT
 from vfi.seeds import DEVELOPMENT
 
 DEFAULT_CONDITION = "default"
@@ -77,9 +78,9 @@ class Campaign:
     start --head` started on this machine (checked to answer before anything
     is written); none starts a private local one for this campaign, whatever
     RAY_ADDRESS or an earlier `ray start` left behind."""
-    force_limit: float = 40.0
+    force_limit: float = DEFAULT_FORCE_LIMIT
     """Wrench bound that stops a motion and fails the episode (N, in (0, 100])."""
-    calib_dir: str = "calibration/data"
+    calib_dir: str = DEFAULT_CALIB_DIR
     """Directory of the calibration files ('none' for the data-sheet values)."""
     allow_truth_labels: bool = False
     """Run policies whose force network was trained on truth labels (the ablation)."""

@@ -26,6 +26,7 @@ from vfi.control.probe import check_design
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
+from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path
 from vfi.provenance import ROOT, check_calibration, code_version, command_line, parse_calib_dir
 from vfi.seeds import TRAIN, check_evaluation_seeds, check_training_seeds
 
@@ -54,12 +55,12 @@ class CollectForce:
     (where the plug overlaps the opening and a yaw jam tells its yaw)."""
     near_mm: float = 0.5
     """Half-width of the near draws (mm)."""
-    force_limit: float = 40.0
+    force_limit: float = DEFAULT_FORCE_LIMIT
     """Wrench bound of every motion (N)."""
     seed: int = TRAIN.start
     """First episode seed (training seeds for a training set; development or
     test seeds for held-out presses)."""
-    calib_dir: str = "calibration/data"
+    calib_dir: str = DEFAULT_CALIB_DIR
     """stereo.json for the look that labels the presses."""
     perturb: list[str] = field(default_factory=list)
     """Cell settings as KEY=VALUE."""
@@ -156,7 +157,7 @@ def run_collect_force(a: CollectForce) -> dict:
     cell = parse_perturb(a.perturb)
     if not cell.approach_cameras:
         raise InputError("collect force labels presses with the fixed cameras; this cell has none (approach_cameras=False)")
-    calib_dir = parse_calib_dir(a.calib_dir)
+    calib_dir = calib_path(parse_calib_dir(a.calib_dir))
     if calib_dir is None:
         raise InputError("--calib-dir none: the labelling look needs the taught stereo.json")
     hashes = check_calibration(calib_dir, ("stereo.json",), cell.hardware())
@@ -414,11 +415,11 @@ def _run_sequences(a: EvalForce, net, probe: str, spec) -> dict:
         for _ in range(a.max_corrections + 1):
             move_linear(arm, probe_pose(X_Ws, *off, PROBE_HOVER_DZ), speed=0.05)
             truth = _truth_offset(env)
-            rd = press_probe(arm, X_Ws, *off, spec.insertion_depth, 40.0)
+            rd = press_probe(arm, X_Ws, *off, spec.insertion_depth, DEFAULT_FORCE_LIMIT)
             steps.append(dict(truth=truth, went_in=rd.went_in, failure=rd.failure))
             if rd.went_in or rd.failure:
                 break
-            c, info = stall_correction(arm, X_Ws, off, rd, spec, 40.0, straight, face_net, probe)
+            c, info = stall_correction(arm, X_Ws, off, rd, spec, DEFAULT_FORCE_LIMIT, straight, face_net, probe)
             steps[-1].update(probe=info["probe"], correction=info["correction"], failure=info["failure"])
             if info["failure"] is not None or not np.all(np.isfinite(c)):
                 break

@@ -21,6 +21,7 @@ import numpy as np
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, read_records
 from vfi.geometry import inv, pose_error
+from vfi.paths import DEFAULT_CALIB_DIR, calib_path
 from vfi.perception.socket_pose import PoseOptions
 from vfi.provenance import ROOT, check_calibration, code_version, parse_calib_dir
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
@@ -44,7 +45,7 @@ class EvalPose:
     boxes: str = "detector"
     """Box source: ``detector`` (the shipped detector) or ``truth`` (the true
     box projected from the socket's outline: isolates the pose stages)."""
-    calib_dir: str = "calibration/data"
+    calib_dir: str = DEFAULT_CALIB_DIR
     """Directory with wrist.json (checked before the run); 'none' for the
     data-sheet camera (the ablation)."""
     seed: int = DEVELOPMENT.start
@@ -104,7 +105,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
         raise InputError(f"--angles {a.angles}: give one or more finite angles within [-15, 15] degrees")
     frames = list(_frames(a, np.random.default_rng(a.seed)))
     split = check_evaluation_seeds(a.seed, max(1, len(frames)))
-    calib_dir = parse_calib_dir(a.calib_dir)
+    calib_dir = calib_path(parse_calib_dir(a.calib_dir))
     hashes = check_calibration(calib_dir, (WRIST_FILE,), CellConfig().hardware())
     if os.path.exists(a.out) and not os.path.isdir(a.out):
         raise InputError(f"--out {a.out!r} is a file; give a directory")

@@ -27,6 +27,7 @@ from vfi.errors import InputError
 from vfi.eval.results import RUN_IDENTITY_IGNORES, ResultsWriter, check_output_path, normalise, read_records, run_identity
 from vfi.eval.stats import wilson_interval
 from vfi.geometry import inv, pose_error
+from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, STEREO_FILE, WRIST_FILE, calib_path
 from vfi.provenance import check_calibration, checkpoint_hashes, code_version, parse_calib_dir
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
@@ -55,12 +56,13 @@ class TrialConfig:
     """Results file (JSON lines, appended; a re-run of the same command resumes)."""
     perturb: list[str] = field(default_factory=list)
     """Cell settings as KEY=VALUE (vfi.config.CellConfig fields, each key once)."""
-    force_limit: float = 40.0
+    force_limit: float = DEFAULT_FORCE_LIMIT
     """Wrench bound that stops a motion and fails the episode (N, in (0, 100])."""
-    calib_dir: str = "calibration/data"
+    calib_dir: str = DEFAULT_CALIB_DIR
     """Directory of the calibration files the policy reads (checked before the
     run: present, schema, taught on this cell); 'none' for the data-sheet
-    values (the ablation)."""
+    values (the ablation). The default names the shipped files wherever
+    the command runs."""
     video: str | None = None
     """Record chosen episodes (--video-camera) to this path: an MP4, or a PNG
     strip of six frames if it ends in .png; with several episodes the episode
@@ -130,9 +132,10 @@ def prepare(cfg: TrialConfig) -> Prepared:
             raise InputError(f"--video-episodes {bad}: must be within [0, {cfg.episodes - 1}]")
     calib_dir = parse_calib_dir(cfg.calib_dir)
     files = getattr(policy, "calib_files", ())
-    calibration = check_calibration(calib_dir, files, cell.hardware())
+    # The records name the directory as given; the default reads the shipped files from any working directory.
+    calibration = check_calibration(calib_path(calib_dir), files, cell.hardware())
     for name in files if calib_dir else ():
-        load_calibration(os.path.join(calib_dir, name))
+        load_calibration(os.path.join(calib_path(calib_dir), name))
     checkpoints = tuple(getattr(policy, "checkpoints", ()))
     if hasattr(policy, "extra_checkpoints"):
         checkpoints += policy.extra_checkpoints(cfg.socket)
@@ -151,7 +154,7 @@ def prepare(cfg: TrialConfig) -> Prepared:
     if truth:
         # Only when used: the resume key of every other run stays as it was.
         config["truth_labelled"] = [os.path.basename(p) for p in truth]
-    return Prepared(cls, cell, None if calib_dir is None else os.path.abspath(calib_dir), config, split)
+    return Prepared(cls, cell, None if calib_dir is None else os.path.abspath(calib_path(calib_dir)), config, split)
 
 
 def truth_labelled_checkpoints(paths) -> list[str]:
@@ -166,18 +169,18 @@ def truth_labelled_checkpoints(paths) -> list[str]:
 def load_calibration(path: str):
     """Parse a calibration file with its own loader (a corrupt file is an error here, before the run)."""
     name = os.path.basename(path)
-    if name == "wrist.json":
+    if name == WRIST_FILE:
         from calibration.wrist import load_wrist_calibration
 
         return load_wrist_calibration(path)
-    if name == "stereo.json":
+    if name == STEREO_FILE:
         from calibration.stereo import StereoCalibration
 
         return StereoCalibration.load(path)
     raise ValueError(f"{path}: no loader for a calibration file named {name!r}")
 
 
-def episode_context(env, arm, policy, calib_dir: str | None = None, force_limit: float = 40.0):
+def episode_context(env, arm, policy, calib_dir: str | None = None, force_limit: float = DEFAULT_FORCE_LIMIT):
     """What a policy is handed for one episode: the narrow arm, the nominal
     cell, the board drawing, the checked calibration directory; the true
     target pose for a policy that declares ``uses_truth`` (the oracle)."""

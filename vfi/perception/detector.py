@@ -23,9 +23,10 @@ from torch.nn import functional as F
 
 from vfi.calib_io import check_fields, check_schema
 from vfi.errors import InputError
+from vfi.paths import DETECTOR_CHECKPOINT
 
 CHECKPOINT_SCHEMA = "vfi-socket-detector"
-DEFAULT_DETECTOR = Path(__file__).resolve().parents[2] / "checkpoints" / "detector.pt"
+DEFAULT_DETECTOR = Path(DETECTOR_CHECKPOINT)
 DEFAULT_WIDTHS = (32, 64, 96)
 """Channels at strides 4, 8, 16."""
 STRIDE = 8

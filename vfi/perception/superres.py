@@ -22,10 +22,10 @@ from torch.nn import functional as F
 
 from vfi.calib_io import check_schema
 from vfi.errors import InputError
+from vfi.paths import ESPCN_CHECKPOINT
 
 SCALE = 4
-DEFAULT_CHECKPOINT = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                                  "checkpoints", "espcn_x4.pt")
+DEFAULT_CHECKPOINT = ESPCN_CHECKPOINT
 SCHEMA = "vfi-espcn-v1"
 
 
