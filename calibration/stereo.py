@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import theilslopes
 
 from vfi.calib_io import CalibrationError, load_json, save_json
 from vfi.perception.approach_measure import TaughtZero
@@ -177,6 +176,10 @@ def taught_zero(dx_px: np.ndarray, yaw_deg: np.ndarray, angle_deg: np.ndarray) -
     zero is the median (a room light that lights a side face in a few
     episodes moves a camera's plug angle by degrees; docs/notebook.md)."""
     dx_px = np.asarray(dx_px, float)
+    # Here, not at the module's top: scipy.stats takes seconds to import,
+    # and every policy process imports this module to read stereo.json.
+    from scipy.stats import theilslopes
+
     yaw_deg, angle_deg = (np.atleast_2d(np.asarray(v, float)) for v in (yaw_deg, angle_deg))
     n = len(dx_px)
     if not n or dx_px.shape != (n, 2, 2) or yaw_deg.shape != (n, 2) or angle_deg.shape != (n, 2):

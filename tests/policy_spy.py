@@ -85,3 +85,38 @@ class BypassPolicy:
                 found["gc"] = np.asarray(getattr(o, truth)).tolist()
                 break
         return PolicyOutcome(None, extra=found)
+
+
+class RaisingPolicy:
+    """Steps once, then raises: the runner must end the run with this traceback."""
+
+    name = "raising"
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        ctx.arm.step(ctx.arm.tool_pose())
+        raise ValueError("boom in the policy")
+
+
+class EchoPolicy:
+    """Drives every command once and reports what came back, and whether the
+    object is fresh (a counter on the instance)."""
+
+    name = "echo"
+    uses_truth = False
+
+    def __init__(self):
+        self.runs = 0
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        self.runs += 1
+        arm = ctx.arm
+        X = arm.tool_pose()
+        X[0, 3] += 0.001
+        ft = arm.step(X, gripper=0.003)
+        many = arm.step_many([X, X * 2])
+        arm.set_stiffness([1.0, 2, 3, 4, 5, 6])
+        obs = arm.observe(("wrist",))
+        return PolicyOutcome(arm.tool_pose(), attempts=self.runs, extra=dict(
+            ft=ft.tolist(), many=[f.shape[0] for f in many], t=arm.t, q=arm.joint_positions().tolist(), R_WF=arm.tool_R_WF().tolist(),
+            image=list(obs.cameras["wrist"].image.shape), cell_x=ctx.cell.panel_xyz[0], spec=ctx.spec.name,
+            oracle=ctx.oracle_X_Ws is None))

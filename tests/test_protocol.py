@@ -30,6 +30,8 @@ EXAMPLES = {
     "Ack": P.Ack(),
     "Load": P.Load(policy="my_pkg.mod:MyPolicy", path=["/opt/policies", ""]),
     "Step": P.Step(X_WD=RNG.normal(size=(4, 4)), gripper=0.004),
+    "Steps": P.Steps(X_WDs=RNG.normal(size=(3, 4, 4)), gripper=None),
+    "SteppedMany": P.SteppedMany(ft=[RNG.normal(size=(10, 6)), RNG.normal(size=(1, 6))], state=STATE),
     "SetStiffness": P.SetStiffness(K=np.array([400.0, 400, 800, 40, 40, 40]), R_Wk=RNG.normal(size=(3, 3))),
     "Observe": P.Observe(cameras=["wrist", "mono2"]),
     "Done": P.Done(X_Ws_est=None, t_detect_s=0.1, t_insert_s=5.5, attempts=2, peak_force_n=3.25, failure="not_seated",
@@ -133,3 +135,87 @@ def _frame(header: dict, tail: bytes = b"") -> bytes:
 def test_a_frame_of_another_protocol_is_refused(data, match):
     with pytest.raises(ProtocolError, match=match):
         decode(data)
+
+
+class StubArm:
+    """The cell side without a simulator: records every command it carries out."""
+
+    dt = 0.02
+
+    def __init__(self):
+        self.t, self.log = 0.0, []
+
+    def step(self, X_WD, gripper=None):
+        self.log.append(("step", X_WD.copy(), gripper))
+        self.t += self.dt
+        return np.full((10, 6), 0.5)
+
+    def tool_pose(self):
+        return np.eye(4) * (1.0 + self.t)
+
+    def tool_R_WF(self):
+        return np.eye(3)
+
+    def joint_positions(self):
+        return np.arange(9.0)
+
+    def set_stiffness(self, K, R_Wk=None):
+        self.log.append(("stiffness", np.asarray(K), R_Wk))
+
+    def observe(self, cameras=()):
+        from vfi.observation import CameraFrame, Observation
+
+        self.log.append(("observe", tuple(cameras)))
+        return Observation(t=self.t, q=np.zeros(9), dq=np.zeros(9), ft=np.zeros(6),
+                           cameras={c: CameraFrame(np.zeros((6, 8, 3), np.uint8), np.eye(3)) for c in cameras})
+
+
+def _start(arm):
+    from vfi.eval.cell import arm_state
+
+    return lambda truth: P.EpisodeStart(
+        episode=0, socket="hdmi", cell=dict(panel_xyz=[0.55, 0.0, 0.08], panel_pos_range=0.03, panel_z_range=0.005,
+                                            panel_rot_range_deg=10.0, n_ports=5, approach_cameras=True),
+        X_panel_s_cad=[np.eye(4)], port_types=["hdmi"], calib_dir=None, force_limit=40.0, dt=arm.dt,
+        state=arm_state(arm), oracle_X_Ws=np.eye(4) if truth else None)
+
+
+def test_the_policy_host_carries_every_command_and_makes_a_fresh_policy_per_episode():
+    """A real host process (policies by import path), a stub cell."""
+    from vfi.eval.cell import policy_host
+
+    host = policy_host()
+    for _ in range(2):
+        arm = StubArm()
+        done, uses_truth = host.run("policy_spy:EchoPolicy", arm, _start(arm))
+        assert done.attempts == 1 and uses_truth is False  # a fresh object each episode
+        (kind, X, gripper), (_, X1, g1), (_, X2, _), stiff, obs = arm.log
+        assert kind == "step" and X[0, 3] == 0.001 and gripper == 0.003
+        assert np.array_equal(X1, X) and np.array_equal(X2, 2 * X) and g1 is None and done.extra["many"] == [10, 10]
+        assert stiff[0] == "stiffness" and list(stiff[1]) == [1, 2, 3, 4, 5, 6] and obs == ("observe", ("wrist",))
+        e = done.extra
+        assert e["ft"] == np.full((10, 6), 0.5).tolist() and e["t"] == 0.06 and e["q"] == list(range(9))
+        assert e["image"] == [6, 8, 3] and e["cell_x"] == 0.55 and e["spec"] == "hdmi" and e["oracle"]
+        assert np.allclose(done.X_Ws_est, np.eye(4) * 1.06, rtol=0, atol=1e-15)
+
+
+def test_a_policy_that_raises_ends_the_run_with_its_traceback_and_the_host_goes_on():
+    from vfi.eval.cell import PolicyError, policy_host
+
+    arm = StubArm()
+    with pytest.raises(PolicyError, match=r"(?s)policy_spy:RaisingPolicy raised in its process.*ValueError: boom"):
+        policy_host().run("policy_spy:RaisingPolicy", arm, _start(arm))
+    arm = StubArm()
+    assert policy_host().run("policy_spy:EchoPolicy", arm, _start(arm))[0].attempts == 1
+
+
+def test_a_host_that_dies_is_a_clear_error_and_the_next_episode_gets_a_new_one():
+    from vfi.eval.cell import policy_host
+
+    host = policy_host()
+    host.proc.kill()
+    host.proc.wait()
+    arm = StubArm()
+    with pytest.raises(RuntimeError, match=f"the policy process {host.proc.pid} ended"):
+        host.run("policy_spy:EchoPolicy", arm, _start(arm))
+    assert policy_host() is not host and policy_host().run("policy_spy:EchoPolicy", arm, _start(arm))[0].attempts == 1

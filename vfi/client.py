@@ -17,7 +17,23 @@ import traceback
 import numpy as np
 
 from vfi.observation import CameraFrame, Observation
-from vfi.protocol import Ack, ArmState, Done, EpisodeStart, Failed, Link, Load, Loaded, Observe, Observed, SetStiffness, Step, Stepped
+from vfi.protocol import (
+    Ack,
+    ArmState,
+    Done,
+    EpisodeStart,
+    Failed,
+    Link,
+    Load,
+    Loaded,
+    Observe,
+    Observed,
+    SetStiffness,
+    Step,
+    Stepped,
+    SteppedMany,
+    Steps,
+)
 
 
 class ClientArm:
@@ -35,6 +51,15 @@ class ClientArm:
         """Command the tool target for one control period; returns the raw F/T
         samples taken during it, (n, 6), in the sensor frame."""
         r = self._link.ask(Step(np.asarray(X_WD, float), gripper), Stepped)
+        self._state = r.state
+        return r.ft
+
+    def step_many(self, X_WDs: list[np.ndarray], gripper: float | None = None) -> list[np.ndarray]:
+        """:meth:`step` through each of ``X_WDs`` in turn, in one round trip;
+        each period's F/T samples."""
+        if len(X_WDs) == 0:
+            return []
+        r = self._link.ask(Steps(np.asarray(X_WDs, float), gripper), SteppedMany)
         self._state = r.state
         return r.ft
 

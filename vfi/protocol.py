@@ -103,6 +103,15 @@ class Stepped:
 
 
 @dataclass(frozen=True)
+class SteppedMany:
+    """Reply to :class:`Steps`: each period's F/T samples and the state after the last."""
+
+    ft: list
+    """One (n, 6) array of raw samples per period."""
+    state: ArmState
+
+
+@dataclass(frozen=True)
 class Frame:
     """One camera image with its nominal intrinsics (``vfi.observation.CameraFrame``)."""
 
@@ -152,6 +161,16 @@ class Step:
 
 
 @dataclass(frozen=True)
+class Steps:
+    """Command the tool targets of several control periods in a row, one
+    each (a trajectory the policy reads nothing back from before its end)."""
+
+    X_WDs: np.ndarray
+    """(n, 4, 4) tool targets."""
+    gripper: float | None = None
+
+
+@dataclass(frozen=True)
 class SetStiffness:
     """Diagonal impedance stiffness (6) in frame k (``R_Wk``; None: world axes)."""
 
@@ -187,7 +206,8 @@ class Failed:
 
 
 MESSAGES: dict[str, type] = {c.__name__: c for c in (
-    ArmState, Loaded, EpisodeStart, Stepped, Frame, Observed, Ack, Load, Step, SetStiffness, Observe, Done, Failed)}
+    ArmState, Loaded, EpisodeStart, Stepped, SteppedMany, Frame, Observed, Ack, Load, Step, Steps, SetStiffness,
+    Observe, Done, Failed)}
 """Every message type, by its name on the wire."""
 _FIELDS = {name: (tuple(f.name for f in dataclasses.fields(c)),
                   frozenset(f.name for f in dataclasses.fields(c)

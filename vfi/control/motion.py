@@ -106,10 +106,19 @@ class ForceWatch:
         return f
 
 
+def step_through(arm: Arm, targets: list[np.ndarray]) -> list[np.ndarray]:
+    """Step ``arm`` through ``targets``, one per control period, with nothing
+    read between them; each period's F/T readings. An arm that takes a whole
+    trajectory in one command (``step_many``: the policy's arm, whose every
+    command is a round trip to the cell) gets it so; the periods are the same."""
+    many = getattr(arm, "step_many", None)
+    return many(targets) if many is not None else [arm.step(X) for X in targets]
+
+
 def tare(arm: Arm, n_steps: int = 5) -> np.ndarray:
     """Average reading while holding still (gravity and bias removed by it)."""
     X = arm.tool_pose()
-    return np.mean(np.vstack([arm.step(X) for _ in range(n_steps)]), axis=0)
+    return np.mean(np.vstack(step_through(arm, [X] * n_steps)), axis=0)
 
 
 def pose_gap(X: np.ndarray, Y: np.ndarray) -> tuple[float, float]:
@@ -128,8 +137,13 @@ def move_linear(arm: Arm, X_goal: np.ndarray, speed: float = 0.15, ang_speed: fl
     dist, ang = pose_gap(X0, X_goal)
     n = max(1, int(np.ceil(max(dist / speed, ang / ang_speed) / arm.dt)))
     path = interpolate_poses(X0, X_goal, n)
+    first = 1
+    if watch is None and n > 1:
+        # Nothing is read before the path's end: one trajectory.
+        step_through(arm, path[:n - 1])
+        first = n
     k = 0
-    for k, X in enumerate(path + [X_goal] * max_settle_steps, start=1):
+    for k, X in enumerate((path + [X_goal] * max_settle_steps)[first - 1:], start=first):
         r = arm.step(X)
         if watch is not None and watch.update(r) > watch.limit:
             arm.step(arm.tool_pose())

@@ -37,6 +37,8 @@ from vfi.protocol import (
     SetStiffness,
     Step,
     Stepped,
+    SteppedMany,
+    Steps,
 )
 
 _BOOT = "import json, sys; sys.path[:] = json.loads(sys.argv[2]); from vfi.client import main; main(sys.argv[1:2])"
@@ -63,35 +65,47 @@ class PolicyHost:
         theirs.close()
         self.link = Link(Connection(ours.detach()))
 
+    def _ended(self) -> RuntimeError:
+        return RuntimeError(f"the policy process {self.proc.pid} ended (exit status {self.proc.wait()})")
+
+    def _send(self, msg) -> None:
+        try:
+            self.link.send(msg)
+        except (BrokenPipeError, ConnectionError):
+            raise self._ended() from None
+
     def _recv(self):
         try:
             return self.link.recv()
         except (EOFError, ConnectionError):
-            raise RuntimeError(f"the policy process {self.proc.pid} ended (exit status {self.proc.wait()})") from None
+            raise self._ended() from None
 
     def run(self, policy: str, arm, start: Callable[[bool], EpisodeStart]) -> tuple[Done, bool]:
         """One episode of ``policy`` on ``arm``: ``start(uses_truth)`` makes
         the episode's first message once the host has loaded the class.
         Returns the policy's :class:`Done` and whether the class uses truth."""
-        self.link.send(Load(policy, list(sys.path)))
+        self._send(Load(policy, list(sys.path)))
         loaded = self._recv()
         if isinstance(loaded, Failed):
             raise PolicyError(f"the policy host could not make --policy {policy}:\n{loaded.error}")
         if not isinstance(loaded, Loaded):
             raise ProtocolError(f"Load answered by {type(loaded).__name__}")
-        self.link.send(start(loaded.uses_truth))
+        self._send(start(loaded.uses_truth))
         while True:
             msg = self._recv()
             if isinstance(msg, Step):
                 ft = arm.step(msg.X_WD, msg.gripper)
-                self.link.send(Stepped(ft=ft, state=arm_state(arm)))
+                self._send(Stepped(ft=ft, state=arm_state(arm)))
+            elif isinstance(msg, Steps):
+                fts = [arm.step(X, msg.gripper) for X in msg.X_WDs]
+                self._send(SteppedMany(ft=fts, state=arm_state(arm)))
             elif isinstance(msg, Observe):
                 obs = arm.observe(tuple(msg.cameras))
-                self.link.send(Observed(t=obs.t, q=obs.q, dq=obs.dq, ft=obs.ft,
+                self._send(Observed(t=obs.t, q=obs.q, dq=obs.dq, ft=obs.ft,
                                         cameras={k: Frame(f.image, f.K, f.depth) for k, f in obs.cameras.items()}))
             elif isinstance(msg, SetStiffness):
                 arm.set_stiffness(msg.K, msg.R_Wk)
-                self.link.send(Ack())
+                self._send(Ack())
             elif isinstance(msg, Done):
                 return msg, loaded.uses_truth
             elif isinstance(msg, Failed):
