@@ -19,10 +19,11 @@ POLICIES: dict[str, type] = {"oracle": OraclePolicy, "blind": BlindPolicy, "visi
                              "wrist-force": WristForcePolicy, "spiral": SpiralPolicy}
 
 
-def policy_class(spec: str, option: str = "--policy") -> type:
-    """The class ``spec`` names: a registered name, or ``package.module:Class``
-    (importable: installed, on PYTHONPATH, or under the working directory).
-    An InputError naming ``option`` if it names none."""
+def policy_class(spec: str, option: str = "--policy") -> type[Policy]:
+    """The class ``spec`` names, a :class:`~policies.base.Policy`: a registered
+    name, or ``package.module:Class`` (importable: installed, on PYTHONPATH,
+    or under the working directory). An InputError naming ``option`` if it
+    names none, or if the class's declarations are not of their kinds."""
     if ":" not in spec:
         if spec in POLICIES:
             return POLICIES[spec]
@@ -47,7 +48,14 @@ def policy_class(spec: str, option: str = "--policy") -> type:
     cls = getattr(mod, name, None)
     if not isinstance(cls, type) or not callable(getattr(cls, "run", None)):
         raise InputError(f"{option} {spec!r}: {module} has no policy class {name!r} (a class with a run(ctx) method)")
-    return cls
+    if issubclass(cls, Policy):
+        return cls
+    # A class of its own: given the base's defaults for what it does not
+    # declare, and its declarations checked as a subclass's are.
+    try:
+        return type(cls.__name__, (cls, Policy), {"__module__": cls.__module__})
+    except TypeError as e:
+        raise InputError(f"{option} {spec!r}: {e}") from None
 
 
 def make_policy(name: str) -> Policy:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calibration.stereo import StereoCalibration
-from policies.base import EpisodeContext, PolicyOutcome
+from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import insert_at
 from policies.vision import CHECKPOINTS, WRIST_FILE
 from vfi.control.motion import move_linear, pre_insertion_pose
@@ -136,7 +136,7 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
     return res
 
 
-class VisionApproachPolicy:
+class VisionApproachPolicy(Policy):
     """Zhang et al.'s coarse pose (wrist RGB-D), then the two-camera paper's approach
     correction from the two fixed cameras, then the same compliant insertion;
     no force correction."""

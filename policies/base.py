@@ -11,13 +11,15 @@ marked as such in the results.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
 from vfi.config import NominalCell
 from vfi.connectors import ConnectorSpec
-from vfi.paths import DEFAULT_FORCE_LIMIT
+from vfi.paths import DEFAULT_FORCE_LIMIT, STEREO_FILE, WRIST_FILE
+
+CALIB_FILES = (WRIST_FILE, STEREO_FILE)
+"""The calibration files a policy may declare (those with a loader the runner checks them with)."""
 
 
 @dataclass
@@ -57,7 +59,51 @@ class PolicyOutcome:
     extra: dict = field(default_factory=dict)
 
 
-class Policy(Protocol):
-    name: str
+class Policy:
+    """What a policy is: ``run(ctx)``, and what it needs, declared on its class
+    for the runner to check before anything is built. The declarations are
+    checked when a subclass is made (a TypeError naming the class and the
+    declaration); a user's class that does not derive from this one is
+    given it when it is loaded (``policies.policy_class``)."""
 
-    def run(self, ctx: EpisodeContext) -> PolicyOutcome: ...
+    name: str = ""
+    """The policy's name in messages (the records name it as given)."""
+    uses_truth: bool = False
+    """Told the true target pose by the runner (the oracle); its records say so."""
+    calib_files: tuple[str, ...] = ()
+    """Calibration files it reads from the calibration directory (of :data:`CALIB_FILES`)."""
+    checkpoints: tuple[str, ...] = ()
+    """Model files it loads for every socket type."""
+    needs_approach_cameras: bool = False
+    """It needs the cell's two fixed cameras."""
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        check_declarations(cls)
+
+    def extra_checkpoints(self, socket: str) -> tuple[str, ...]:
+        """Model files it loads for ``socket`` beyond :attr:`checkpoints`."""
+        return ()
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        raise NotImplementedError(f"{type(self).__name__} has no run(ctx)")
+
+
+def check_declarations(cls: type) -> None:
+    """A TypeError naming ``cls`` and the declaration that is not of its kind."""
+    def bad(attr: str, want: str):
+        return TypeError(f"policy class {cls.__module__}.{cls.__qualname__}: {attr} must be {want}, "
+                         f"not {getattr(cls, attr)!r}")
+
+    if not isinstance(cls.name, str):
+        raise bad("name", "a string")
+    for attr in ("uses_truth", "needs_approach_cameras"):
+        if not isinstance(getattr(cls, attr), bool):
+            raise bad(attr, "True or False")
+    for attr in ("calib_files", "checkpoints"):
+        v = getattr(cls, attr)
+        if not isinstance(v, tuple) or not all(isinstance(x, str) for x in v):
+            raise bad(attr, "a tuple of strings")
+    unknown = [f for f in cls.calib_files if f not in CALIB_FILES]
+    if unknown:
+        raise bad("calib_files", f"a tuple of {' or '.join(CALIB_FILES)}")

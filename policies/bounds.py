@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from policies.base import EpisodeContext, PolicyOutcome
+from policies.base import EpisodeContext, Policy, PolicyOutcome
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
 
 PRE_INSERTION_DZ = 0.01
@@ -32,7 +32,7 @@ def insert_at(ctx: EpisodeContext, X_Ws: np.ndarray) -> PolicyOutcome:
     return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, attempts=r.attempts, peak_force_n=watch.peak, failure=r.reason)
 
 
-class OraclePolicy:
+class OraclePolicy(Policy):
     """Upper bound: inserts at the true socket pose (sanctioned truth)."""
 
     name = "oracle"
@@ -44,7 +44,7 @@ class OraclePolicy:
         return insert_at(ctx, ctx.oracle_X_Ws)
 
 
-class BlindPolicy:
+class BlindPolicy(Policy):
     """Lower bound: inserts at the nominal pose of the target-type port
     (leftmost of that type on the drawing)."""
 

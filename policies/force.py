@@ -23,7 +23,7 @@ import os
 import numpy as np
 
 from policies.approach import approach_step, load_stereo
-from policies.base import EpisodeContext, PolicyOutcome
+from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import INSERT_SPEED, MAX_REPRESS
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
 from vfi.connectors import ConnectorSpec
@@ -163,7 +163,7 @@ def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: in
                          extra=dict(force_steps=steps))
 
 
-class _ForcePolicy:
+class _ForcePolicy(Policy):
     uses_truth = False
     checkpoints = CHECKPOINTS
 
@@ -236,7 +236,7 @@ class WristForcePolicy(_ForcePolicy):
         return out
 
 
-class SpiralPolicy:
+class SpiralPolicy(Policy):
     """Approach pose (or the coarse pose without fixed cameras), spiral search, insertion."""
 
     name = "spiral"

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from policies.base import EpisodeContext, PolicyOutcome
+from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import insert_at
 from vfi.connectors import CONNECTORS
 from vfi.control.motion import camera_above_pose, move_linear, rectangular_search_path
@@ -129,7 +129,7 @@ def panel_yaw_deg(ctx: EpisodeContext, X_Ws: np.ndarray) -> float:
     return float(np.degrees(R_to_euler_xyz(inv(ctx.cell.X_W_panel_nominal())[:3, :3] @ X_Ws[:3, :3])[2]))
 
 
-class VisionOnlyPolicy:
+class VisionOnlyPolicy(Policy):
     """Zhang et al.: detector -> 6-D pose -> pre-insertion pose -> compliant insertion."""
 
     name = "vision-only"

@@ -120,3 +120,12 @@ class EchoPolicy:
             ft=ft.tolist(), many=[f.shape[0] for f in many], t=arm.t, q=arm.joint_positions().tolist(), R_WF=arm.tool_R_WF().tolist(),
             image=list(obs.cameras["wrist"].image.shape), cell_x=ctx.cell.panel_xyz[0], spec=ctx.spec.name,
             oracle=ctx.oracle_X_Ws is None))
+
+
+class BadDeclarations:
+    """Declares a calibration file no loader checks: refused when loaded."""
+
+    calib_files = ("ft.json",)
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        return PolicyOutcome(None)

@@ -57,6 +57,7 @@ TRIAL_BAD = [
     (["--policy", "policies:NoSuchPolicy"], "policies has no policy class 'NoSuchPolicy'"),
     (["--policy", "policies.base:EpisodeContext"], "has no policy class 'EpisodeContext' (a class with a run(ctx)"),
     (["--policy", "oracle:"], "give package.module:Class"),
+    (["--policy", "policy_spy:BadDeclarations"], "calib_files must be a tuple of wrist.json or stereo.json, not ('ft.json',)"),
     (["--socket", "vga"], "unknown socket type"),
     (["--policy", "vision-only", "--calib-dir", "no/such/dir"], "--calib-dir 'no/such/dir' does not exist"),
     (["--video", "v.gif"], "--video 'v.gif': must end in .mp4 or .png"),

@@ -22,6 +22,23 @@ def test_unknown_policy_is_a_clear_error():
     assert {"oracle", "blind", "vision-only", "vision-approach"} <= set(POLICIES)
 
 
+def test_a_policy_class_declares_what_it_needs_and_is_checked_when_made():
+    from policies import policy_class
+    from policies.base import Policy
+
+    for attrs, msg in ((dict(uses_truth="yes"), "uses_truth must be True or False, not 'yes'"),
+                       (dict(checkpoints=["a.pt"]), "checkpoints must be a tuple of strings"),
+                       (dict(calib_files=("wrist.json", "x.json")), "calib_files must be a tuple of wrist.json or stereo.json"),
+                       (dict(name=3), "name must be a string")):
+        with pytest.raises(TypeError, match=msg):
+            type("Mine", (Policy,), attrs)
+    assert POLICIES["oracle"].uses_truth and POLICIES["vision-force"].needs_approach_cameras
+    assert POLICIES["vision-approach"].calib_files == ("wrist.json", "stereo.json")
+    # A user's class of its own gets the base's declarations: nothing probed for.
+    cls = policy_class("policy_spy:EchoPolicy")
+    assert issubclass(cls, Policy) and cls.uses_truth is False and cls.calib_files == () and cls().runs == 0
+
+
 def _rec(i, cfg):
     return dict(episode=i, config=cfg, success=i % 2 == 0, t_insert_s=1.0 + i, peak_force_n=2.0, eps_pos_mm=0.0,
                 failure=None if i % 2 == 0 else "not_seated", wall_s=3.0)

@@ -131,7 +131,7 @@ def serve(link: Link) -> None:
         except Exception:
             link.send(Failed(traceback.format_exc()))
             continue
-        link.send(Loaded(name=str(getattr(cls, "name", msg.policy)), uses_truth=bool(getattr(cls, "uses_truth", False))))
+        link.send(Loaded(name=cls.name or msg.policy, uses_truth=cls.uses_truth))
         try:
             start = link.recv()
         except EOFError:

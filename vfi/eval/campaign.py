@@ -213,8 +213,7 @@ def check(c: Campaign) -> tuple[list, list[str]]:
 
     plan, skipped = [], []
     for t in trials(c):
-        needs = getattr(policy_class(t.policy, "--policies"), "needs_approach_cameras", False)
-        if needs and not parse_perturb(t.perturb).approach_cameras:
+        if policy_class(t.policy, "--policies").needs_approach_cameras and not parse_perturb(t.perturb).approach_cameras:
             skipped.append(f"{t.policy}/{t.socket} [{' '.join(t.perturb)}]: needs the fixed cameras")
             continue
         plan.append((t, prepare(t)))

@@ -110,18 +110,15 @@ def prepare(cfg: TrialConfig) -> Prepared:
     """Validate every option of ``cfg`` and the files it names (an InputError
     naming the option if one is bad); the resume key."""
     from policies import policy_class
+    from policies.base import Policy
 
     cls = policy_class(cfg.policy)
-    # The class's declarations only: the policy runs in its own process
-    # (vfi.eval.cell); an instance is made here only to ask one that says
-    # which checkpoints it loads for a socket type.
-    policy = cls() if hasattr(cls, "extra_checkpoints") else cls
     get_spec(cfg.socket)
     check_range("--episodes", cfg.episodes, 1, 100_000)
     split = check_evaluation_seeds(cfg.seed, cfg.episodes)
     check_force_limit(cfg.force_limit)
     cell = parse_perturb(cfg.perturb)
-    if getattr(policy, "needs_approach_cameras", False) and not cell.approach_cameras:
+    if cls.needs_approach_cameras and not cell.approach_cameras:
         raise InputError(f"--policy {cfg.policy} needs the fixed cameras; this cell has none (approach_cameras=False)")
     check_output_path(cfg.out)
     if cfg.video is not None:
@@ -131,14 +128,16 @@ def prepare(cfg: TrialConfig) -> Prepared:
         if bad:
             raise InputError(f"--video-episodes {bad}: must be within [0, {cfg.episodes - 1}]")
     calib_dir = parse_calib_dir(cfg.calib_dir)
-    files = getattr(policy, "calib_files", ())
+    files = cls.calib_files
     # The records name the directory as given; the default reads the shipped files from any working directory.
     calibration = check_calibration(calib_path(calib_dir), files, cell.hardware())
     for name in files if calib_dir else ():
         load_calibration(os.path.join(calib_path(calib_dir), name))
-    checkpoints = tuple(getattr(policy, "checkpoints", ()))
-    if hasattr(policy, "extra_checkpoints"):
-        checkpoints += policy.extra_checkpoints(cfg.socket)
+    checkpoints = cls.checkpoints
+    if cls.extra_checkpoints is not Policy.extra_checkpoints:
+        # The policy runs in its own process (vfi.eval.cell): an instance is
+        # made here only to ask one that says which files it loads per socket type.
+        checkpoints += cls().extra_checkpoints(cfg.socket)
     missing = [p for p in checkpoints if not os.path.isfile(p)]
     if missing:
         raise InputError(f"--policy {cfg.policy} --socket {cfg.socket} needs {missing[0]}, which does not exist "
