@@ -24,20 +24,18 @@ import time
 
 import numpy as np
 
-from policies.base import EpisodeContext, PolicyOutcome
+from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import insert_at
 from vfi.connectors import CONNECTORS
 from vfi.control.motion import camera_above_pose, move_linear, rectangular_search_path
 from vfi.control.robot_model import PandaModel
 from vfi.geometry import R_to_euler_xyz, inv, project
 from vfi.hardware import DETECT_HEIGHT, WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
+from vfi.paths import DETECTOR_CHECKPOINT, ESPCN_CHECKPOINT, WRIST_FILE
 from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, outline_type, world_pose
-from vfi.provenance import ROOT
 
-CHECKPOINTS = tuple(os.path.join(ROOT, "checkpoints", n) for n in ("detector.pt", "espcn_x4.pt"))
+CHECKPOINTS = (DETECTOR_CHECKPOINT, ESPCN_CHECKPOINT)
 """The shipped detector and super-resolution weights the policy loads."""
-WRIST_FILE = "wrist.json"
-"""The wrist camera's calibration (K, distortion, X_HC) in the calibration directory."""
 SECOND_LOOK_HEIGHT = 0.22
 """Camera height (m) of the second look, straight above the first look's
 socket: of five second views measured (0.22 m above; 0.25 m above, 3 cm
@@ -48,6 +46,19 @@ SECOND_LOOK_RADIUS = 0.004
 lies within this distance (m, on the face) of where that socket projects."""
 SEARCH_W, SEARCH_H, SEARCH_ROWS = 0.08, 0.06, 3
 """Rectangular search trajectory (Zhang et al., III-A) around the detection pose."""
+
+
+_MODELS: dict = {}
+
+
+def _shared(name: str, load):
+    """The shipped model ``name``, loaded once per process: the policy host
+    makes a fresh policy for every episode, and loading the detector and
+    the super-resolution network (about 0.2 s) each time would cost a tenth
+    of an episode. Both are only ever evaluated, never changed."""
+    if name not in _MODELS:
+        _MODELS[name] = load()
+    return _MODELS[name]
 
 
 def wrist_camera(calib_dir: str | None):
@@ -118,7 +129,7 @@ def panel_yaw_deg(ctx: EpisodeContext, X_Ws: np.ndarray) -> float:
     return float(np.degrees(R_to_euler_xyz(inv(ctx.cell.X_W_panel_nominal())[:3, :3] @ X_Ws[:3, :3])[2]))
 
 
-class VisionOnlyPolicy:
+class VisionOnlyPolicy(Policy):
     """Zhang et al.: detector -> 6-D pose -> pre-insertion pose -> compliant insertion."""
 
     name = "vision-only"
@@ -137,11 +148,11 @@ class VisionOnlyPolicy:
         if self._detector is None:
             from vfi.perception.detector import load_detector
 
-            self._detector = load_detector()
+            self._detector = _shared("detector", load_detector)
         if self._sr is None and self.options.superres == "espcn":
             from vfi.perception.superres import load_espcn
 
-            self._sr = load_espcn()
+            self._sr = _shared("espcn", load_espcn)
 
     def estimate(self, ctx: EpisodeContext, frame, q: np.ndarray, K: np.ndarray, X_HC: np.ndarray, rng):
         """Detect and estimate on one frame: (X_Ws or None, failure, seconds

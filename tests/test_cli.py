@@ -2,11 +2,13 @@
 refused with a clear message before anything is built or written."""
 
 import json
+import pathlib
 import shutil
 
 import pytest
 
 from vfi.cli import COMMANDS, main, resolve
+from vfi.errors import InputError
 
 
 def _run(capsys, argv) -> dict:
@@ -51,6 +53,11 @@ TRIAL_BAD = [
     (["--seed", "199995"], "straddle the development and test ranges"),
     (["--episodes", "0"], "--episodes 0: must be within [1, 100000]"),
     (["--policy", "magic"], "unknown policy 'magic'"),
+    (["--policy", "no_such_module:Policy"], "no module named 'no_such_module' (it must be importable"),
+    (["--policy", "policies:NoSuchPolicy"], "policies has no policy class 'NoSuchPolicy'"),
+    (["--policy", "policies.base:EpisodeContext"], "has no policy class 'EpisodeContext' (a class with a run(ctx)"),
+    (["--policy", "oracle:"], "give package.module:Class"),
+    (["--policy", "policy_spy:BadDeclarations"], "calib_files must be a tuple of wrist.json or stereo.json, not ('ft.json',)"),
     (["--socket", "vga"], "unknown socket type"),
     (["--policy", "vision-only", "--calib-dir", "no/such/dir"], "--calib-dir 'no/such/dir' does not exist"),
     (["--video", "v.gif"], "--video 'v.gif': must end in .mp4 or .png"),
@@ -82,6 +89,30 @@ def test_a_missing_force_network_is_refused(tmp_path, capsys, monkeypatch):
     assert "force_usb-a.pt, which does not exist" in err and not out.exists()
 
 
+def test_a_truth_labelled_force_network_is_refused_unless_asked(tmp_path, capsys, monkeypatch):
+    """`vfi train force --labels truth` makes the ablation's network: no cell
+    has truth labels, so a policy runs it only with --allow-truth-labels, and
+    its records then name it."""
+    import policies.force
+    from vfi.control.probe import n_features
+    from vfi.eval.trial import TrialConfig, prepare
+    from vfi.force.network import ForceNet, save_force_net
+
+    monkeypatch.setattr(policies.force, "ROOT", str(tmp_path))
+    save_force_net(ForceNet(4, n_features("straight")), str(tmp_path / "checkpoints" / "force_usb-a.pt"),
+                   dict(labels="truth", socket="usb-a"))
+    out = tmp_path / "r.jsonl"
+    err = _error(capsys, ["trial", "--policy", "wrist-force", "--socket", "usb-a", "--out", str(out)])
+    assert "force_usb-a.pt, a force network trained on the simulator's truth labels" in err
+    assert "give --allow-truth-labels" in err and not out.exists()
+    cfg = TrialConfig(policy="wrist-force", socket="usb-a", out=str(out), allow_truth_labels=True)
+    assert prepare(cfg).config["truth_labelled"] == ["force_usb-a.pt"]
+    # A network of vision labels runs as before, its records unchanged.
+    save_force_net(ForceNet(4, n_features("straight")), str(tmp_path / "checkpoints" / "force_usb-a.pt"),
+                   dict(labels="vision", socket="usb-a"))
+    assert "truth_labelled" not in prepare(cfg).config
+
+
 def test_calibration_that_is_missing_corrupt_or_of_another_cell_is_refused(tmp_path, capsys):
     out = tmp_path / "r.jsonl"
     cal = tmp_path / "cal"
@@ -94,7 +125,9 @@ def test_calibration_that_is_missing_corrupt_or_of_another_cell_is_refused(tmp_p
     err = _error(capsys, ["trial", "--policy", "vision-only", "--calib-dir", str(cal), "--out", str(out)])
     assert "wrist.json" in err and "missing field" in err
     err = _error(capsys, ["trial", "--policy", "vision-only", "--perturb", "hardware_seed=8", "--out", str(out)])
-    assert "was taught on another cell (hardware_seed 7, this cell 8)" in err
+    from vfi.provenance import cell_id
+
+    assert f"was taught on another cell ({cell_id(7)}, this cell {cell_id(8)})" in err and ": 7" not in err
     (cal / "wrist.json").write_text("{ not json")
     assert "is corrupt" in _error(capsys, ["trial", "--policy", "vision-only", "--calib-dir", str(cal), "--out", str(out)])
     assert "is a directory" in _error(capsys, ["trial", "--out", str(tmp_path)])
@@ -112,6 +145,46 @@ def test_the_fixed_cameras_are_part_of_the_stereo_calibrations_identity_only():
             check_calibration("calibration/data", ("stereo.json",), cell.hardware())
     with pytest.raises(ProvenanceError, match="wrist.json' was taught on another cell .camera_mount_err"):
         check_calibration("calibration/data", wrist, CellConfig(camera_mount_err=0.001).hardware())
+
+
+def test_calibration_files_name_their_cell_by_an_id_that_is_not_its_seed(tmp_path):
+    """The shipped files name the cell by cell_id (a slow hash), never by the
+    hardware seed the simulator draws the cell's errors from; a file of the
+    old form (the seed) is still read, and checked against the same id."""
+    from vfi.config import CellConfig
+    from vfi.provenance import ProvenanceError, cell_id, check_calibration
+
+    files = ("wrist.json", "wrist_intrinsics.json", "stereo.json")
+    for name in files:
+        text = (pathlib.Path("calibration/data") / name).read_text()
+        assert "hardware_seed" not in text and json.loads(text)["provenance"]["cell"] == cell_id(7)
+    assert cell_id(7) != cell_id(8)
+    old = json.loads((pathlib.Path("calibration/data") / "wrist.json").read_text())
+    prov = old["provenance"]
+    del prov["cell"]
+    prov["hardware_seed"] = 7
+    (tmp_path / "wrist.json").write_text(json.dumps(old))
+    assert set(check_calibration(str(tmp_path), ("wrist.json",), CellConfig().hardware())) == {"wrist.json"}
+    with pytest.raises(ProvenanceError, match=f"another cell .{cell_id(7)}, this cell {cell_id(9)}"):
+        check_calibration(str(tmp_path), ("wrist.json",), CellConfig(hardware_seed=9).hardware())
+    del prov["hardware_seed"]
+    (tmp_path / "wrist.json").write_text(json.dumps(old))
+    with pytest.raises(ProvenanceError, match="does not record the cell it was taught on"):
+        check_calibration(str(tmp_path), ("wrist.json",), CellConfig().hardware())
+
+
+def test_the_default_calibration_is_the_shipped_one_from_any_working_directory(tmp_path, monkeypatch):
+    """--calib-dir's default names the shipped files wherever the command
+    runs; the records keep the name as given (their resume key unchanged)."""
+    from vfi.eval.trial import TrialConfig, prepare
+    from vfi.paths import SHIPPED_CALIBRATION
+
+    monkeypatch.chdir(tmp_path)
+    p = prepare(TrialConfig(policy="vision-only", out=str(tmp_path / "r.jsonl")))
+    assert p.calib_dir == SHIPPED_CALIBRATION and p.config["calib_dir"] == "calibration/data"
+    assert set(p.config["calibration"]) == {"wrist.json"} and set(p.config["checkpoints"]) == {"detector.pt", "espcn_x4.pt"}
+    with pytest.raises(InputError, match="--calib-dir 'mine' does not exist"):
+        prepare(TrialConfig(policy="vision-only", calib_dir="mine", out=str(tmp_path / "r.jsonl")))
 
 
 def test_report_smallest_invocation(tmp_path, capsys):
@@ -166,8 +239,11 @@ def test_detector_commands_smallest_invocation(tmp_path, capsys):
 @pytest.mark.sim
 def test_calibrate_ft_and_eval_approach_smallest_invocations(tmp_path, capsys):
     res = _run(capsys, ["calibrate", "ft", "--poses", "6", "--out", str(tmp_path / "cal")])
+    from vfi.provenance import cell_id
+
     prov = json.loads((tmp_path / "cal" / "ft.json").read_text())["provenance"]
-    assert prov["hardware_seed"] == 7 and prov["command"].startswith("vfi") and res["mass_kg"] > 0
+    assert prov["cell"] == cell_id(7) and prov["command"].startswith("vfi") and res["mass_kg"] > 0
+    assert "hardware_seed" not in (tmp_path / "cal" / "ft.json").read_text()
     res = _run(capsys, ["eval", "approach", "--points", "4", "--incl-points", "0", "--acquisitions", "1",
                         "--out", str(tmp_path / "ap")])
     assert res["position"]["n"] == 4 and len(res["calibration"]) == 1
@@ -186,7 +262,9 @@ def test_eval_pose_train_superres_and_wrist_calibration_smallest_invocations(tmp
     assert res["test_pairs"] == 1 and (tmp_path / "sr.pt").exists()
     cal = tmp_path / "cal"
     res = _run(capsys, ["calibrate", "intrinsics", "--views", "6", "--out", str(cal)])
-    assert res["views"] == 6 and json.loads((cal / "wrist_intrinsics.json").read_text())["provenance"]["hardware_seed"] == 7
+    from vfi.provenance import cell_id
+
+    assert res["views"] == 6 and json.loads((cal / "wrist_intrinsics.json").read_text())["provenance"]["cell"] == cell_id(7)
     res = _run(capsys, ["calibrate", "hand-eye", "--views", "6", "--out", str(cal)])
     assert json.loads((cal / "wrist.json").read_text())["provenance"]["command"].startswith("vfi calibrate hand-eye")
 

@@ -39,6 +39,7 @@ from vfi.config import check_range, parse_perturb
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, read_records
 from vfi.eval.trial import TrialConfig, check_force_limit, prepare, run_episode, summarize, summary_table
+from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT
 from vfi.seeds import DEVELOPMENT
 
 DEFAULT_CONDITION = "default"
@@ -52,7 +53,7 @@ class Campaign:
     of these fields; options given on the command line override it."""
 
     policies: list[str] = field(default_factory=lambda: ["vision-only", "vision-approach"])
-    """Policies to compare (see policies.POLICIES)."""
+    """Policies to compare (see policies.POLICIES), or package.module:Class for your own."""
     sockets: list[str] = field(default_factory=lambda: ["hdmi"])
     """Target connector types."""
     episodes: int = 10
@@ -77,10 +78,12 @@ class Campaign:
     start --head` started on this machine (checked to answer before anything
     is written); none starts a private local one for this campaign, whatever
     RAY_ADDRESS or an earlier `ray start` left behind."""
-    force_limit: float = 40.0
+    force_limit: float = DEFAULT_FORCE_LIMIT
     """Wrench bound that stops a motion and fails the episode (N, in (0, 100])."""
-    calib_dir: str = "calibration/data"
+    calib_dir: str = DEFAULT_CALIB_DIR
     """Directory of the calibration files ('none' for the data-sheet values)."""
+    allow_truth_labels: bool = False
+    """Run policies whose force network was trained on truth labels (the ablation)."""
     out: str = "out/campaign"
     """Output directory (one results file per trial; a re-run resumes)."""
     config: str | None = None
@@ -103,6 +106,8 @@ def _toml_mismatch(hint, v) -> str | None:
         (hint,) = [a for a in args if a is not type(None)]
         return _toml_mismatch(hint, v)
     number = isinstance(v, int | float) and not isinstance(v, bool)
+    if hint is bool:
+        return None if isinstance(v, bool) else "true or false"
     if hint is int:
         return None if number and isinstance(v, int) else "an integer"
     if hint is float:
@@ -180,8 +185,8 @@ def condition_dir(name: str) -> str:
 def trials(c: Campaign) -> list[TrialConfig]:
     """Every trial of the campaign, one results file each."""
     return [TrialConfig(policy=pol, socket=sock, episodes=c.episodes, seed=c.seed, perturb=c.perturb + extra,
-                        force_limit=c.force_limit, calib_dir=c.calib_dir,
-                        out=os.path.join(c.out, condition_dir(name), f"{pol}_{sock}.jsonl"))
+                        force_limit=c.force_limit, calib_dir=c.calib_dir, allow_truth_labels=c.allow_truth_labels,
+                        out=os.path.join(c.out, condition_dir(name), f"{condition_dir(pol)}_{sock}.jsonl"))
             for name, extra in conditions(c) for sock in c.sockets for pol in c.policies]
 
 
@@ -204,13 +209,11 @@ def check(c: Campaign) -> tuple[list, list[str]]:
         _import_ray()
         if c.ray_address is not None:
             _probe_ray_head(c.ray_address)
-    from policies import POLICIES
+    from policies import policy_class
 
     plan, skipped = [], []
     for t in trials(c):
-        # The class's flag: prepare() builds the policy (and refuses unknown names).
-        needs = getattr(POLICIES.get(t.policy), "needs_approach_cameras", False)
-        if needs and not parse_perturb(t.perturb).approach_cameras:
+        if policy_class(t.policy, "--policies").needs_approach_cameras and not parse_perturb(t.perturb).approach_cameras:
             skipped.append(f"{t.policy}/{t.socket} [{' '.join(t.perturb)}]: needs the fixed cameras")
             continue
         plan.append((t, prepare(t)))
@@ -304,7 +307,6 @@ def _ray_session(address: str | None):
 # ---------------------------------------------------------------- the worker
 
 _ENVS: OrderedDict = OrderedDict()
-_POLICIES: dict = {}
 MAX_ENVS = 3
 """Environments a worker keeps built (least recently used closed first)."""
 BLOCK = 10
@@ -315,10 +317,12 @@ def episode_record(unit: dict) -> tuple[int, dict]:
     """Run one episode of a campaign: ``unit`` names the trial (its index, the
     policy, socket type, cell settings, calibration, force limit) and the
     episode. The worker's environment for that socket type and cell is built
-    on first use and kept; the record depends only on ``unit``."""
-    from policies import make_policy
+    on first use and kept, as is its policy host (started first, so that
+    its imports overlap the first build); the record depends only on ``unit``."""
     from tasks import make_env
+    from vfi.eval.cell import policy_host
 
+    policy_host()
     cell = parse_perturb(unit["perturb"])
     key = (unit["socket"], repr(cell.to_dict()))
     if key not in _ENVS:
@@ -326,10 +330,7 @@ def episode_record(unit: dict) -> tuple[int, dict]:
             _ENVS.popitem(last=False)[1].close()
         _ENVS[key] = make_env(unit["socket"], cell)
     _ENVS.move_to_end(key)
-    pkey = (unit["policy"], unit["socket"])
-    if pkey not in _POLICIES:
-        _POLICIES[pkey] = make_policy(unit["policy"])
-    rec, _ = run_episode(_ENVS[key], _POLICIES[pkey], unit["episode"], unit["seed"], unit["seed_split"],
+    rec, _ = run_episode(_ENVS[key], unit["policy"], unit["episode"], unit["seed"], unit["seed_split"],
                          unit["calib_dir"], unit["force_limit"])
     return unit["trial"], rec
 
