@@ -100,13 +100,13 @@ def _bench_sim_step(u, seed: int) -> dict[str, float]:
 def _bench_oracle_rtf(u, a: Bench) -> list[float]:
     """Real-time factor (simulated seconds per wall second) of oracle
     episodes, the physics-bound end of a campaign."""
-    from policies import make_policy
     from vfi.eval.trial import run_episode
+    from vfi.paths import DEFAULT_FORCE_LIMIT
 
-    pol, out = make_policy("oracle"), []
+    out = []
     for i in range(max(1, a.repeats // 4)):
         t0 = time.perf_counter()
-        run_episode(u, pol, i, a.seed + i, "development", None, 40.0)
+        run_episode(u, "oracle", i, a.seed + i, "development", None, DEFAULT_FORCE_LIMIT)
         out.append(u._sim_time() / (time.perf_counter() - t0))
     return out
 
