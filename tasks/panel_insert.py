@@ -463,6 +463,9 @@ class PanelInsertEnv(BaseEnv):
         for body in (self.panel, self.cavity_body):
             if body is not None:
                 body.set_pose(Pose.create(_pose(X_panel)))
+        # The seats of the target type stand still for the episode: the
+        # success check (every control step) reads their inverses.
+        self._X_sW_seats = [inv(X) for t, X in zip(self.layout.types, self.socket_poses()) if t == self.connector.name]
         ge = options.get("grasp_error")
         if ge is not None:
             dxy, rv = _check_grasp_error(ge)
@@ -534,10 +537,8 @@ class PanelInsertEnv(BaseEnv):
         offset of the tip) in the socket frame."""
         X_WP = self.plug_pose()
         out = []
-        for t, X_Ws in zip(self.layout.types, self.socket_poses()):
-            if t != self.connector.name:
-                continue
-            p = (inv(X_Ws) @ X_WP)[:3, 3]
+        for X_sW in self._X_sW_seats:
+            p = (X_sW @ X_WP)[:3, 3]
             out.append((float(-p[2]), p[:2].copy()))
         return out
 
