@@ -363,10 +363,12 @@ def test_candidates_order_and_the_fixture_check():
 @pytest.mark.sim
 def test_flagged_yaw_takes_a_second_look():
     """Issue 24, section 2, on a development episode whose first look the
-    yaw check flags (USB-A, seed 7008: the long sides' fits 8.6 deg apart,
-    the yaw 4.3 deg off): locate looks again from above the socket, takes
-    that estimate and says so in its extra; without the second look the
-    flagged estimate is what it returns."""
+    yaw check flags (USB-A, seed 7008: the long sides' fits over 2 deg
+    apart, the yaw over 1.5 deg off; how far moves with the arm's path by
+    micrometres, 4.3 deg before the two-rate control law): locate looks
+    again from above the socket, takes that estimate, which is better, and
+    says so in its extra; without the second look the flagged estimate is
+    what it returns."""
     from policies.vision import SECOND_LOOK_HEIGHT, VisionOnlyPolicy
     from tasks.interface import CellArm
     from vfi.config import CellConfig
@@ -387,5 +389,5 @@ def test_flagged_yaw_takes_a_second_look():
     assert extra["yaw_second_deg"] is not None and extra["yaw_score_second"] < 1.0
     X_WC = env.true_camera_pose("wrist")
     assert X_WC[2, 3] - X_true[2, 3] == pytest.approx(SECOND_LOOK_HEIGHT, abs=0.01)
-    assert yaw_err[False] > 3.0 and yaw_err[True] < 1.0, yaw_err
+    assert yaw_err[False] > 1.5 and yaw_err[True] < min(1.0, yaw_err[False] / 2), yaw_err
     env.close()
