@@ -281,6 +281,13 @@ def test_force_commands_smallest_invocation(tmp_path, capsys):
     ck = tmp_path / "f.pt"
     res = _run(capsys, ["train", "force", "--data", str(tr), "--out", str(ck), "--val-frac", "0.5"])
     assert ck.exists() and set(res["val_vs_truth"]) == {"network", "linear", "knn"}
+    # A policy reads this file: it names its collection's cell, never the seed of the cell's errors.
+    import torch
+
+    from vfi.provenance import cell_id
+
+    meta = torch.load(ck, weights_only=True)["meta"]
+    assert "hardware_seed" not in json.dumps(meta) and meta["collection"]["cell"]["cell_id"] == cell_id(7)
     res = _run(capsys, ["eval", "force", "--checkpoint", str(ck), "--data", str(te), "--train-data", str(tr),
                         "--out", str(tmp_path / "ev")])
     assert res["split"] == "development" and res["inference_ms_per_correction"] > 0

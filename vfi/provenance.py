@@ -69,6 +69,20 @@ def cell_id(hardware_seed: int) -> str:
     return "cell-" + key.hex()[:16]
 
 
+def without_hardware_seed(v):
+    """``v`` (a file's metadata: dicts and lists) with every cell's
+    ``hardware_seed`` replaced by its :func:`cell_id` (``cell_id``), for a
+    file a policy may read: a force network carries its collection's cell."""
+    if isinstance(v, list):
+        return [without_hardware_seed(x) for x in v]
+    if not isinstance(v, dict):
+        return v
+    out = {k: without_hardware_seed(x) for k, x in v.items() if k != "hardware_seed"}
+    if isinstance(v.get("hardware_seed"), int) and not isinstance(v["hardware_seed"], bool):
+        out["cell_id"] = cell_id(v["hardware_seed"])
+    return out
+
+
 def provenance(cell_hardware: dict, command: str | None = None) -> dict:
     """What a calibration file records about its making: the cell it was
     taught on (:func:`cell_id`, never the hardware seed), the rest of that

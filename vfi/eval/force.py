@@ -27,7 +27,7 @@ from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
 from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path
-from vfi.provenance import ROOT, check_calibration, code_version, command_line, parse_calib_dir
+from vfi.provenance import ROOT, check_calibration, code_version, command_line, parse_calib_dir, without_hardware_seed
 from vfi.seeds import TRAIN, check_evaluation_seeds, check_training_seeds
 
 YAW_SEATS_DEG = 0.65
@@ -258,7 +258,8 @@ def run_train_force(a: TrainForce) -> dict:
     net, log = train_force_net(d.X, d.Y, tr, va, a.seed, TrainConfig(hidden=a.hidden))
     meta = dict(labels=a.labels, socket=d.meta["socket"], probe=d.probe,
                 dataset_sha256={os.path.basename(p): sha256(p) for p in a.data},
-                collection=d.meta, max_episodes=a.max_episodes, n_train=int(tr.sum()), n_val=int(va.sum()), seed=a.seed,
+                collection=without_hardware_seed(d.meta), max_episodes=a.max_episodes, n_train=int(tr.sum()),
+                n_val=int(va.sum()), seed=a.seed,
                 hidden=a.hidden,
                 code_version=code_version(), command=command_line(), epochs=log["epochs"], train_s=round(log["train_s"], 2))
     save_force_net(net, a.out, meta)
