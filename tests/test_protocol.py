@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from vfi import protocol as P
+from vfi.observation import CameraFrame, Observation
 from vfi.protocol import ProtocolError, decode, encode
 
 RNG = np.random.default_rng(0)
 STATE = P.ArmState(t=0.42, q=RNG.normal(size=9), X_WT=np.eye(4) + RNG.normal(size=(4, 4)) * 1e-3, R_WF=np.eye(3))
-FRAME = P.Frame(image=RNG.integers(0, 255, (48, 64, 3), dtype=np.uint8), K=np.eye(3) * 600.0,
+FRAME = CameraFrame(image=RNG.integers(0, 255, (48, 64, 3), dtype=np.uint8), K=np.eye(3) * 600.0,
                 depth=RNG.random((48, 64)).astype(np.float32))
 EXAMPLES = {
     "ArmState": STATE,
@@ -24,9 +25,9 @@ EXAMPLES = {
         X_panel_s_cad=[np.eye(4), np.eye(4) * 2], port_types=["hdmi", "rj45"], calib_dir=None, force_limit=40.0,
         dt=0.02, state=STATE, oracle_X_Ws=np.arange(16.0).reshape(4, 4) / 7),
     "Stepped": P.Stepped(ft=RNG.normal(size=(10, 6)), state=STATE),
-    "Frame": FRAME,
-    "Observed": P.Observed(t=1.0 / 3, q=np.zeros(9), dq=np.ones(9), ft=RNG.normal(size=6),
-                           cameras={"wrist": FRAME, "mono1": P.Frame(image=np.zeros((4, 5), np.uint8), K=np.eye(3))}),
+    "CameraFrame": FRAME,
+    "Observation": Observation(t=1.0 / 3, q=np.zeros(9), dq=np.ones(9), ft=RNG.normal(size=6),
+                               cameras={"wrist": FRAME, "mono1": CameraFrame(image=np.zeros((4, 5), np.uint8), K=np.eye(3))}),
     "Ack": P.Ack(),
     "Load": P.Load(policy="my_pkg.mod:MyPolicy", path=["/opt/policies", ""]),
     "Step": P.Step(X_WD=RNG.normal(size=(4, 4)), gripper=0.004),
@@ -81,8 +82,8 @@ def test_the_same_message_reaches_the_other_process():
         link_a.send(msg)
         assert _same(msg, link_b.recv())
     link_b.send(P.Ack())
-    with pytest.raises(ProtocolError, match="Observe answered by Ack, expected Observed"):
-        link_a.ask(P.Observe(cameras=[]), P.Observed)
+    with pytest.raises(ProtocolError, match="Observe answered by Ack, expected Observation"):
+        link_a.ask(P.Observe(cameras=[]), Observation)
     assert isinstance(link_b.recv(), P.Observe)
     link_a.close()
     with pytest.raises(EOFError):

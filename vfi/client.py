@@ -16,7 +16,7 @@ import traceback
 
 import numpy as np
 
-from vfi.observation import CameraFrame, Observation
+from vfi.observation import Observation
 from vfi.protocol import (
     Ack,
     ArmState,
@@ -27,7 +27,6 @@ from vfi.protocol import (
     Load,
     Loaded,
     Observe,
-    Observed,
     SetStiffness,
     Step,
     Stepped,
@@ -86,9 +85,7 @@ class ClientArm:
 
     def observe(self, cameras=()) -> Observation:
         """Joint state, F/T reading and the named cameras' frames."""
-        r = self._link.ask(Observe(list(cameras)), Observed)
-        return Observation(t=r.t, q=r.q, dq=r.dq, ft=r.ft,
-                           cameras={k: CameraFrame(f.image, f.K, f.depth) for k, f in r.cameras.items()})
+        return self._link.ask(Observe(list(cameras)), Observation)
 
 
 def episode_context(link: Link, start: EpisodeStart):

@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.observation import CameraFrame, Observation
+
 VERSION = 1
 """Protocol version: a message of another version is refused, not guessed at."""
 
@@ -112,27 +114,6 @@ class SteppedMany:
 
 
 @dataclass(frozen=True)
-class Frame:
-    """One camera image with its nominal intrinsics (``vfi.observation.CameraFrame``)."""
-
-    image: np.ndarray
-    K: np.ndarray
-    depth: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class Observed:
-    """Reply to :class:`Observe` (``vfi.observation.Observation``)."""
-
-    t: float
-    q: np.ndarray
-    dq: np.ndarray
-    ft: np.ndarray
-    cameras: dict = field(default_factory=dict)
-    """Camera name -> :class:`Frame`."""
-
-
-@dataclass(frozen=True)
 class Ack:
     """Reply to a command that returns nothing."""
 
@@ -206,9 +187,11 @@ class Failed:
 
 
 MESSAGES: dict[str, type] = {c.__name__: c for c in (
-    ArmState, Loaded, EpisodeStart, Stepped, SteppedMany, Frame, Observed, Ack, Load, Step, Steps, SetStiffness,
-    Observe, Done, Failed)}
-"""Every message type, by its name on the wire."""
+    ArmState, Loaded, EpisodeStart, Stepped, SteppedMany, CameraFrame, Observation, Ack, Load, Step, Steps,
+    SetStiffness, Observe, Done, Failed)}
+"""Every message type, by its name on the wire. The reply to :class:`Observe`
+is what a policy sees, :class:`vfi.observation.Observation` with its
+:class:`vfi.observation.CameraFrame` values, sent as it is."""
 _FIELDS = {name: (tuple(f.name for f in dataclasses.fields(c)),
                   frozenset(f.name for f in dataclasses.fields(c)
                             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING))

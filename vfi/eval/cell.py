@@ -27,12 +27,10 @@ from vfi.protocol import (
     Done,
     EpisodeStart,
     Failed,
-    Frame,
     Link,
     Load,
     Loaded,
     Observe,
-    Observed,
     ProtocolError,
     SetStiffness,
     Step,
@@ -100,9 +98,7 @@ class PolicyHost:
                 fts = [arm.step(X, msg.gripper) for X in msg.X_WDs]
                 self._send(SteppedMany(ft=fts, state=arm_state(arm)))
             elif isinstance(msg, Observe):
-                obs = arm.observe(tuple(msg.cameras))
-                self._send(Observed(t=obs.t, q=obs.q, dq=obs.dq, ft=obs.ft,
-                                        cameras={k: Frame(f.image, f.K, f.depth) for k, f in obs.cameras.items()}))
+                self._send(arm.observe(tuple(msg.cameras)))
             elif isinstance(msg, SetStiffness):
                 arm.set_stiffness(msg.K, msg.R_Wk)
                 self._send(Ack())
