@@ -128,7 +128,7 @@ class CartesianImpedanceController(BaseController):
         # they move with the configuration, which a period barely changes.
         if self._terms is None or self._k <= 1:
             st = self.model.state(q, dq)
-            self._terms = impedance_terms(st.X_WT, st.J, st.M, st.h, q[:ARM_DOF], self._K_sqrt, self.zeta)
+            self._terms = impedance_terms(st.J, st.M, st.h, q[:ARM_DOF], self._K_sqrt, self.zeta)
             X_from = self.X_WD if self._X_from is None else self._X_from
             self._e_from = pose_error_twist(st.X_WT, X_from)
         # The target's error moves along the period's twist (rotation vectors

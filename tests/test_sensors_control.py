@@ -97,7 +97,7 @@ def test_the_held_law_is_the_full_law_at_its_configuration_and_first_order_off_i
     st = model.state(q0, dq)
     K = np.diag([2000.0] * 3 + [60.0] * 3)
     X_WD = make_pose(rot_z(0.01) @ st.X_WT[:3, :3], st.X_WT[:3, 3] + np.array([0.002, -0.001, 0.0005]))
-    t = impedance_terms(st.X_WT, st.J, st.M, st.h, q0[:7], stiffness_sqrt(K))
+    t = impedance_terms(st.J, st.M, st.h, q0[:7], stiffness_sqrt(K))
     full = cartesian_impedance_torque(st.J, st.M, st.h, pose_error_twist(st.X_WT, X_WD), dq[:7], K, q0[:7], q0[:7])
     e0 = pose_error_twist(st.X_WT, X_WD)
     assert np.allclose(held_impedance_torque(t, e0, q0[:7], dq[:7], K, q0[:7]), full, atol=1e-9)

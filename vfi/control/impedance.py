@@ -71,8 +71,6 @@ class ImpedanceTerms:
 
     q: np.ndarray
     """q_0, the arm joints (n)."""
-    X_WT: np.ndarray
-    """Tool pose at q_0."""
     J: np.ndarray
     """Tool Jacobian at q_0, world axes (6xn)."""
     h: np.ndarray
@@ -83,17 +81,17 @@ class ImpedanceTerms:
     """Dynamically consistent null-space projector I - J^T Jbar^T (nxn)."""
 
 
-def impedance_terms(X_WT: np.ndarray, J: np.ndarray, M: np.ndarray, h: np.ndarray, q: np.ndarray,
-                    K_sqrt: np.ndarray, zeta: float = 1.0) -> ImpedanceTerms:
+def impedance_terms(J: np.ndarray, M: np.ndarray, h: np.ndarray, q: np.ndarray, K_sqrt: np.ndarray,
+                    zeta: float = 1.0) -> ImpedanceTerms:
     """Eq. 7's configuration-dependent terms at q (J (6xn), M (nxn), h (n),
-    the tool pose X_WT, K_sqrt = :func:`stiffness_sqrt` of the stiffness)."""
+    K_sqrt = :func:`stiffness_sqrt` of the stiffness)."""
     Minv = _inv(M)
     Lam = _inv(J @ Minv @ J.T + _REG6)
     Ls = _sqrtm_spd(Lam)
     D = zeta * (Ls @ K_sqrt + K_sqrt @ Ls)
     Jbar = Minv @ J.T @ Lam
     N = _eye(len(q)) - J.T @ Jbar.T
-    return ImpedanceTerms(q=np.array(q, float), X_WT=X_WT, J=J, h=h, D=D, N=N)
+    return ImpedanceTerms(q=np.array(q, float), J=J, h=h, D=D, N=N)
 
 
 def held_impedance_torque(t: ImpedanceTerms, e_0: np.ndarray, q: np.ndarray, dq: np.ndarray, K: np.ndarray,
@@ -139,26 +137,10 @@ def cartesian_impedance_torque(
     K (6) diagonal or (6x6) symmetric stiffness [N/m, N m/rad] in world axes
     (a stiffness given in another frame k is R_Wk K R_Wk^T), q/q_null (n) for the
     null-space posture term, tau_max (n) symmetric torque limits. K_sqrt is
-    :func:`stiffness_sqrt` of K, for a caller that runs the law at the
-    simulation rate with a stiffness that seldom changes.
+    :func:`stiffness_sqrt` of K, for a caller whose stiffness seldom changes.
+    Every term is evaluated at q: :func:`held_impedance_torque` with the
+    terms of q itself.
     """
-    Minv = _inv(M)
-    Lam = _inv(J @ Minv @ J.T + _REG6)
-    Ls = _sqrtm_spd(Lam)
     K = np.diag(K) if np.ndim(K) == 1 else np.asarray(K)
     Ks = stiffness_sqrt(K) if K_sqrt is None else K_sqrt
-    D = zeta * (Ls @ Ks + Ks @ Ls)
-    v = J @ dq
-    dv = v if v_d is None else v - v_d
-    F = K @ e - D @ dv
-    tau = J.T @ F + h
-    # Null-space posture: dynamically consistent projector N = I - J^T Jbar^T.
-    Jbar = Minv @ J.T @ Lam
-    N = _eye(len(q)) - J.T @ Jbar.T
-    # np.sqrt, not math.sqrt: a float64 scalar keeps d_null * dq in double
-    # precision (dq is PhysX's float32 velocity).
-    d_null = 2.0 * np.sqrt(k_null)
-    tau += N @ (k_null * (q_null - q) - d_null * dq)
-    if tau_max is not None:
-        tau = np.minimum(np.maximum(tau, -tau_max), tau_max)  # np.clip, without its wrapper's cost
-    return tau
+    return held_impedance_torque(impedance_terms(J, M, h, q, Ks, zeta), e, q, dq, K, q_null, k_null, tau_max, v_d)
