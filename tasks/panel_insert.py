@@ -680,7 +680,7 @@ class PanelInsertEnv(BaseEnv):
                 if not self.cell.approach_cameras:
                     raise ValueError(f"camera {name!r}: this cell has no fixed cameras (approach_cameras=False)")
                 if name not in self._still:
-                    self._still[name] = self._render_mono(name[:5], full=name.endswith("_full"))
+                    self._still[name] = self._render_mono(name.removesuffix("_full"), full=name.endswith("_full"))
                 img = self.image_model.apply(self._still[name], self.noise_rng, self.cell.image_noise_scale)
                 frames[name] = CameraFrame(img, mono_K(MONO_F_NOMINAL))
             else:

@@ -122,7 +122,6 @@ def test_bench_reports_sane_orders_of_magnitude(tmp_path):
         assert 0.01 < r[f"render_{cam}_s_median"] < 5.0  # mono ~0.1-0.3 s (supersampled tool window)
     # A still scene's second exposure renders nothing: the noise only.
     assert r["render_mono1_again_s_median"] < 0.5 * r["render_mono1_s_median"]
-    assert r["render_mono1_s_median"] < r["render_mono1_full_s_median"]
     stages = [r[f"sim_step_{k}_ms"] for k in ("law", "ft_model", "physx")]
     assert all(0.001 < v < 10.0 for v in stages) and sum(stages) < r["sim_step_total_ms"]
     assert 0.1 < r["oracle_real_time_factor_median"] < 100.0

@@ -102,6 +102,25 @@ def test_wrist_pixels_reproject_with_K_and_extrinsics(hdmi_env):
     assert np.allclose(X_WC, u.true_camera_pose("wrist"), atol=1e-6)
 
 
+def test_a_fixed_camera_reads_out_the_window_around_the_tool(hdmi_env):
+    """`mono1` is the region-of-interest readout: inside the window around
+    the tool the whole frame's pixels (up to the sensor's noise), outside
+    it dark; `mono1_full` renders the rest of the frame too."""
+    from tasks.panel_insert import MONO_WINDOW_PX
+
+    u = hdmi_env.unwrapped
+    hdmi_env.reset(seed=2)
+    fr = u.render_cameras(("mono1", "mono1_full"))
+    roi, full = fr["mono1"].image.astype(float), fr["mono1_full"].image.astype(float)
+    u0, v0 = u._readout_window(0)
+    inside = np.zeros(roi.shape, bool)
+    inside[v0 + 3:v0 + MONO_WINDOW_PX - 3, u0 + 3:u0 + MONO_WINDOW_PX - 3] = True  # off the blur at its edge
+    outside = np.ones(roi.shape, bool)
+    outside[max(v0 - 3, 0):v0 + MONO_WINDOW_PX + 3, max(u0 - 3, 0):u0 + MONO_WINDOW_PX + 3] = False
+    assert np.abs(roi - full)[inside].mean() < 4.0 and full[inside].mean() > 20.0  # two draws of noise: ~2.4
+    assert roi[outside].mean() < 3.0 and full[outside].mean() > 20.0
+
+
 def test_mono_pixels_reproject_with_the_nominal_K_convention(hdmi_env):
     """The mono cameras' nominal K (what perception draws with) is in the
     image's own pixel convention: a rendered point projects with the true K

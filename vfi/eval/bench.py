@@ -88,27 +88,25 @@ def _bench_sim_step(u, seed: int) -> dict[str, float]:
     n0, t0 = arm.steps, time.perf_counter()
     move_linear(arm, arm.tool_pose() @ make_pose(p=np.array([0.05, 0.0, 0.0])))
     total = time.perf_counter() - t0
-    for name in ("before_simulation_step",):
-        del ctrl.__dict__[name]
-    for name in ("_after_simulation_step", "drain_ft"):
-        del u.__dict__[name]
-    del u.scene.__dict__["step"]
+    del ctrl.before_simulation_step, u._after_simulation_step, u.drain_ft, u.scene.step
     n = (arm.steps - n0) * 10
     return dict({k: v / n * 1e3 for k, v in spent.items()}, total=total / n * 1e3)
 
 
 def _bench_oracle_rtf(u, a: Bench) -> list[float]:
     """Real-time factor (simulated seconds per wall second) of oracle
-    episodes, the physics-bound end of a campaign."""
+    episodes, the physics-bound end of a campaign; after one untimed
+    episode, which starts this process's policy host (an interpreter and
+    the policies' imports, paid once per campaign worker)."""
     from vfi.eval.trial import run_episode
     from vfi.paths import DEFAULT_FORCE_LIMIT
 
     out = []
-    for i in range(max(1, a.repeats // 4)):
+    for i in range(1 + max(1, a.repeats // 4)):
         t0 = time.perf_counter()
         run_episode(u, "oracle", i, a.seed + i, "development", None, DEFAULT_FORCE_LIMIT)
         out.append(u._sim_time() / (time.perf_counter() - t0))
-    return out
+    return out[1:]
 
 
 def run_bench(a: Bench) -> dict:
