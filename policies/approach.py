@@ -4,41 +4,38 @@ force), so the step's contribution is measured on the same episodes."""
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from calibration.stereo import StereoCalibration
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import insert_at
 from policies.vision import CHECKPOINTS, WRIST_FILE
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
+from vfi.paths import STEREO_FILE
 from vfi.perception.approach_measure import ApproachEstimate, TaughtZero, approach_estimate, find_opening
 from vfi.perception.approach_model import MonoCamera
-from vfi.provenance import STEREO_FILE
 
 APPROACH_DZ = 0.015
 """Hover height of the plug tip above the face while the cameras look (m):
 high enough that the plug hides none of the opening from camera 1 over the
 +-2 mm work area, low enough that weak perspective holds."""
 
-
 def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
     """The fixed cameras as drawn (poses) with their data-sheet lenses."""
     return [MonoCamera(mono_K(), X) for X in mono_camera_poses(ctx.cell.panel_xyz)]
 
 
-def load_stereo(ctx: EpisodeContext) -> tuple[list[MonoCamera], np.ndarray | None, TaughtZero | None]:
+def fixed_cameras(ctx: EpisodeContext) -> tuple[list[MonoCamera], np.ndarray | None, TaughtZero | None]:
     """The cameras (the drawing's, moved by the taught image shifts), G and,
-    for the socket type when it was taught, its zero from
-    ``calib_dir/stereo.json`` (a missing or corrupt file is an error), or with
-    ``calib_dir`` None the drawing's cameras and G and no zero (the ablation)."""
-    if ctx.calib_dir is None:
+    for the socket type when it was taught, its zero, from the calibration
+    the runner read (``stereo.json``); without it (``--calib-dir none``) the
+    drawing's cameras and G and no zero (the ablation)."""
+    cal = ctx.calibration.stereo
+    if cal is None:
         return nominal_cameras(ctx), None, None
-    cal = StereoCalibration.load(os.path.join(ctx.calib_dir, STEREO_FILE))
     return cal.cameras(nominal_cameras(ctx)), cal.G, cal.zero(ctx.spec.name)
 
 
@@ -157,7 +154,7 @@ class VisionApproachPolicy(Policy):
         X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        cams, G, zero = load_stereo(ctx)
+        cams, G, zero = fixed_cameras(ctx)
         res = approach_step(ctx, X_Ws, cams, G, zero, self.acquisitions, self.max_iters)
         # A failed look corrects nothing (never a guess): insert where the
         # looks that measured put the socket, or at the coarse pose; say why.

@@ -1,7 +1,7 @@
 """The policy interface: what an episode-level strategy sees and returns.
 
 A policy gets an :class:`EpisodeContext` (the narrow arm, the nominal cell, the
-board drawing, the calibration directory) and never the simulator's truth:
+board drawing, the calibration the runner read) and never the simulator's truth:
 nothing reachable from it by attribute is a simulator object or a truth-named
 member (``tests/test_boundary.py`` walks it). The one sanctioned exception is
 ``oracle_X_Ws``, filled in by the runner only for the ``oracle`` policy and
@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.cell_calibration import CellCalibration
 from vfi.config import NominalCell
 from vfi.connectors import ConnectorSpec
 from vfi.paths import DEFAULT_FORCE_LIMIT, STEREO_FILE, WRIST_FILE
@@ -35,9 +36,10 @@ class EpisodeContext:
     """CAD pose of every port in the panel frame (the board drawing)."""
     port_types: list[str]
     """CAD port types, left to right (the board drawing)."""
-    calib_dir: str | None = None
-    """Directory of the calibration files the runner checked (provenance, cell,
-    schema) before the episode; None asks for the data-sheet ablation."""
+    calibration: CellCalibration = field(default_factory=CellCalibration.nominal)
+    """The calibration files the policy declares (:attr:`Policy.calib_files`),
+    checked (provenance, cell, schema) and read by the runner before the run;
+    the data-sheet values for ``--calib-dir none``. A policy reads no file."""
     force_limit: float = DEFAULT_FORCE_LIMIT
     """Wrench bound that stops a motion (N)."""
     oracle_X_Ws: np.ndarray | None = None
@@ -71,7 +73,9 @@ class Policy:
     uses_truth: bool = False
     """Told the true target pose by the runner (the oracle); its records say so."""
     calib_files: tuple[str, ...] = ()
-    """Calibration files it reads from the calibration directory (of :data:`CALIB_FILES`)."""
+    """Calibration files it needs (of :data:`CALIB_FILES`): the runner checks
+    and reads them, and the policy gets their content as
+    ``ctx.calibration`` (:class:`~vfi.cell_calibration.CellCalibration`)."""
     checkpoints: tuple[str, ...] = ()
     """Model files it loads for every socket type."""
     needs_approach_cameras: bool = False

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from policies.approach import approach_step, load_stereo
+from policies.approach import approach_step, fixed_cameras
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import INSERT_SPEED, MAX_REPRESS
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
@@ -31,7 +31,7 @@ from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_in
 from vfi.control.probe import SET_FORCE_N, ProbeReading, press_probe, probe_pose, run_probe
 from vfi.control.search import spiral_search
 from vfi.geometry import make_pose, rot_z
-from vfi.provenance import ROOT, STEREO_FILE
+from vfi.paths import ROOT, STEREO_FILE
 
 MAX_CORRECTION_MM = 3.0
 """A correction larger than this (mm, lateral) is outside the network's training
@@ -210,7 +210,7 @@ class VisionForcePolicy(_ForcePolicy):
         X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        cams, G, zero = load_stereo(ctx)
+        cams, G, zero = fixed_cameras(ctx)
         res = approach_step(ctx, X_Ws, cams, G, zero)
         target = res.X_Ws_corrected if res.measured else X_Ws
         out = self.insert(ctx, target)
@@ -237,11 +237,17 @@ class WristForcePolicy(_ForcePolicy):
 
 
 class SpiralPolicy(Policy):
-    """Approach pose (or the coarse pose without fixed cameras), spiral search, insertion."""
+    """Approach pose (or the coarse pose without taught fixed cameras), spiral search, insertion.
+
+    It declares ``stereo.json``: the approach step it starts from reads the
+    fixed cameras' calibration, so that file is checked (taught on this
+    cell, its fixed cameras included) like every file a policy uses. The
+    runner reads it only in a cell with fixed cameras; without them, or with
+    ``--calib-dir none``, the spiral starts from the coarse pose."""
 
     name = "spiral"
     uses_truth = False
-    calib_files = (WRIST_FILE,)
+    calib_files = (WRIST_FILE, STEREO_FILE)
     checkpoints = CHECKPOINTS
 
     def __init__(self):
@@ -252,8 +258,8 @@ class SpiralPolicy(Policy):
         if X_Ws is None:
             return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
         start = "coarse"
-        if ctx.cell.approach_cameras and ctx.calib_dir is not None and os.path.exists(os.path.join(ctx.calib_dir, STEREO_FILE)):
-            cams, G, zero = load_stereo(ctx)
+        if ctx.cell.approach_cameras and ctx.calibration.stereo is not None:
+            cams, G, zero = fixed_cameras(ctx)
             res = approach_step(ctx, X_Ws, cams, G, zero)
             t_detect += res.wall_s
             if res.measured:

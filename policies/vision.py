@@ -19,18 +19,18 @@ section 2).
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
 
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import insert_at
+from vfi.cell_calibration import CellCalibration
 from vfi.connectors import CONNECTORS
 from vfi.control.motion import camera_above_pose, move_linear, rectangular_search_path
 from vfi.control.robot_model import PandaModel
 from vfi.geometry import R_to_euler_xyz, inv, project
-from vfi.hardware import DETECT_HEIGHT, WRIST_K_NOMINAL, X_HC_CAD, nominal_grasp
+from vfi.hardware import DETECT_HEIGHT, nominal_grasp
 from vfi.paths import DETECTOR_CHECKPOINT, ESPCN_CHECKPOINT, WRIST_FILE
 from vfi.perception.socket_pose import PoseOptions, estimate_socket_pose, outline_type, world_pose
 
@@ -61,16 +61,14 @@ def _shared(name: str, load):
     return _MODELS[name]
 
 
-def wrist_camera(calib_dir: str | None):
-    """(K, X_HC, source): ``calib_dir``/wrist.json (schema-checked; a missing
-    or corrupt file is an error), or with ``calib_dir`` None the data-sheet
-    intrinsics and the CAD mount (the ablation, asked for explicitly)."""
-    if calib_dir is None:
-        return WRIST_K_NOMINAL.copy(), X_HC_CAD.copy(), "nominal"
-    from calibration.wrist import load_wrist_calibration
-
-    cal = load_wrist_calibration(os.path.join(calib_dir, WRIST_FILE))
-    return cal.K, cal.X_HC, cal.method
+def wrist_camera(calibration: CellCalibration):
+    """(K, X_HC, source) of the wrist camera the runner read (``wrist.json``,
+    or the data sheet and the CAD mount for ``--calib-dir none``); a
+    RuntimeError if the policy did not declare ``wrist.json``."""
+    if calibration.wrist is None:
+        raise RuntimeError(f"the wrist camera's calibration was not read: declare {WRIST_FILE} in calib_files")
+    w = calibration.wrist
+    return w.K.copy(), w.X_HC.copy(), w.method
 
 
 def detection_pose(ctx: EpisodeContext, X_HC: np.ndarray) -> np.ndarray:
@@ -208,7 +206,7 @@ class VisionOnlyPolicy(Policy):
         target-type socket is seen), 6-D pose: (X_Ws or None, T_detect,
         failure, extra)."""
         self._load()
-        K, X_HC, cam_source = wrist_camera(ctx.calib_dir)
+        K, X_HC, cam_source = wrist_camera(ctx.calibration)
         rng = np.random.default_rng(0)
         X_det = detection_pose(ctx, X_HC)
         t_detect, failure = 0.0, "no_detection"

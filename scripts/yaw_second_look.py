@@ -45,8 +45,11 @@ def run(sockets: list[str], episodes: int, seed: int, out: str, calib_dir: str) 
     from policies.vision import VisionOnlyPolicy, wrist_camera
     from tasks import make_env
     from tasks.interface import CellArm
+    from vfi.cell_calibration import CellCalibration
     from vfi.config import CellConfig
     from vfi.eval.trial import episode_context
+    from vfi.paths import WRIST_FILE, calib_path
+    from vfi.provenance import parse_calib_dir
     from vfi.seeds import check_evaluation_seeds
 
     if check_evaluation_seeds(seed, episodes) != "development":
@@ -54,7 +57,8 @@ def run(sockets: list[str], episodes: int, seed: int, out: str, calib_dir: str) 
     torch.set_num_threads(1)
     pol = VisionOnlyPolicy(second_look=False)
     pol._load()
-    K, X_HC, _ = wrist_camera(calib_dir)
+    cal = CellCalibration.read(calib_path(parse_calib_dir(calib_dir)), (WRIST_FILE,), CellConfig().hardware())
+    K, X_HC, _ = wrist_camera(cal)
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     recs = []
     with open(out, "w") as fh:
@@ -62,7 +66,7 @@ def run(sockets: list[str], episodes: int, seed: int, out: str, calib_dir: str) 
             env = make_env(sock, CellConfig())
             for s in range(seed, seed + episodes):
                 env.reset(seed=s)
-                ctx = episode_context(env, CellArm(env), pol, calib_dir)
+                ctx = episode_context(env, CellArm(env), pol, cal)
                 t0 = time.perf_counter()
                 X1, t_det, failure, extra = pol.locate(ctx)
                 rec = dict(socket=sock, seed=s, failure=failure, first_wall_s=time.perf_counter() - t0, t_detect_s=t_det)

@@ -119,7 +119,8 @@ class EchoPolicy:
         return PolicyOutcome(arm.tool_pose(), attempts=self.runs, extra=dict(
             ft=ft.tolist(), many=[f.shape[0] for f in many], t=arm.t, q=arm.joint_positions().tolist(), R_WF=arm.tool_R_WF().tolist(),
             image=list(obs.cameras["wrist"].image.shape), cell_x=ctx.cell.panel_xyz[0], spec=ctx.spec.name,
-            oracle=ctx.oracle_X_Ws is None))
+            oracle=ctx.oracle_X_Ws is None, calib_files=ctx.calibration.files,
+            stereo_zero=ctx.calibration.stereo.zero("hdmi").offset_px.tolist()))
 
 
 class BadDeclarations:

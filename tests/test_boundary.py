@@ -57,6 +57,28 @@ def test_tasks_import_no_policy_and_only_eval_imports_both():
             assert path.parent.name == "eval", path
 
 
+FILE_READERS = {"open", "load_json", "load_wrist_calibration", "load_calibration", "loadtxt", "read_text", "read_bytes"}
+"""Calls that read a file by name (``json.load`` and a loader's ``.load`` are checked apart)."""
+
+
+def test_policies_read_no_calibration_file():
+    """The runner reads and checks the calibration once; a policy gets it as
+    ``ctx.calibration``: nothing in ``policies/`` opens a file, parses JSON
+    or imports the calibration loaders (``calibration``, ``vfi.calib_io``)."""
+    for path in (ROOT / "policies").rglob("*.py"):
+        for mod in _imports(path):
+            assert mod.split(".")[0] not in ("json", "calibration", "pathlib") and mod != "vfi.calib_io", (path, mod)
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
+            assert name not in FILE_READERS, (path, node.lineno, name)
+            # A loader's classmethod (StereoCalibration.load, Intrinsics.load) or json.load(s).
+            if isinstance(f, ast.Attribute) and f.attr in ("load", "loads") and isinstance(f.value, ast.Name):
+                assert not f.value.id[:1].isupper() and f.value.id != "json", (path, node.lineno, f.value.id)
+
+
 def _is_sim_object(obj) -> bool:
     mod = type(obj).__module__ or ""
     return mod.split(".")[0] in ("sapien", "mani_skill", "gymnasium", "torch") or mod.startswith("tasks.")
@@ -120,16 +142,20 @@ def test_the_walk_finds_a_simulator_object_and_a_truth_name():
 @pytest.mark.sim
 def test_nothing_reachable_from_an_episode_context_is_simulator_or_truth():
     """The runner's real context for a vision policy: the narrow arm, the
-    nominal cell, the board drawing, the calibration directory."""
+    nominal cell, the board drawing, the calibration the runner read."""
     from policies import make_policy
     from tasks import make_env
     from tasks.interface import CellArm
+    from vfi.cell_calibration import CellCalibration
+    from vfi.config import CellConfig
     from vfi.eval.trial import episode_context
+    from vfi.paths import SHIPPED_CALIBRATION, STEREO_FILE, WRIST_FILE
 
     env = make_env("hdmi")
     env.reset(seed=1000)
     arm = CellArm(env)
-    ctx = episode_context(env, arm, make_policy("vision-approach"), "calibration/data")
+    cal = CellCalibration.read(SHIPPED_CALIBRATION, (WRIST_FILE, STEREO_FILE), CellConfig().hardware())
+    ctx = episode_context(env, arm, make_policy("vision-approach"), cal)
     assert reachable_violations(ctx) == []
     assert not hasattr(ctx.cell, "hardware_seed") and not hasattr(arm, "ctrl") and not hasattr(arm, "_env")
     assert ctx.oracle_X_Ws is None
@@ -156,12 +182,13 @@ def hdmi_env():
 def _served(env, policy: str, seed: int = 1000) -> dict:
     """One episode of ``policy`` in the policy host, as the runner serves it; its outcome's extra."""
     from tasks.interface import CellArm
+    from vfi.cell_calibration import CellCalibration
     from vfi.eval.cell import policy_host
     from vfi.eval.trial import episode_start
 
     env.reset(seed=seed)
     arm = CellArm(env)
-    done, _ = policy_host().run(policy, arm, lambda truth: episode_start(env, arm, 0, None, 40.0, truth))
+    done, _ = policy_host().run(policy, arm, lambda truth: episode_start(env, arm, 0, CellCalibration.nominal(), 40.0, truth))
     return done.extra
 
 

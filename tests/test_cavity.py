@@ -93,13 +93,17 @@ def test_cameras_see_the_housing_the_seat_is_the_cavity():
     from policies.vision import VisionOnlyPolicy
     from tasks import make_env
     from tasks.interface import CellArm
+    from vfi.cell_calibration import CellCalibration
+    from vfi.config import CellConfig
     from vfi.eval.trial import episode_context
+    from vfi.paths import SHIPPED_CALIBRATION, STEREO_FILE, WRIST_FILE
 
     seed, policy, runs = 1000, VisionOnlyPolicy(), {}
+    cal = CellCalibration.read(SHIPPED_CALIBRATION, (WRIST_FILE, STEREO_FILE), CellConfig().hardware())
     for key, items in (("drawn", []), ("cavity", ["socket_cavity_err=0.0005", "socket_cavity_yaw_deg=2"])):
         env = make_env("hdmi", parse_perturb(items))
         env.reset(seed=seed)
-        ctx = episode_context(env, CellArm(env), policy, "calibration/data")
+        ctx = episode_context(env, CellArm(env), policy, cal)
         X_est, _, failure, _ = policy.locate(ctx)
         assert failure is None, (key, failure)
         frames = env.render_cameras(("wrist", "mono1", "mono2"))
@@ -107,7 +111,7 @@ def test_cameras_see_the_housing_the_seat_is_the_cavity():
         run["oracle"] = (insert_at(ctx, env.target_socket_pose), env.seated()[0])
         if key == "cavity":
             env.reset(seed=seed)
-            insert_at(episode_context(env, CellArm(env), policy, "calibration/data"), run["housing"])
+            insert_at(episode_context(env, CellArm(env), policy, cal), run["housing"])
             run["at_housing_seated"] = env.seated()[0]
         runs[key] = run
         env.close()

@@ -177,11 +177,13 @@ def test_the_default_calibration_is_the_shipped_one_from_any_working_directory(t
     """--calib-dir's default names the shipped files wherever the command
     runs; the records keep the name as given (their resume key unchanged)."""
     from vfi.eval.trial import TrialConfig, prepare
-    from vfi.paths import SHIPPED_CALIBRATION
+    from vfi.paths import SHIPPED_CALIBRATION, WRIST_FILE
+    from vfi.provenance import sha256
 
     monkeypatch.chdir(tmp_path)
     p = prepare(TrialConfig(policy="vision-only", out=str(tmp_path / "r.jsonl")))
-    assert p.calib_dir == SHIPPED_CALIBRATION and p.config["calib_dir"] == "calibration/data"
+    assert p.calibration.files == {WRIST_FILE: sha256(f"{SHIPPED_CALIBRATION}/{WRIST_FILE}")}
+    assert p.calibration.wrist.method != "nominal" and p.config["calib_dir"] == "calibration/data"
     assert set(p.config["calibration"]) == {"wrist.json"} and set(p.config["checkpoints"]) == {"detector.pt", "espcn_x4.pt"}
     with pytest.raises(InputError, match="--calib-dir 'mine' does not exist"):
         prepare(TrialConfig(policy="vision-only", calib_dir="mine", out=str(tmp_path / "r.jsonl")))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from vfi import protocol as P
+from vfi.cell_calibration import CellCalibration, StereoCameras, WristCamera
 from vfi.observation import CameraFrame, Observation
 from vfi.protocol import ProtocolError, decode, encode
 
@@ -16,13 +17,19 @@ RNG = np.random.default_rng(0)
 STATE = P.ArmState(t=0.42, q=RNG.normal(size=9), X_WT=np.eye(4) + RNG.normal(size=(4, 4)) * 1e-3, R_WF=np.eye(3))
 FRAME = CameraFrame(image=RNG.integers(0, 255, (48, 64, 3), dtype=np.uint8), K=np.eye(3) * 600.0,
                 depth=RNG.random((48, 64)).astype(np.float32))
+WRIST = WristCamera(K=np.eye(3) * 600.0, dist=RNG.normal(size=5) * 1e-3, X_HC=np.eye(4) + RNG.normal(size=(4, 4)) * 1e-3,
+                    method="park+refined")
+STEREO = StereoCameras(G=RNG.normal(size=(2, 2)) * 1e4, image_shift_px=RNG.normal(size=(2, 2)),
+                       zeros={"hdmi": dict(offset_px=RNG.normal(size=(2, 2)), slope_px_per_deg=RNG.normal(size=(2, 2)),
+                                           angle_deg=RNG.normal(size=2))})
+CALIBRATION = CellCalibration(files={"wrist.json": "ab" * 32, "stereo.json": "cd" * 32}, wrist=WRIST, stereo=STEREO)
 EXAMPLES = {
     "ArmState": STATE,
     "Loaded": P.Loaded(name="vision-only", uses_truth=False),
     "EpisodeStart": P.EpisodeStart(
         episode=3, socket="hdmi", cell=dict(panel_xyz=[0.55, 0.0, 0.08], panel_pos_range=0.03, n_ports=5,
                                             approach_cameras=True),
-        X_panel_s_cad=[np.eye(4), np.eye(4) * 2], port_types=["hdmi", "rj45"], calib_dir=None, force_limit=40.0,
+        X_panel_s_cad=[np.eye(4), np.eye(4) * 2], port_types=["hdmi", "rj45"], calibration=CALIBRATION, force_limit=40.0,
         dt=0.02, state=STATE, oracle_X_Ws=np.arange(16.0).reshape(4, 4) / 7),
     "Stepped": P.Stepped(ft=RNG.normal(size=(10, 6)), state=STATE),
     "CameraFrame": FRAME,
@@ -39,6 +46,9 @@ EXAMPLES = {
                    extra=dict(force_steps=[dict(offset=[0.1, -0.2, 1e-300], seated=False, X_WT=np.eye(4).tolist())],
                               nan=float("nan"), nested={"a": [1, "b", None, True]})),
     "Failed": P.Failed(error="Traceback ...\nValueError: boom"),
+    "CellCalibration": CALIBRATION,
+    "WristCamera": WRIST,
+    "StereoCameras": STEREO,
 }
 
 
@@ -177,7 +187,7 @@ def _start(arm):
     return lambda truth: P.EpisodeStart(
         episode=0, socket="hdmi", cell=dict(panel_xyz=[0.55, 0.0, 0.08], panel_pos_range=0.03, panel_z_range=0.005,
                                             panel_rot_range_deg=10.0, n_ports=5, approach_cameras=True),
-        X_panel_s_cad=[np.eye(4)], port_types=["hdmi"], calib_dir=None, force_limit=40.0, dt=arm.dt,
+        X_panel_s_cad=[np.eye(4)], port_types=["hdmi"], calibration=CALIBRATION, force_limit=40.0, dt=arm.dt,
         state=arm_state(arm), oracle_X_Ws=np.eye(4) if truth else None)
 
 
@@ -197,6 +207,8 @@ def test_the_policy_host_carries_every_command_and_makes_a_fresh_policy_per_epis
         e = done.extra
         assert e["ft"] == np.full((10, 6), 0.5).tolist() and e["t"] == 0.06 and e["q"] == list(range(9))
         assert e["image"] == [6, 8, 3] and e["cell_x"] == 0.55 and e["spec"] == "hdmi" and e["oracle"]
+        # The calibration the runner read reaches the policy as data, bit for bit.
+        assert e["calib_files"] == CALIBRATION.files and e["stereo_zero"] == STEREO.zeros["hdmi"]["offset_px"].tolist()
         assert np.allclose(done.X_Ws_est, np.eye(4) * 1.06, rtol=0, atol=1e-15)
 
 

@@ -371,15 +371,18 @@ def test_flagged_yaw_takes_a_second_look():
     what it returns."""
     from policies.vision import SECOND_LOOK_HEIGHT, VisionOnlyPolicy
     from tasks.interface import CellArm
+    from vfi.cell_calibration import CellCalibration
     from vfi.config import CellConfig
     from vfi.eval.trial import episode_context
+    from vfi.paths import SHIPPED_CALIBRATION, WRIST_FILE
 
+    cal = CellCalibration.read(SHIPPED_CALIBRATION, (WRIST_FILE,), CellConfig().hardware())
     env = make_env("usb-a", CellConfig())
     yaw_err = {}
     for second in (False, True):
         env.reset(seed=7008)
         arm = CellArm(env)
-        X_Ws, _, failure, extra = VisionOnlyPolicy(second_look=second).locate(episode_context(env, arm, None, "calibration/data"))
+        X_Ws, _, failure, extra = VisionOnlyPolicy(second_look=second).locate(episode_context(env, arm, None, cal))
         assert failure is None and extra["yaw_flag"] and extra["yaw_spread_deg"] > 2.0
         X_true = min((X for t, X in zip(env.layout.types, env.socket_poses()) if t == "usb-a"),
                      key=lambda X: np.linalg.norm(X[:3, 3] - X_Ws[:3, 3]))

@@ -97,7 +97,7 @@ def episode_context(link: Link, start: EpisodeStart):
     cell = dict(start.cell, panel_xyz=tuple(start.cell["panel_xyz"]))
     return EpisodeContext(arm=ClientArm(link, start.dt, start.state), spec=get_spec(start.socket),
                           cell=NominalCell(**cell), X_panel_s_cad=list(start.X_panel_s_cad),
-                          port_types=list(start.port_types), calib_dir=start.calib_dir,
+                          port_types=list(start.port_types), calibration=start.calibration,
                           force_limit=start.force_limit, oracle_X_Ws=start.oracle_X_Ws)
 
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.cell_calibration import CellCalibration, StereoCameras, WristCamera
 from vfi.observation import CameraFrame, Observation
 
 VERSION = 1
@@ -84,8 +85,8 @@ class EpisodeStart:
     """CAD pose of every port in the panel frame (the board drawing)."""
     port_types: list
     """CAD port types, left to right (the board drawing)."""
-    calib_dir: str | None
-    """Calibration directory the runner checked; None for the data-sheet values."""
+    calibration: CellCalibration
+    """The run's calibration, read and checked once by the runner (the policy reads no file)."""
     force_limit: float
     dt: float
     """Control period (s)."""
@@ -188,10 +189,12 @@ class Failed:
 
 MESSAGES: dict[str, type] = {c.__name__: c for c in (
     ArmState, Loaded, EpisodeStart, Stepped, SteppedMany, CameraFrame, Observation, Ack, Load, Step, Steps,
-    SetStiffness, Observe, Done, Failed)}
+    SetStiffness, Observe, Done, Failed, CellCalibration, WristCamera, StereoCameras)}
 """Every message type, by its name on the wire. The reply to :class:`Observe`
 is what a policy sees, :class:`vfi.observation.Observation` with its
-:class:`vfi.observation.CameraFrame` values, sent as it is."""
+:class:`vfi.observation.CameraFrame` values, sent as it is; the calibration
+:class:`EpisodeStart` carries is :class:`vfi.cell_calibration.CellCalibration`
+with its parts, likewise."""
 _FIELDS = {name: (tuple(f.name for f in dataclasses.fields(c)),
                   frozenset(f.name for f in dataclasses.fields(c)
                             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING))

@@ -18,13 +18,14 @@ from typing import Literal
 import numpy as np
 
 from tasks import make_env
+from vfi.cell_calibration import CellCalibration
 from vfi.config import check_range, parse_perturb
 from vfi.connectors import get_spec
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, write_records
 from vfi.eval.stats import wilson_interval
 from vfi.paths import DEFAULT_CALIB_DIR, calib_path
-from vfi.provenance import check_calibration, code_version, parse_calib_dir
+from vfi.provenance import code_version, parse_calib_dir
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 
@@ -188,22 +189,21 @@ def _check(a: EvalApproach) -> tuple[str | None, dict, str]:
     split = check_evaluation_seeds(a.seed, max(1, a.capture_trials))
     calib_dir = calib_path(parse_calib_dir(a.calib_dir))
     files = ("stereo.json",) + (("wrist.json",) if a.capture_trials else ())
-    hashes = check_calibration(calib_dir, files, parse_perturb([]).hardware())
+    cal = CellCalibration.read(calib_dir, files, parse_perturb([]).hardware())
     if os.path.exists(a.out) and not os.path.isdir(a.out):
         raise InputError(f"--out {a.out!r} is a file; give a directory")
-    return calib_dir, hashes, split
+    return calib_dir, cal, split
 
 
-def _run_rig(a: EvalApproach, calib_dir: str | None, n: int, grasp_error: dict, name: str) -> list[dict]:
+def _run_rig(a: EvalApproach, calibration: CellCalibration, n: int, grasp_error: dict, name: str) -> list[dict]:
     from tqdm import tqdm
 
-    from calibration.stereo import StereoCalibration
     from policies.approach import APPROACH_DZ
     from tasks.approach_rig import measure_at_offsets, work_area_offsets
     from vfi.hardware import mono_camera_poses, mono_K
     from vfi.perception.approach_model import MonoCamera
 
-    cal = StereoCalibration.load(os.path.join(calib_dir, "stereo.json")) if calib_dir else None
+    cal = calibration.stereo
     env = make_env(a.socket, parse_perturb(["panel_rot_range_deg=0"]))
     env.reset(seed=a.seed, options=dict(panel_pose=dict(dxyz=(0.0, 0.0, 0.0), abg_deg=(0.0, 0.0, 0.0)),
                                         grasp_error=grasp_error))
@@ -220,37 +220,37 @@ def _run_rig(a: EvalApproach, calib_dir: str | None, n: int, grasp_error: dict, 
 def run_eval_approach(a: EvalApproach) -> dict:
     import json
 
-    calib_dir, hashes, split = _check(a)
+    calib_dir, cal, split = _check(a)
     os.makedirs(a.out, exist_ok=True)
     res = dict(command="eval approach", socket=a.socket, seed=a.seed, seed_split=split, calib_dir=calib_dir,
-               calibration=hashes)
+               calibration=cal.files)
     if a.points:
-        pos = _run_rig(a, calib_dir, a.points, dict(dxy=(0.0, 0.0), rotvec=(0.0, 0.0, 0.0)), "position")
+        pos = _run_rig(a, cal, a.points, dict(dxy=(0.0, 0.0), rotvec=(0.0, 0.0, 0.0)), "position")
         res["position"] = position_summary(pos)
         res["fig6"] = plot_fig6(pos, os.path.join(a.out, "fig6.png")) if res["position"].get("n_ok", 0) >= 4 else None
     if a.incl_points:
         t = np.radians(a.incl_deg) / np.sqrt(2)
-        inc = _run_rig(a, calib_dir, a.incl_points, dict(dxy=(0.0, 0.0), rotvec=(t, t, 0.0)), "inclination")
+        inc = _run_rig(a, cal, a.incl_points, dict(dxy=(0.0, 0.0), rotvec=(t, t, 0.0)), "inclination")
         res["inclination"] = inclination_summary(inc)
     if a.capture_trials:
-        res["capture"] = _run_capture(a, calib_dir, hashes)
+        res["capture"] = _run_capture(a, calib_dir, cal)
     with open(os.path.join(a.out, "summary.json"), "w") as f:
         json.dump(res, f, indent=1)
     return res
 
 
-def _run_capture(a: EvalApproach, calib_dir: str | None, hashes: dict) -> dict:
+def _run_capture(a: EvalApproach, calib_dir: str | None, calibration: CellCalibration) -> dict:
     from tqdm import tqdm
 
     config = dict(socket=a.socket, grasp=a.capture_grasp, grasp_mm=a.capture_grasp_mm,
-                  acquisitions=a.capture_acquisitions, calib_dir=calib_dir, calibration=hashes,
+                  acquisitions=a.capture_acquisitions, calib_dir=calib_dir, calibration=calibration.files,
                   code_version=code_version())
     seeds = range(a.seed, a.seed + a.capture_trials)
     with ResultsWriter(os.path.join(a.out, "capture.jsonl"), config, key="seed") as out:
         todo = [s for s in seeds if s not in out.done]
         env = make_env(a.socket) if todo else None
         for seed in tqdm(todo, desc="capture"):
-            out.append(capture_trial(env, seed, a.capture_grasp_mm, a.capture_acquisitions, 3, calib_dir,
+            out.append(capture_trial(env, seed, a.capture_grasp_mm, a.capture_acquisitions, 3, calibration,
                                      grasp=a.capture_grasp))
         if env is not None:
             env.close()
@@ -276,14 +276,14 @@ def capture_summary(rs: list[dict], capture_range) -> dict:
 
 
 def capture_trial(env, seed: int, grasp_mm: float, acquisitions: int, max_iters: int,
-                  calib_dir: str | None, grasp: str = "disc") -> dict:
+                  calibration: CellCalibration, grasp: str = "disc") -> dict:
     """One trial of the approach step's acceptance test: default randomization,
     an in-hand offset (which the wrist camera cannot see) uniform in a disc of
     ``grasp_mm`` or, with ``grasp="pads"``, uniform along the finger pads (the
     plug's x) within ``grasp_mm``; Zhang et al.'s coarse pose, the approach step;
     scored by where the plug hangs at hand-over against the true opening of
     the port of the type nearest the coarse pose."""
-    from policies.approach import approach_step, load_stereo
+    from policies.approach import approach_step, fixed_cameras
     from policies.vision import VisionOnlyPolicy
     from tasks.interface import CellArm
     from vfi.eval.trial import episode_context
@@ -298,7 +298,7 @@ def capture_trial(env, seed: int, grasp_mm: float, acquisitions: int, max_iters:
         r = grasp_mm * 1e-3 * abs(2 * rng.random() - 1)
     env.reset(seed=seed, options=dict(grasp_error=dict(dxy=(r * np.cos(a), r * np.sin(a)), rotvec=(0.0, 0.0, 0.0))))
     arm = CellArm(env)
-    ctx = episode_context(env, arm, None, calib_dir)
+    ctx = episode_context(env, arm, None, calibration)
     X_Ws, _, failure, _ = VisionOnlyPolicy().locate(ctx)
     rec = dict(seed=seed, grasp=grasp, acquisitions=acquisitions, grasp_mm=float(r * 1e3),
                coarse_failure=failure, failure=None, looks=0, captured=False,
@@ -320,7 +320,7 @@ def capture_trial(env, seed: int, grasp_mm: float, acquisitions: int, max_iters:
     from vfi.control.motion import pre_insertion_pose
 
     rec["coarse_residual_mm"] = [float(v * 1e3) for v in residual(pre_insertion_pose(X_Ws, 0.015))]
-    cams, G, zero = load_stereo(ctx)
+    cams, G, zero = fixed_cameras(ctx)
     res = approach_step(ctx, X_Ws, cams, G, zero, acquisitions, max_iters)
     rec["looks"] = len(res.estimates)
     rec["E_mm"] = [[float(v * 1e3) for v in e.E_W] for e in res.estimates if e.E_W is not None]

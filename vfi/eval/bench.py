@@ -98,13 +98,14 @@ def _bench_oracle_rtf(u, a: Bench) -> list[float]:
     episodes, the physics-bound end of a campaign; after one untimed
     episode, which starts this process's policy host (an interpreter and
     the policies' imports, paid once per campaign worker)."""
+    from vfi.cell_calibration import CellCalibration
     from vfi.eval.trial import run_episode
     from vfi.paths import DEFAULT_FORCE_LIMIT
 
     out = []
     for i in range(1 + max(1, a.repeats // 4)):
         t0 = time.perf_counter()
-        run_episode(u, "oracle", i, a.seed + i, "development", None, DEFAULT_FORCE_LIMIT)
+        run_episode(u, "oracle", i, a.seed + i, "development", CellCalibration.nominal(), DEFAULT_FORCE_LIMIT)
         out.append(u._sim_time() / (time.perf_counter() - t0))
     return out[1:]
 
@@ -173,6 +174,7 @@ def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
 
     from policies.vision import VisionOnlyPolicy, detection_pose, wrist_camera
     from tasks.interface import CellArm
+    from vfi.cell_calibration import CellCalibration
     from vfi.control.motion import move_linear
     from vfi.eval.trial import episode_context
 
@@ -180,7 +182,7 @@ def _bench_pose_pipeline(u, a: Bench) -> dict[str, list[float]]:
     cv2.setNumThreads(1)
     pol = VisionOnlyPolicy()
     pol._load()
-    K, X_HC, _ = wrist_camera(None)
+    K, X_HC, _ = wrist_camera(CellCalibration.nominal())
     out: dict[str, list[float]] = {}
     for i in range(max(1, a.repeats // 4)):
         u.reset(seed=a.seed + i)

@@ -13,10 +13,10 @@ has no side effect but itself. The driver appends each record through
 :mod:`vfi.eval.results` as it arrives, so a killed driver loses only the
 episodes in flight and a re-run of the same command runs exactly those. A
 worker that dies has its episodes re-run in a fresh pool (Ray retries its
-tasks itself); an episode is written once, when its record arrives. Every
-path a worker reads (the calibration directory) is absolute, resolved
-against the driver's working directory: a Ray worker runs in the directory
-its cluster was started in.
+tasks itself); an episode is written once, when its record arrives. The
+calibration is read once, by the driver (``prepare``), and each episode's
+unit carries it as data: a worker reads no calibration file (a Ray worker
+runs in the directory its cluster was started in, and would find another).
 """
 
 from __future__ import annotations
@@ -331,7 +331,7 @@ def episode_record(unit: dict) -> tuple[int, dict]:
         _ENVS[key] = make_env(unit["socket"], cell)
     _ENVS.move_to_end(key)
     rec, _ = run_episode(_ENVS[key], unit["policy"], unit["episode"], unit["seed"], unit["seed_split"],
-                         unit["calib_dir"], unit["force_limit"])
+                         unit["calibration"], unit["force_limit"])
     return unit["trial"], rec
 
 
@@ -364,7 +364,7 @@ def _units(plan, writers) -> list[dict]:
         for k, (t, p) in enumerate(plan):
             if i not in writers[k].done:
                 units.append(dict(trial=k, policy=t.policy, socket=t.socket, perturb=t.perturb, episode=i, seed=t.seed + i,
-                                  seed_split=p.seed_split, calib_dir=p.calib_dir, force_limit=t.force_limit))
+                                  seed_split=p.seed_split, calibration=p.calibration, force_limit=t.force_limit))
     # Blocks of BLOCK episodes per environment: a worker mostly reuses the
     # one it has built, and a campaign stopped early has every socket type and
     # condition about equally far along.

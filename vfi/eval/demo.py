@@ -137,7 +137,7 @@ def film_episode(socket: str, perturb: list[str], seed: int, out: str) -> dict:
                       out=os.path.join(out, "filmed_episode.jsonl"))
     p = prepare(cfg)
     env = make_env(socket, p.cell)
-    rec, frames = run_episode(env, cfg.policy, 0, seed, p.seed_split, p.calib_dir, cfg.force_limit, video="insertion")
+    rec, frames = run_episode(env, cfg.policy, 0, seed, p.seed_split, p.calibration, cfg.force_limit, video="insertion")
     env.close()
     mp4, png = os.path.join(out, "insertion.mp4"), os.path.join(out, "insertion_strip.png")
     _write_video(mp4, frames)

@@ -23,7 +23,7 @@ from vfi.eval.results import ResultsWriter, read_records
 from vfi.geometry import inv, pose_error
 from vfi.paths import DEFAULT_CALIB_DIR, calib_path
 from vfi.perception.socket_pose import PoseOptions
-from vfi.provenance import ROOT, check_calibration, code_version, parse_calib_dir
+from vfi.provenance import ROOT, code_version, parse_calib_dir
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 
@@ -88,6 +88,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
     from tasks import make_env
     from tasks.interface import CellArm
     from tasks.truth_views import true_socket_boxes
+    from vfi.cell_calibration import CellCalibration
     from vfi.config import CellConfig, check_range
     from vfi.connectors import get_spec
     from vfi.control.motion import move_linear
@@ -106,13 +107,13 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
     frames = list(_frames(a, np.random.default_rng(a.seed)))
     split = check_evaluation_seeds(a.seed, max(1, len(frames)))
     calib_dir = calib_path(parse_calib_dir(a.calib_dir))
-    hashes = check_calibration(calib_dir, (WRIST_FILE,), CellConfig().hardware())
+    cal = CellCalibration.read(calib_dir, (WRIST_FILE,), CellConfig().hardware())
     if os.path.exists(a.out) and not os.path.isdir(a.out):
         raise InputError(f"--out {a.out!r} is a file; give a directory")
     path = os.path.join(a.out, "records.jsonl")
     config = dict({k: v for k, v in asdict(a).items() if k not in ("out", "calib_dir")}, calib_dir=calib_dir,
-                  calibration=hashes, seed_split=split, code_version=code_version())
-    K_cal, X_HC_cal, cam_source = wrist_camera(calib_dir)
+                  calibration=cal.files, seed_split=split, code_version=code_version())
+    K_cal, X_HC_cal, cam_source = wrist_camera(cal)
     sr = load_espcn()
     envs, qdet = {}, {}
     with ResultsWriter(path, config, key="key") as out:
@@ -126,11 +127,11 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
             if sock not in qdet:
                 u.reset(seed=a.seed, options=opts)
                 arm = CellArm(u)
-                move_linear(arm, detection_pose(episode_context(u, arm, None, calib_dir), X_HC_cal))
+                move_linear(arm, detection_pose(episode_context(u, arm, None, cal), X_HC_cal))
                 qdet[sock] = arm.observe().q.copy()
             u.reset(seed=a.seed + n, options=dict(opts, qpos=qdet[sock]))
             arm = CellArm(u)
-            ctx = episode_context(u, arm, None, calib_dir)
+            ctx = episode_context(u, arm, None, cal)
             obs = arm.observe(("wrist",))
             fr = obs.cameras["wrist"]
             X_Ws_true = u.target_socket_pose
@@ -144,7 +145,7 @@ def run_eval_pose(a: EvalPose, progress: bool = True) -> dict:
                 variants["true_camera"] = ("true", PoseOptions(), a.boxes)
                 if a.boxes == "detector":
                     variants["truth_box"] = ("calibrated", PoseOptions(), "truth")
-                cams["nominal"] = wrist_camera(None)[:2]
+                cams["nominal"] = wrist_camera(CellCalibration.nominal())[:2]
                 cams["true"] = (u.true_intrinsics_opencv("wrist"), inv(_fk(obs.q)) @ u.true_camera_pose("wrist"))
             for name, (cam, po, boxes) in variants.items():
                 K, X_HC = cams[cam]

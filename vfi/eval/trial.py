@@ -21,14 +21,15 @@ from typing import Literal
 
 import numpy as np
 
+from vfi.cell_calibration import CellCalibration
 from vfi.config import CellConfig, check_range, parse_perturb
 from vfi.connectors import get_spec
 from vfi.errors import InputError
 from vfi.eval.results import RUN_IDENTITY_IGNORES, ResultsWriter, check_output_path, normalise, read_records, run_identity
 from vfi.eval.stats import wilson_interval
 from vfi.geometry import inv, pose_error
-from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, STEREO_FILE, WRIST_FILE, calib_path
-from vfi.provenance import check_calibration, checkpoint_hashes, code_version, parse_calib_dir
+from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path
+from vfi.provenance import checkpoint_hashes, code_version, parse_calib_dir
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 RECORD_FIELDS = ("success", "eps_pos_mm", "eps_ori_deg", "t_detect_s", "t_insert_s", "t_total_s", "attempts",
@@ -98,10 +99,11 @@ class Prepared:
     """The policy's class (its declarations: truth, calibration files,
     checkpoints, cameras); it runs in the policy host, never here."""
     cell: CellConfig
-    calib_dir: str | None
-    """The calibration directory made absolute against the driver's working
-    directory, so that a worker in another directory (a Ray task) reads the
-    same files; the record's ``config`` keeps it as given."""
+    calibration: CellCalibration
+    """The policy's declared calibration files, checked and read once here
+    (the data-sheet values for ``--calib-dir none``): every episode's policy,
+    in any worker, is given this, and no file is read again; the record's
+    ``config`` names the directory as given and the files by their hashes."""
     config: dict
     seed_split: str
 
@@ -128,11 +130,8 @@ def prepare(cfg: TrialConfig) -> Prepared:
         if bad:
             raise InputError(f"--video-episodes {bad}: must be within [0, {cfg.episodes - 1}]")
     calib_dir = parse_calib_dir(cfg.calib_dir)
-    files = cls.calib_files
     # The records name the directory as given; the default reads the shipped files from any working directory.
-    calibration = check_calibration(calib_path(calib_dir), files, cell.hardware())
-    for name in files if calib_dir else ():
-        load_calibration(os.path.join(calib_path(calib_dir), name))
+    calibration = CellCalibration.read(calib_path(calib_dir), cls.calib_files, cell.hardware())
     checkpoints = cls.checkpoints
     if cls.extra_checkpoints is not Policy.extra_checkpoints:
         # The policy runs in its own process (vfi.eval.cell): an instance is
@@ -148,12 +147,12 @@ def prepare(cfg: TrialConfig) -> Prepared:
                          "simulator's truth labels (the ablation: no cell has them); give --allow-truth-labels to run it")
     config = normalise(dict(
         policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb), cell=cell.to_dict(),
-        force_limit=cfg.force_limit, calib_dir=calib_dir, calibration=calibration,
+        force_limit=cfg.force_limit, calib_dir=calib_dir, calibration=calibration.files,
         checkpoints=checkpoint_hashes(checkpoints), code_version=code_version()))
     if truth:
         # Only when used: the resume key of every other run stays as it was.
         config["truth_labelled"] = [os.path.basename(p) for p in truth]
-    return Prepared(cls, cell, None if calib_dir is None else os.path.abspath(calib_path(calib_dir)), config, split)
+    return Prepared(cls, cell, calibration, config, split)
 
 
 def truth_labelled_checkpoints(paths) -> list[str]:
@@ -165,33 +164,22 @@ def truth_labelled_checkpoints(paths) -> list[str]:
     return [p for p in paths if p.endswith(".pt") and truth_labelled(p)]
 
 
-def load_calibration(path: str):
-    """Parse a calibration file with its own loader (a corrupt file is an error here, before the run)."""
-    name = os.path.basename(path)
-    if name == WRIST_FILE:
-        from calibration.wrist import load_wrist_calibration
-
-        return load_wrist_calibration(path)
-    if name == STEREO_FILE:
-        from calibration.stereo import StereoCalibration
-
-        return StereoCalibration.load(path)
-    raise ValueError(f"{path}: no loader for a calibration file named {name!r}")
-
-
-def episode_context(env, arm, policy, calib_dir: str | None = None, force_limit: float = DEFAULT_FORCE_LIMIT):
+def episode_context(env, arm, policy, calibration: CellCalibration | None = None,
+                    force_limit: float = DEFAULT_FORCE_LIMIT):
     """What a policy is handed for one episode: the narrow arm, the nominal
-    cell, the board drawing, the checked calibration directory; the true
-    target pose for a policy that declares ``uses_truth`` (the oracle)."""
+    cell, the board drawing, the calibration read by the runner (None: the
+    data-sheet values); the true target pose for a policy that declares
+    ``uses_truth`` (the oracle)."""
     from policies import EpisodeContext
     from tasks.builders import port_poses_in_panel
 
     return EpisodeContext(arm=arm, spec=env.connector, cell=env.cell.nominal(), X_panel_s_cad=port_poses_in_panel(env.layout),
-                          port_types=list(env.layout.types), calib_dir=calib_dir, force_limit=force_limit,
+                          port_types=list(env.layout.types),
+                          calibration=CellCalibration.nominal() if calibration is None else calibration, force_limit=force_limit,
                           oracle_X_Ws=env.target_socket_pose if getattr(policy, "uses_truth", False) else None)
 
 
-def episode_start(env, arm, episode: int, calib_dir: str | None, force_limit: float, uses_truth: bool):
+def episode_start(env, arm, episode: int, calibration: CellCalibration, force_limit: float, uses_truth: bool):
     """The first message of an episode to the policy's process: what
     :func:`episode_context` hands an in-process policy, as plain data; the
     true target pose only for a class that declares ``uses_truth``."""
@@ -201,7 +189,7 @@ def episode_start(env, arm, episode: int, calib_dir: str | None, force_limit: fl
 
     return EpisodeStart(episode=episode, socket=env.connector.name, cell=dataclasses.asdict(env.cell.nominal()),
                         X_panel_s_cad=port_poses_in_panel(env.layout), port_types=list(env.layout.types),
-                        calib_dir=calib_dir, force_limit=force_limit, dt=arm.dt, state=arm_state(arm),
+                        calibration=calibration, force_limit=force_limit, dt=arm.dt, state=arm_state(arm),
                         oracle_X_Ws=env.target_socket_pose if uses_truth else None)
 
 
@@ -265,8 +253,8 @@ def _approach_score(env, outcome) -> dict:
                 approach_captured=bool(abs(r[0]) < cap[0] and abs(r[1]) < cap[1]))
 
 
-def run_episode(env, policy: str, episode: int, seed: int, seed_split: str, calib_dir: str | None, force_limit: float,
-                video: str | None = None) -> tuple[dict, list | None]:
+def run_episode(env, policy: str, episode: int, seed: int, seed_split: str, calibration: CellCalibration,
+                force_limit: float, video: str | None = None) -> tuple[dict, list | None]:
     """One episode on a built ``env``: reset to ``seed``, the run of a fresh
     ``policy`` (a registered name or ``package.module:Class``) in this
     process's policy host (:mod:`vfi.eval.cell`), the truth-side score. The
@@ -288,7 +276,7 @@ def run_episode(env, policy: str, episode: int, seed: int, seed_split: str, cali
     env.reset(seed=seed)
     arm = CellArm(env)
     frames = _attach_video(env, arm, on_arm_step, video) if video else None
-    done, uses_truth = host.run(policy, arm, lambda truth: episode_start(env, arm, episode, calib_dir, force_limit, truth))
+    done, uses_truth = host.run(policy, arm, lambda truth: episode_start(env, arm, episode, calibration, force_limit, truth))
     outcome = PolicyOutcome(**{f.name: getattr(done, f.name) for f in dataclasses.fields(done)})
     rec = dict(episode=episode, seed=seed, seed_split=seed_split, uses_truth=uses_truth,
                ports=list(env.layout.types), panel_offset=env.panel_offset, grasp_error=env.grasp_error,
@@ -313,7 +301,7 @@ def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
         env = make_env(cfg.socket, p.cell) if todo else None
         for i in tqdm(todo, desc=f"{cfg.policy}/{cfg.socket}", disable=not progress):
             video = cfg.video_camera if cfg.video and i in cfg.video_episodes else None
-            rec, frames = run_episode(env, cfg.policy, i, cfg.seed + i, p.seed_split, p.calib_dir, cfg.force_limit, video)
+            rec, frames = run_episode(env, cfg.policy, i, cfg.seed + i, p.seed_split, p.calibration, cfg.force_limit, video)
             out.append(rec)
             if frames is not None:
                 _write_video(video_path(cfg.video, i, len(cfg.video_episodes)), frames)
