@@ -14,14 +14,10 @@ from policies.bounds import insert_at
 from policies.vision import CHECKPOINTS, WRIST_FILE
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
-from vfi.paths import STEREO_FILE
+from vfi.paths import APPROACH_DZ, STEREO_FILE
 from vfi.perception.approach_measure import ApproachEstimate, TaughtZero, approach_estimate, find_opening
 from vfi.perception.approach_model import MonoCamera
 
-APPROACH_DZ = 0.015
-"""Hover height of the plug tip above the face while the cameras look (m):
-high enough that the plug hides none of the opening from camera 1 over the
-+-2 mm work area, low enough that weak perspective holds."""
 
 def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
     """The fixed cameras as drawn (poses) with their data-sheet lenses."""

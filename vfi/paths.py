@@ -31,6 +31,12 @@ whose identity includes them."""
 DEFAULT_FORCE_LIMIT = 40.0
 """Wrench bound that stops a motion (N): the plugs' data-sheet insertion
 forces are under it."""
+APPROACH_DZ = 0.015
+"""Approach height: the plug tip's hover above the socket face while the
+fixed cameras look (m), the same when ``vfi calibrate stereo`` teaches them
+and when the approach step, the force labelling and the evaluations use
+them: high enough that the plug hides none of the opening from camera 1
+over the +-2 mm work area, low enough that weak perspective holds."""
 
 
 def calib_path(calib_dir: str | None) -> str | None:

@@ -24,7 +24,7 @@ from vfi.connectors import get_spec
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, write_records
 from vfi.eval.stats import wilson_interval
-from vfi.paths import DEFAULT_CALIB_DIR, calib_path
+from vfi.paths import APPROACH_DZ, DEFAULT_CALIB_DIR, calib_path
 from vfi.provenance import code_version, parse_calib_dir
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
@@ -198,7 +198,6 @@ def _check(a: EvalApproach) -> tuple[str | None, dict, str]:
 def _run_rig(a: EvalApproach, calibration: CellCalibration, n: int, grasp_error: dict, name: str) -> list[dict]:
     from tqdm import tqdm
 
-    from policies.approach import APPROACH_DZ
     from tasks.approach_rig import measure_at_offsets, work_area_offsets
     from vfi.hardware import mono_camera_poses, mono_K
     from vfi.perception.approach_model import MonoCamera
@@ -319,7 +318,7 @@ def capture_trial(env, seed: int, grasp_mm: float, acquisitions: int, max_iters:
 
     from vfi.control.motion import pre_insertion_pose
 
-    rec["coarse_residual_mm"] = [float(v * 1e3) for v in residual(pre_insertion_pose(X_Ws, 0.015))]
+    rec["coarse_residual_mm"] = [float(v * 1e3) for v in residual(pre_insertion_pose(X_Ws, APPROACH_DZ))]
     cams, G, zero = fixed_cameras(ctx)
     res = approach_step(ctx, X_Ws, cams, G, zero, acquisitions, max_iters)
     rec["looks"] = len(res.estimates)

@@ -30,10 +30,10 @@ class Bench:
 def _bench_approach(u, repeats: int) -> list[float]:
     """The two-camera paper's processing of one image pair (both cameras, kernel to E) on
     one core, the plug hovering above the target socket."""
-    from policies.approach import APPROACH_DZ
     from tasks.interface import CellArm
     from vfi.control.motion import move_linear, pre_insertion_pose
     from vfi.hardware import mono_camera_poses, mono_K
+    from vfi.paths import APPROACH_DZ
     from vfi.perception.approach_measure import approach_estimate
     from vfi.perception.approach_model import MonoCamera
 

@@ -250,12 +250,12 @@ def _taught_hover(socket: str, seed: int, drawing_pose: bool = True, perturb: tu
     socket pose where the robot seated the plug (its kinematics: the tool
     frame at the seat, raised by the insertion depth). Returns (env, arm,
     X_Ws, hover pose), or raises ValueError if the insertion failed."""
-    from policies.approach import APPROACH_DZ
     from tasks.builders import socket_pose_in_panel
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
     from vfi.control.motion import move_linear
     from vfi.geometry import make_pose
+    from vfi.paths import APPROACH_DZ
 
     env = make_env(socket, parse_perturb([*perturb, *(_PANEL_PINS if drawing_pose else ())]))
     env.reset(seed=seed)

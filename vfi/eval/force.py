@@ -26,7 +26,7 @@ from vfi.control.probe import check_design
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
-from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path
+from vfi.paths import APPROACH_DZ, DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path
 from vfi.provenance import ROOT, check_calibration, code_version, command_line, parse_calib_dir, without_hardware_seed
 from vfi.seeds import TRAIN, check_evaluation_seeds, check_training_seeds
 
@@ -87,7 +87,6 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
                     force_limit: float, near_frac: float = 0.0, near: float = 0.0,
                     probe: str = "straight") -> tuple[list[dict], str | None]:
     """One episode's presses, or ([], why) when the teach or the look fails."""
-    from policies.approach import APPROACH_DZ
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
     from vfi.control.motion import move_linear, pre_insertion_pose
