@@ -1,0 +1,45 @@
+"""Every registered policy on every connector type, one episode each, as
+`vfi trial` runs it (checked inputs, the calibration read once, the policy
+in the policy host, the truth-side score): the oracle seats, and every other
+policy ends in a record, seated or with a reason, never an exception."""
+
+import pytest
+
+from policies import POLICIES
+from vfi.connectors import CONNECTORS
+
+pytestmark = pytest.mark.sim
+
+SEED = 1000
+"""A development seed (episode 0 of the default campaign)."""
+
+
+@pytest.mark.parametrize("socket", sorted(CONNECTORS))
+def test_every_policy_runs_an_episode_on_every_connector_type(socket, tmp_path):
+    from tasks import make_env
+    from vfi.eval.trial import TrialConfig, prepare, run_episode
+
+    # One environment per socket type for all its policies: a record depends
+    # on its seed only, not on what the env ran before (run_episode's contract).
+    env = None
+    try:
+        for name in sorted(POLICIES):
+            cfg = TrialConfig(policy=name, socket=socket, episodes=1, seed=SEED, out=str(tmp_path / f"{name}.jsonl"))
+            p = prepare(cfg)
+            if env is None:
+                env = make_env(socket, p.cell)
+            rec, _ = run_episode(env, name, 0, SEED, p.seed_split, p.calibration, cfg.force_limit)
+            what = f"{name}/{socket}: {rec['failure']!r}"
+            assert rec["uses_truth"] is (name == "oracle"), what
+            assert isinstance(rec["success"], bool) and rec["t_insert_s"] >= 0 and rec["peak_force_n"] >= 0, what
+            if rec["success"]:
+                assert rec["failure"] is None, what
+            else:
+                # A reason, as the policy or the scoring gives it: one line, no traceback.
+                f = rec["failure"]
+                assert isinstance(f, str) and f.strip() and "\n" not in f and "Traceback" not in f, what
+            if name == "oracle":
+                assert rec["success"] and rec["eps_pos_mm"] < 1e-6, what
+    finally:
+        if env is not None:
+            env.close()
