@@ -171,6 +171,36 @@ def test_policies_that_need_the_fixed_cameras_are_left_out_where_they_are_lost(t
     assert skipped == ["vision-approach/hdmi [approach_cameras=false]: needs the fixed cameras"]
 
 
+def test_a_campaigns_episodes_are_frozen_jobs_carrying_the_calibration_read_once(tmp_path):
+    """The driver's units: one frozen job per episode not yet recorded, each
+    with the calibration its trial read (one object, pickled to a worker),
+    so no worker reads a calibration file."""
+    import dataclasses
+    import pickle
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from vfi.eval.campaign import _units
+
+    plan, _ = check(Campaign(policies=["vision-only", "blind"], episodes=3, seed=1000, condition=["default", "grasp_slip=0.0005"],
+                             out=str(tmp_path / "c")))
+    writers = [SimpleNamespace(done={1: {}} if k == 0 else {}) for k in range(len(plan))]
+    units = _units(plan, writers)
+    assert sorted((k, j.episode) for k, j in units) == sorted((k, i) for k in range(4) for i in range(3) if (k, i) != (0, 1))
+    for k, job in units:
+        t, p = plan[k]
+        assert (job.policy, job.socket, list(job.perturb), job.seed, job.force_limit) == (
+            t.policy, t.socket, t.perturb, 1000 + job.episode, t.force_limit)
+        assert job.calibration is p.calibration
+    vision = next(j for k, j in units if j.policy == "vision-only")
+    assert vision.calibration.wrist.method != "nominal" and set(vision.calibration.files) == {"wrist.json"}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        vision.seed = 0
+    back = pickle.loads(pickle.dumps(vision))
+    assert np.array_equal(back.calibration.wrist.X_HC, vision.calibration.wrist.X_HC) and back.seed == vision.seed
+
+
 # ---------------------------------------------------------------- on the cell
 
 SEED = 1000

@@ -17,7 +17,7 @@ SEED = 1000
 @pytest.mark.parametrize("socket", sorted(CONNECTORS))
 def test_every_policy_runs_an_episode_on_every_connector_type(socket, tmp_path):
     from tasks import make_env
-    from vfi.eval.trial import TrialConfig, prepare, run_episode
+    from vfi.eval.trial import TrialConfig, episode_job, prepare, run_episode
 
     # One environment per socket type for all its policies: a record depends
     # on its seed only, not on what the env ran before (run_episode's contract).
@@ -28,7 +28,7 @@ def test_every_policy_runs_an_episode_on_every_connector_type(socket, tmp_path):
             p = prepare(cfg)
             if env is None:
                 env = make_env(socket, p.cell)
-            rec, _ = run_episode(env, name, 0, SEED, p.seed_split, p.calibration, cfg.force_limit)
+            rec, _ = run_episode(env, episode_job(cfg, p, 0))
             what = f"{name}/{socket}: {rec['failure']!r}"
             assert rec["uses_truth"] is (name == "oracle"), what
             assert isinstance(rec["success"], bool) and rec["t_insert_s"] >= 0 and rec["peak_force_n"] >= 0, what

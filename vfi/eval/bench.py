@@ -99,13 +99,14 @@ def _bench_oracle_rtf(u, a: Bench) -> list[float]:
     episode, which starts this process's policy host (an interpreter and
     the policies' imports, paid once per campaign worker)."""
     from vfi.cell_calibration import CellCalibration
-    from vfi.eval.trial import run_episode
+    from vfi.eval.trial import EpisodeJob, run_episode
     from vfi.paths import DEFAULT_FORCE_LIMIT
 
     out = []
     for i in range(1 + max(1, a.repeats // 4)):
         t0 = time.perf_counter()
-        run_episode(u, "oracle", i, a.seed + i, "development", CellCalibration.nominal(), DEFAULT_FORCE_LIMIT)
+        run_episode(u, EpisodeJob("oracle", u.connector.name, (), i, a.seed + i, "development", CellCalibration.nominal(),
+                                  DEFAULT_FORCE_LIMIT))
         out.append(u._sim_time() / (time.perf_counter() - t0))
     return out[1:]
 

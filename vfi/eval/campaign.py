@@ -38,7 +38,7 @@ from typing import Literal
 from vfi.config import check_range, parse_perturb
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, read_records
-from vfi.eval.trial import TrialConfig, check_force_limit, prepare, run_episode, summarize, summary_table
+from vfi.eval.trial import EpisodeJob, TrialConfig, check_force_limit, episode_job, prepare, run_episode, summarize, summary_table
 from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT
 from vfi.seeds import DEVELOPMENT
 
@@ -313,26 +313,25 @@ BLOCK = 10
 """Episodes of one socket type and condition run together."""
 
 
-def episode_record(unit: dict) -> tuple[int, dict]:
-    """Run one episode of a campaign: ``unit`` names the trial (its index, the
-    policy, socket type, cell settings, calibration, force limit) and the
-    episode. The worker's environment for that socket type and cell is built
-    on first use and kept, as is its policy host (started first, so that
-    its imports overlap the first build); the record depends only on ``unit``."""
+def episode_record(trial: int, job: EpisodeJob) -> tuple[int, dict]:
+    """Run one episode of a campaign, ``job`` of the trial of index ``trial``;
+    returns (``trial``, its record). The worker's environment for the job's
+    socket type and cell is built on first use and kept, as is its policy
+    host (started first, so that its imports overlap the first build); the
+    record depends only on ``job``."""
     from tasks import make_env
     from vfi.eval.cell import policy_host
 
     policy_host()
-    cell = parse_perturb(unit["perturb"])
-    key = (unit["socket"], repr(cell.to_dict()))
+    cell = parse_perturb(list(job.perturb))
+    key = (job.socket, repr(cell.to_dict()))
     if key not in _ENVS:
         if len(_ENVS) >= MAX_ENVS:
             _ENVS.popitem(last=False)[1].close()
-        _ENVS[key] = make_env(unit["socket"], cell)
+        _ENVS[key] = make_env(job.socket, cell)
     _ENVS.move_to_end(key)
-    rec, _ = run_episode(_ENVS[key], unit["policy"], unit["episode"], unit["seed"], unit["seed_split"],
-                         unit["calibration"], unit["force_limit"])
-    return unit["trial"], rec
+    rec, _ = run_episode(_ENVS[key], job)
+    return trial, rec
 
 
 def render_threads(workers: int) -> int:
@@ -357,36 +356,32 @@ def _worker_init(parent: int, threads: int) -> None:
 
 # ---------------------------------------------------------------- the driver
 
-def _units(plan, writers) -> list[dict]:
-    """The episodes not yet in any results file."""
-    units = []
-    for i in range(plan[0][0].episodes):
-        for k, (t, p) in enumerate(plan):
-            if i not in writers[k].done:
-                units.append(dict(trial=k, policy=t.policy, socket=t.socket, perturb=t.perturb, episode=i, seed=t.seed + i,
-                                  seed_split=p.seed_split, calibration=p.calibration, force_limit=t.force_limit))
+def _units(plan, writers) -> list[tuple[int, EpisodeJob]]:
+    """The episodes not yet in any results file: (trial index, job)."""
+    units = [(k, episode_job(t, p, i)) for i in range(plan[0][0].episodes)
+             for k, (t, p) in enumerate(plan) if i not in writers[k].done]
     # Blocks of BLOCK episodes per environment: a worker mostly reuses the
     # one it has built, and a campaign stopped early has every socket type and
     # condition about equally far along.
-    return sorted(units, key=lambda u: (u["episode"] // BLOCK, u["socket"], tuple(u["perturb"]), u["episode"]))
+    return sorted(units, key=lambda u: (u[1].episode // BLOCK, u[1].socket, u[1].perturb, u[1].episode))
 
 
 def _run_local(units, record, workers: int) -> None:
     if workers == 1:
-        for u in units:
-            record(*episode_record(u))
+        for k, job in units:
+            record(*episode_record(k, job))
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    todo = {(u["trial"], u["episode"]): u for u in units}
+    todo = {(k, job.episode): (k, job) for k, job in units}
     restarts = 0
     while todo:
         try:
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
                                      initargs=(os.getpid(), render_threads(workers))) as pool:
-                futs = [pool.submit(episode_record, u) for u in todo.values()]
+                futs = [pool.submit(episode_record, k, job) for k, job in todo.values()]
                 for f in as_completed(futs):
                     k, rec = f.result()
                     record(k, rec)
@@ -404,7 +399,7 @@ def _run_ray(ray, units, record, workers: int) -> None:
     pending, queue = [], list(units)
     while queue or pending:
         while queue and len(pending) < workers:
-            pending.append(remote.remote(queue.pop(0)))
+            pending.append(remote.remote(*queue.pop(0)))
         ready, pending = ray.wait(pending, num_returns=1)
         record(*ray.get(ready[0]))
 

@@ -131,13 +131,13 @@ def film_episode(socket: str, perturb: list[str], seed: int, out: str) -> dict:
     from tasks import make_env
     from tasks.interface import CellArm
     from vfi.eval.results import write_records
-    from vfi.eval.trial import TrialConfig, _write_video, prepare, run_episode
+    from vfi.eval.trial import TrialConfig, _write_video, episode_job, prepare, run_episode
 
     cfg = TrialConfig(policy="vision-force", socket=socket, episodes=1, seed=seed, perturb=perturb,
                       out=os.path.join(out, "filmed_episode.jsonl"))
     p = prepare(cfg)
     env = make_env(socket, p.cell)
-    rec, frames = run_episode(env, cfg.policy, 0, seed, p.seed_split, p.calibration, cfg.force_limit, video="insertion")
+    rec, frames = run_episode(env, episode_job(cfg, p, 0), video="insertion")
     env.close()
     mp4, png = os.path.join(out, "insertion.mp4"), os.path.join(out, "insertion_strip.png")
     _write_video(mp4, frames)

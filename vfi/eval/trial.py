@@ -108,6 +108,38 @@ class Prepared:
     seed_split: str
 
 
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode and everything its record depends on: a trial's checked
+    inputs (:class:`Prepared`) and the episode's index and seed. A trial runs
+    its jobs in turn; a campaign's driver makes them and its workers run them
+    (pickled to a pool process or a Ray task), so a job is plain data."""
+
+    policy: str
+    """A registered policy name or ``package.module:Class``."""
+    socket: str
+    """Target connector type."""
+    perturb: tuple[str, ...]
+    """Cell settings as KEY=VALUE: the cell the episode's environment is built as."""
+    episode: int
+    """Index of the episode in its trial."""
+    seed: int
+    """Reset seed (the trial's seed + ``episode``)."""
+    seed_split: str
+    """The declared seed range the seed lies in (:mod:`vfi.seeds`)."""
+    calibration: CellCalibration
+    """The calibration, read once when the trial was prepared."""
+    force_limit: float
+    """Wrench bound that stops a motion (N)."""
+
+
+def episode_job(cfg: TrialConfig, p: Prepared, episode: int) -> EpisodeJob:
+    """Episode ``episode`` of the trial ``cfg`` prepared as ``p``."""
+    return EpisodeJob(policy=cfg.policy, socket=cfg.socket, perturb=tuple(cfg.perturb), episode=episode,
+                      seed=cfg.seed + episode, seed_split=p.seed_split, calibration=p.calibration,
+                      force_limit=cfg.force_limit)
+
+
 def prepare(cfg: TrialConfig) -> Prepared:
     """Validate every option of ``cfg`` and the files it names (an InputError
     naming the option if one is bad); the resume key."""
@@ -253,15 +285,13 @@ def _approach_score(env, outcome) -> dict:
                 approach_captured=bool(abs(r[0]) < cap[0] and abs(r[1]) < cap[1]))
 
 
-def run_episode(env, policy: str, episode: int, seed: int, seed_split: str, calibration: CellCalibration,
-                force_limit: float, video: str | None = None) -> tuple[dict, list | None]:
-    """One episode on a built ``env``: reset to ``seed``, the run of a fresh
-    ``policy`` (a registered name or ``package.module:Class``) in this
+def run_episode(env, job: EpisodeJob, video: str | None = None) -> tuple[dict, list | None]:
+    """The episode ``job`` on ``env`` (built for its socket type and cell):
+    reset to its seed, the run of a fresh policy of its class in this
     process's policy host (:mod:`vfi.eval.cell`), the truth-side score. The
-    record depends on the seed and the trial's inputs only, never on what the
-    env or the host ran before (a campaign's workers rely on it). Returns
-    (record without ``config``, the frames of the camera named by ``video``
-    if given)."""
+    record depends on ``job`` only, never on what the env or the host ran
+    before (a campaign's workers rely on it). Returns (record without
+    ``config``, the frames of the camera named by ``video`` if given)."""
     import torch
 
     from policies.base import PolicyOutcome
@@ -273,12 +303,13 @@ def run_episode(env, policy: str, episode: int, seed: int, seed_split: str, cali
     torch.set_num_threads(1)
     host = policy_host()
     t_wall = time.time()
-    env.reset(seed=seed)
+    env.reset(seed=job.seed)
     arm = CellArm(env)
     frames = _attach_video(env, arm, on_arm_step, video) if video else None
-    done, uses_truth = host.run(policy, arm, lambda truth: episode_start(env, arm, episode, calibration, force_limit, truth))
+    done, uses_truth = host.run(job.policy, arm, lambda truth: episode_start(env, arm, job.episode, job.calibration,
+                                                                             job.force_limit, truth))
     outcome = PolicyOutcome(**{f.name: getattr(done, f.name) for f in dataclasses.fields(done)})
-    rec = dict(episode=episode, seed=seed, seed_split=seed_split, uses_truth=uses_truth,
+    rec = dict(episode=job.episode, seed=job.seed, seed_split=job.seed_split, uses_truth=uses_truth,
                ports=list(env.layout.types), panel_offset=env.panel_offset, grasp_error=env.grasp_error,
                **score_episode(env, outcome))
     rec["wall_s"] = time.time() - t_wall
@@ -301,7 +332,7 @@ def run_trial(cfg: TrialConfig, progress: bool = True) -> dict:
         env = make_env(cfg.socket, p.cell) if todo else None
         for i in tqdm(todo, desc=f"{cfg.policy}/{cfg.socket}", disable=not progress):
             video = cfg.video_camera if cfg.video and i in cfg.video_episodes else None
-            rec, frames = run_episode(env, cfg.policy, i, cfg.seed + i, p.seed_split, p.calibration, cfg.force_limit, video)
+            rec, frames = run_episode(env, episode_job(cfg, p, i), video)
             out.append(rec)
             if frames is not None:
                 _write_video(video_path(cfg.video, i, len(cfg.video_episodes)), frames)
