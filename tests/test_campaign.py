@@ -171,6 +171,23 @@ def test_policies_that_need_the_fixed_cameras_are_left_out_where_they_are_lost(t
     assert skipped == ["vision-approach/hdmi [approach_cameras=false]: needs the fixed cameras"]
 
 
+def test_a_campaign_hands_its_run_options_to_every_trial(tmp_path):
+    """trial and campaign share RunOptions (one definition, one default); each
+    trial gets the campaign's, its condition's perturbations added."""
+    import dataclasses
+
+    from vfi.eval.campaign import trials
+    from vfi.eval.trial import RunOptions, TrialConfig
+
+    shared = {f.name for f in dataclasses.fields(RunOptions)}
+    assert shared == {"seed", "perturb", "force_limit", "calib_dir", "allow_truth_labels"}
+    assert issubclass(TrialConfig, RunOptions) and issubclass(Campaign, RunOptions)
+    c = Campaign(policies=["blind"], seed=1234, perturb=["grasp_slip=0.0005"], force_limit=25.0, calib_dir="none",
+                 allow_truth_labels=True, condition=["default", "arm_joint_offset_deg=0.05"], out=str(tmp_path / "c"))
+    got = [t.run_options() for t in trials(c)]
+    assert got == [dict(c.run_options(), perturb=c.perturb + extra) for extra in ([], ["arm_joint_offset_deg=0.05"])]
+
+
 def test_a_campaigns_episodes_are_frozen_jobs_carrying_the_calibration_read_once(tmp_path):
     """The driver's units: one frozen job per episode not yet recorded, each
     with the calibration its trial read (one object, pickled to a worker),

@@ -38,16 +38,24 @@ from typing import Literal
 from vfi.config import check_range, parse_perturb
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, read_records
-from vfi.eval.trial import EpisodeJob, TrialConfig, check_force_limit, episode_job, prepare, run_episode, summarize, summary_table
-from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT
-from vfi.seeds import DEVELOPMENT
+from vfi.eval.trial import (
+    EpisodeJob,
+    RunOptions,
+    TrialConfig,
+    check_force_limit,
+    episode_job,
+    prepare,
+    run_episode,
+    summarize,
+    summary_table,
+)
 
 DEFAULT_CONDITION = "default"
 """Name (and directory) of the condition that adds no perturbation."""
 
 
 @dataclass
-class Campaign:
+class Campaign(RunOptions):
     """A paired comparison: every policy on every socket type in every
     condition, on the same episode seeds. A TOML file (--config) may hold any
     of these fields; options given on the command line override it."""
@@ -58,11 +66,6 @@ class Campaign:
     """Target connector types."""
     episodes: int = 10
     """Episodes per policy, socket type and condition (1 to 100000)."""
-    seed: int = DEVELOPMENT.start
-    """Campaign seed: episode i uses seed + i in every trial (development seeds
-    by default; headline figures use test seeds, vfi.seeds.TEST)."""
-    perturb: list[str] = field(default_factory=list)
-    """Cell settings as KEY=VALUE applied in every condition."""
     condition: list[str] = field(default_factory=list)
     """Conditions, each a space-separated set of KEY=VALUE on top of --perturb
     ('default' for none). Neither --condition nor --sweep: the one default condition."""
@@ -78,12 +81,6 @@ class Campaign:
     start --head` started on this machine (checked to answer before anything
     is written); none starts a private local one for this campaign, whatever
     RAY_ADDRESS or an earlier `ray start` left behind."""
-    force_limit: float = DEFAULT_FORCE_LIMIT
-    """Wrench bound that stops a motion and fails the episode (N, in (0, 100])."""
-    calib_dir: str = DEFAULT_CALIB_DIR
-    """Directory of the calibration files ('none' for the data-sheet values)."""
-    allow_truth_labels: bool = False
-    """Run policies whose force network was trained on truth labels (the ablation)."""
     out: str = "out/campaign"
     """Output directory (one results file per trial; a re-run resumes)."""
     config: str | None = None
@@ -184,8 +181,7 @@ def condition_dir(name: str) -> str:
 
 def trials(c: Campaign) -> list[TrialConfig]:
     """Every trial of the campaign, one results file each."""
-    return [TrialConfig(policy=pol, socket=sock, episodes=c.episodes, seed=c.seed, perturb=c.perturb + extra,
-                        force_limit=c.force_limit, calib_dir=c.calib_dir, allow_truth_labels=c.allow_truth_labels,
+    return [TrialConfig(**dict(c.run_options(), perturb=c.perturb + extra), policy=pol, socket=sock, episodes=c.episodes,
                         out=os.path.join(c.out, condition_dir(name), f"{condition_dir(pol)}_{sock}.jsonl"))
             for name, extra in conditions(c) for sock in c.sockets for pol in c.policies]
 

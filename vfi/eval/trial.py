@@ -39,22 +39,16 @@ WALL_CLOCK_FIELDS = ("t_detect_s", "t_total_s", "wall_s")
 
 
 @dataclass
-class TrialConfig:
-    """One campaign: a policy on a socket type over seeded episodes."""
+class RunOptions:
+    """The options of a run of policies on the cell that `vfi trial` and
+    `vfi campaign` share, with one meaning and one default: the seeds, the
+    cell, the calibration and the safety bound. A campaign hands its own to
+    each of its trials (:func:`vfi.eval.campaign.trials`)."""
 
-    policy: str = "oracle"
-    """Policy name (see policies.POLICIES), or package.module:Class for your own
-    (docs/policies.md); it runs in a process of its own."""
-    socket: str = "hdmi"
-    """Target connector type."""
-    episodes: int = 10
-    """Number of episodes (1 to 100000)."""
     seed: int = DEVELOPMENT.start
     """Campaign seed; episode i uses seed + i, the same for every policy (paired
     trials). Development seeds by default; headline figures use test seeds
     (vfi.seeds.TEST)."""
-    out: str = "out/trial.jsonl"
-    """Results file (JSON lines, appended; a re-run of the same command resumes)."""
     perturb: list[str] = field(default_factory=list)
     """Cell settings as KEY=VALUE (vfi.config.CellConfig fields, each key once)."""
     force_limit: float = DEFAULT_FORCE_LIMIT
@@ -64,6 +58,29 @@ class TrialConfig:
     run: present, schema, taught on this cell); 'none' for the data-sheet
     values (the ablation). The default names the shipped files wherever
     the command runs."""
+    allow_truth_labels: bool = False
+    """Run a policy whose force network was trained on the simulator's truth
+    labels (`vfi train force --labels truth`, the ablation); refused otherwise.
+    The records then name those networks (config.truth_labelled)."""
+
+    def run_options(self) -> dict:
+        """These options as keyword arguments (of another command's options)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(RunOptions)}
+
+
+@dataclass
+class TrialConfig(RunOptions):
+    """One campaign: a policy on a socket type over seeded episodes."""
+
+    policy: str = "oracle"
+    """Policy name (see policies.POLICIES), or package.module:Class for your own
+    (docs/policies.md); it runs in a process of its own."""
+    socket: str = "hdmi"
+    """Target connector type."""
+    episodes: int = 10
+    """Number of episodes (1 to 100000)."""
+    out: str = "out/trial.jsonl"
+    """Results file (JSON lines, appended; a re-run of the same command resumes)."""
     video: str | None = None
     """Record chosen episodes (--video-camera) to this path: an MP4, or a PNG
     strip of six frames if it ends in .png; with several episodes the episode
@@ -73,10 +90,6 @@ class TrialConfig:
     video_camera: Literal["insertion", "overview"] = "insertion"
     """'insertion': beside the target socket, level with its face (the plug
     going in); 'overview': the whole cell (the hand hides the opening)."""
-    allow_truth_labels: bool = False
-    """Run a policy whose force network was trained on the simulator's truth
-    labels (`vfi train force --labels truth`, the ablation); refused otherwise.
-    The records then name those networks (config.truth_labelled)."""
 
 
 FORCE_LIMIT_MAX = 100.0
