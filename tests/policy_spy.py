@@ -122,6 +122,21 @@ class EchoPolicy:
             oracle=ctx.oracle_X_Ws is None))
 
 
+class InsertPolicy:
+    """A compliant insertion from 10 mm above the identity pose, re-seats
+    allowed, and how many steps it took (``t``)."""
+
+    name = "insert"
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        from vfi.control.motion import ForceWatch, insert_compliant
+
+        watch = ForceWatch(np.zeros(6), ctx.force_limit)
+        r = insert_compliant(ctx.arm, np.eye(4), 0.01, 0.009, 0.01, watch, max_repress=2)
+        return PolicyOutcome(ctx.arm.tool_pose(), attempts=r.attempts, peak_force_n=watch.peak, failure=r.reason,
+                             extra=dict(t=r.t))
+
+
 class BadDeclarations:
     """Declares a calibration file no loader checks: refused when loaded."""
 

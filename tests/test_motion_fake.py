@@ -63,3 +63,24 @@ def test_move_linear_converges_on_a_perfect_arm():
     r = move_linear(arm, goal, speed=0.1)
     dist = np.linalg.norm(goal[:3, 3] - np.array([0.0, 0.0, 0.01]))
     assert r.ok and abs(r.t - dist / 0.1) <= arm.dt and np.allclose(arm.tool_pose(), goal)
+
+
+def test_each_guard_stops_the_trajectory_after_the_period_that_meets_it():
+    from vfi.control.motion import Guard, run_guarded
+
+    down = [make_pose(p=np.array([0.0, 0.0, 0.01 - 0.001 * k])) for k in range(1, 31)]
+    zs = np.array([X[2, 3] for X in down])
+    # The floor at -9 mm: the tool stops there and the F/T reads 800 N/m x lead.
+    run = run_guarded(FakeArm(), down, Guard(tare=np.zeros(6), contact=5.0))
+    assert run.stop == "contact" and len(run.ft) == 26  # lead 7 mm at -16 mm: 5.6 N
+    run = run_guarded(FakeArm(), down, Guard(tare=np.zeros(6), force_limit=2.0, contact=1.0))
+    assert run.stop == "contact" and len(run.ft) == 21
+    run = run_guarded(FakeArm(), down, Guard(tare=np.zeros(6), force_limit=1.0, contact=2.0))
+    assert run.stop == "force_limit" and len(run.ft) == 21
+    run = run_guarded(FakeArm(), down, Guard(X_kW=np.eye(4), below=-0.0045))
+    assert run.stop == "below" and len(run.ft) == 15
+    run = run_guarded(FakeArm(), down, Guard(X_kW=np.eye(4), lag_ref=zs, lag_gap=0.0025, record=True))
+    assert run.stop == "lag" and len(run.ft) == 22 and run.X_WTs.shape == (22, 4, 4) and run.R_WFs.shape == (22, 3, 3)
+    assert run_guarded(FakeArm(), down, Guard(X_kW=np.eye(4), lag_ref=zs, lag_gap=0.0025, lag_above=0.0)).stop is None
+    run = run_guarded(FakeArm(), down[:5] + [down[4]] * 5, Guard(goal=down[4], settle_from=3, pos_tol=1e-6, ang_tol=1e-6))
+    assert run.stop == "settled" and len(run.ft) == 5

@@ -16,6 +16,9 @@ RNG = np.random.default_rng(0)
 STATE = P.ArmState(t=0.42, q=RNG.normal(size=9), X_WT=np.eye(4) + RNG.normal(size=(4, 4)) * 1e-3, R_WF=np.eye(3))
 FRAME = CameraFrame(image=RNG.integers(0, 255, (48, 64, 3), dtype=np.uint8), K=np.eye(3) * 600.0,
                 depth=RNG.random((48, 64)).astype(np.float32))
+GUARD = P.Guard(tare=RNG.normal(size=6), force_limit=40.0, X_kW=np.eye(4), below=-0.0085,
+                lag_ref=np.linspace(0.01, 0.0, 5), lag_gap=0.0015, goal=np.eye(4), settle_from=3, pos_tol=5e-5,
+                ang_tol=8.7e-4, record=True)
 EXAMPLES = {
     "ArmState": STATE,
     "Loaded": P.Loaded(name="vision-only", uses_truth=False),
@@ -35,6 +38,11 @@ EXAMPLES = {
     "SteppedMany": P.SteppedMany(ft=[RNG.normal(size=(10, 6)), RNG.normal(size=(1, 6))], state=STATE),
     "SetStiffness": P.SetStiffness(K=np.array([400.0, 400, 800, 40, 40, 40]), R_Wk=RNG.normal(size=(3, 3))),
     "Observe": P.Observe(cameras=["wrist", "mono2"]),
+    "Guard": GUARD,
+    "Guarded": P.Guarded(X_WDs=RNG.normal(size=(3, 4, 4)), guard=GUARD),
+    "GuardRun": P.GuardRun(ft=[RNG.normal(size=(10, 6))], stop="lag", X_WTs=RNG.normal(size=(1, 4, 4)),
+                           R_WFs=np.eye(3)[None]),
+    "GuardStopped": P.GuardStopped(run=P.GuardRun(ft=[], stop=None), state=STATE),
     "Done": P.Done(X_Ws_est=None, t_detect_s=0.1, t_insert_s=5.5, attempts=2, peak_force_n=3.25, failure="not_seated",
                    extra=dict(force_steps=[dict(offset=[0.1, -0.2, 1e-300], seated=False, X_WT=np.eye(4).tolist())],
                               nan=float("nan"), nested={"a": [1, "b", None, True]})),
@@ -124,13 +132,13 @@ def _frame(header: dict, tail: bytes = b"") -> bytes:
 
 
 @pytest.mark.parametrize("data,match", [
-    (_frame({"version": 99, "message": {"__message__": "Ack"}}), "version 99; this side speaks version 1"),
-    (_frame({"version": 1, "message": {"__message__": "Pickle"}}), "unknown message type 'Pickle'"),
-    (_frame({"version": 1, "message": {"__message__": "Load"}}), r"Load: fields \[\], expected \['path', 'policy'\]"),
-    (_frame({"version": 1, "message": {"__message__": "Load", "policy": "x", "env": 1}}), "expected"),
-    (_frame({"version": 1, "message": {"policy": "x"}}), "holds no message"),
-    (_frame({"version": 1, "message": {"__message__": "Ack"}}, b"\0"), "1 bytes beyond its arrays"),
-    (_frame({"version": 1, "message": {"__message__": "Step", "X_WD": {"__array__": [0, "|O", [1]]}}}), "dtype object"),
+    (_frame({"version": 99, "message": {"__message__": "Ack"}}), f"version 99; this side speaks version {P.VERSION}"),
+    (_frame({"version": P.VERSION, "message": {"__message__": "Pickle"}}), "unknown message type 'Pickle'"),
+    (_frame({"version": P.VERSION, "message": {"__message__": "Load"}}), r"Load: fields \[\], expected \['path', 'policy'\]"),
+    (_frame({"version": P.VERSION, "message": {"__message__": "Load", "policy": "x", "env": 1}}), "expected"),
+    (_frame({"version": P.VERSION, "message": {"policy": "x"}}), "holds no message"),
+    (_frame({"version": P.VERSION, "message": {"__message__": "Ack"}}, b"\0"), "1 bytes beyond its arrays"),
+    (_frame({"version": P.VERSION, "message": {"__message__": "Step", "X_WD": {"__array__": [0, "|O", [1]]}}}), "dtype object"),
     (b"\x05\0\0\0{nope", "not a cell-protocol message"),
 ])
 def test_a_frame_of_another_protocol_is_refused(data, match):
@@ -220,3 +228,45 @@ def test_a_host_that_dies_is_a_clear_error_and_the_next_episode_gets_a_new_one()
     with pytest.raises(RuntimeError, match=f"the policy process {host.proc.pid} ended"):
         host.run("policy_spy:EchoPolicy", arm, _start(arm))
     assert policy_host() is not host and policy_host().run("policy_spy:EchoPolicy", arm, _start(arm))[0].attempts == 1
+
+
+def test_a_guarded_insertion_through_the_host_is_the_same_motion_in_few_round_trips():
+    """insert_compliant's stall and re-seat, run by a policy in its own
+    process against a cell that checks the guards, step for step the run of
+    the same primitive on the arm in place; one round trip per press and
+    per lift instead of one per period."""
+    from test_motion_fake import FakeArm
+
+    from vfi.control.motion import ForceWatch, insert_compliant
+    from vfi.eval.cell import policy_host
+
+    class CellFake(FakeArm):
+        def __init__(self):
+            super().__init__(ghost_z=-0.0003)
+            self.targets = []
+
+        def step(self, X_WD, gripper=None):
+            self.targets.append(X_WD.copy())
+            return super().step(X_WD)
+
+        def joint_positions(self):
+            return np.zeros(9)
+
+    here = CellFake()
+    watch = ForceWatch(np.zeros(6), 40.0)
+    r = insert_compliant(here, np.eye(4), 0.01, 0.009, 0.01, watch, max_repress=2)
+    assert r.attempts == 2  # the ghost stalled the first press
+
+    host = policy_host()
+    cell = CellFake()
+    asked = []
+    recv = host._recv
+    host._recv = lambda: asked.append(m := recv()) or m
+    try:
+        done, _ = host.run("policy_spy:InsertPolicy", cell, _start(cell))
+    finally:
+        del host._recv
+    assert (done.attempts, done.peak_force_n, done.extra["t"], done.failure) == (r.attempts, watch.peak, r.t, None)
+    assert len(cell.targets) == len(here.targets) and all(np.array_equal(a, b) for a, b in zip(cell.targets, here.targets))
+    kinds = [type(m).__name__ for m in asked]
+    assert kinds == ["Loaded", "SetStiffness", "Guarded", "Steps", "Guarded", "Done"], kinds

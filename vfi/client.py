@@ -16,6 +16,7 @@ import traceback
 
 import numpy as np
 
+from vfi.control.motion import Guard, GuardRun
 from vfi.observation import Observation
 from vfi.protocol import (
     Ack,
@@ -23,6 +24,8 @@ from vfi.protocol import (
     Done,
     EpisodeStart,
     Failed,
+    Guarded,
+    GuardStopped,
     Link,
     Load,
     Loaded,
@@ -61,6 +64,13 @@ class ClientArm:
         r = self._link.ask(Steps(np.asarray(X_WDs, float), gripper), SteppedMany)
         self._state = r.state
         return r.ft
+
+    def guarded(self, X_WDs: list[np.ndarray], guard: Guard) -> GuardRun:
+        """A guarded trajectory (:func:`vfi.control.motion.guarded`) in one
+        round trip: the cell's controller checks ``guard`` after every period."""
+        r = self._link.ask(Guarded(np.asarray(X_WDs, float), guard), GuardStopped)
+        self._state = r.state
+        return r.run
 
     def tool_pose(self) -> np.ndarray:
         """Tool pose from the joint encoders and the kinematic model."""

@@ -28,9 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.control.motion import Guard, GuardRun
 from vfi.observation import CameraFrame, Observation
 
-VERSION = 1
+VERSION = 2
 """Protocol version: a message of another version is refused, not guessed at."""
 
 _HEADER = struct.Struct("<I")
@@ -114,6 +115,14 @@ class SteppedMany:
 
 
 @dataclass(frozen=True)
+class GuardStopped:
+    """Reply to :class:`Guarded`: what the trajectory did and the state after it."""
+
+    run: GuardRun
+    state: ArmState
+
+
+@dataclass(frozen=True)
 class Ack:
     """Reply to a command that returns nothing."""
 
@@ -152,6 +161,17 @@ class Steps:
 
 
 @dataclass(frozen=True)
+class Guarded:
+    """Command a guarded trajectory: tool targets of several control periods,
+    one each, that the cell's controller stops after the first period meeting
+    one of ``guard``'s checks (``vfi.control.motion.run_guarded``)."""
+
+    X_WDs: np.ndarray
+    """(n, 4, 4) tool targets."""
+    guard: Guard
+
+
+@dataclass(frozen=True)
 class SetStiffness:
     """Diagonal impedance stiffness (6) in frame k (``R_Wk``; None: world axes)."""
 
@@ -187,8 +207,8 @@ class Failed:
 
 
 MESSAGES: dict[str, type] = {c.__name__: c for c in (
-    ArmState, Loaded, EpisodeStart, Stepped, SteppedMany, CameraFrame, Observation, Ack, Load, Step, Steps,
-    SetStiffness, Observe, Done, Failed)}
+    ArmState, Loaded, EpisodeStart, Stepped, SteppedMany, GuardRun, GuardStopped, CameraFrame, Observation, Ack,
+    Load, Step, Steps, Guard, Guarded, SetStiffness, Observe, Done, Failed)}
 """Every message type, by its name on the wire. The reply to :class:`Observe`
 is what a policy sees, :class:`vfi.observation.Observation` with its
 :class:`vfi.observation.CameraFrame` values, sent as it is."""

@@ -35,6 +35,57 @@ class Arm(Protocol):
         """Diagonal impedance stiffness (6) in frame k (default world)."""
 
 
+@dataclass(frozen=True)
+class Guard:
+    """Stop conditions of a guarded trajectory, checked after every control
+    period in the order of the fields, as a robot controller checks a guarded
+    move's contact thresholds: the trajectory stops after the first period
+    that meets one, and the run names it. Every check reads what the policy
+    could read between periods (the tared F/T mean, the encoder-measured tool
+    pose), so a guarded trajectory is the same motion as the loop of single
+    periods it replaces, without a round trip per period."""
+
+    tare: np.ndarray | None = None
+    """Tare (6) of the force checks; None: no force check."""
+    force_limit: float | None = None
+    """Stop ``force_limit`` when the tared force of a period exceeds it (N)."""
+    contact: float | None = None
+    """Stop ``contact`` when it exceeds this (N)."""
+    X_kW: np.ndarray | None = None
+    """Frame k of the height checks, as the world in k (the inverse of X_Wk);
+    None: no height check. The height is the tool's z in k from the encoders."""
+    below: float | None = None
+    """Stop ``below`` when the height falls under this (m)."""
+    lag_ref: np.ndarray | None = None
+    """Commanded height of each period (n); stop ``lag`` when the measured
+    height exceeds it by more than ``lag_gap`` (the plug stalls)..."""
+    lag_gap: float = 0.0
+    lag_above: float | None = None
+    """... while the measured height is above this (m; None: anywhere)."""
+    goal: np.ndarray | None = None
+    """Stop ``settled`` when the tool is within ``pos_tol``/``ang_tol`` of
+    this pose, checked from period ``settle_from`` (1-based) on."""
+    settle_from: int = 1
+    pos_tol: float = 0.0
+    ang_tol: float = 0.0
+    record: bool = False
+    """Return the tool pose and the F/T frame after every period."""
+
+
+@dataclass(frozen=True)
+class GuardRun:
+    """What a guarded trajectory did: the F/T samples of each period it ran
+    (one (n, 6) array each, as :meth:`Arm.step` returns them) and the guard
+    that stopped it (None: it ran to its end)."""
+
+    ft: list
+    stop: str | None
+    X_WTs: np.ndarray | None = None
+    """(periods, 4, 4) tool poses after each period, if the guard records."""
+    R_WFs: np.ndarray | None = None
+    """(periods, 3, 3) F/T frame rotations after each period, if it records."""
+
+
 @dataclass
 class MotionResult:
     ok: bool
@@ -98,12 +149,74 @@ class ForceWatch:
 
     def contact_force(self, readings: np.ndarray) -> np.ndarray:
         """Mean tared force over the control period (F frame)."""
-        return np.mean(np.atleast_2d(readings), axis=0)[:3] - self.tare[:3]
+        return contact_force(readings, self.tare)
 
     def update(self, readings: np.ndarray) -> float:
         f = float(np.linalg.norm(self.contact_force(readings)))
         self.peak = max(self.peak, f)
         return f
+
+    def update_all(self, readings: list[np.ndarray]) -> None:
+        """:meth:`update` with each period's readings in turn."""
+        for r in readings:
+            self.update(r)
+
+    def guard(self, **checks) -> Guard:
+        """A :class:`Guard` that stops on this watch's bound (and ``checks``)."""
+        return Guard(tare=self.tare, force_limit=self.limit, **checks)
+
+
+def contact_force(readings: np.ndarray, tare: np.ndarray) -> np.ndarray:
+    """Mean tared force over a control period's readings (F frame)."""
+    return np.mean(np.atleast_2d(readings), axis=0)[:3] - tare[:3]
+
+
+def run_guarded(arm: Arm, X_WDs: list[np.ndarray], guard: Guard) -> GuardRun:
+    """Step ``arm`` through ``X_WDs``, one per control period, until a check
+    of ``guard`` stops it. This is the controller's side of a guarded
+    trajectory: the cell runs it for the policy's arm, a test double runs it
+    in place (:func:`guarded`)."""
+    ft, poses, frames = [], [], []
+    stop = None
+    for k, X in enumerate(X_WDs, start=1):
+        r = arm.step(X)
+        ft.append(r)
+        if guard.record:
+            poses.append(arm.tool_pose())
+            frames.append(arm.tool_R_WF())
+        if guard.tare is not None:
+            f = float(np.linalg.norm(contact_force(r, guard.tare)))
+            if guard.force_limit is not None and f > guard.force_limit:
+                stop = "force_limit"
+                break
+            if guard.contact is not None and f > guard.contact:
+                stop = "contact"
+                break
+        if guard.X_kW is not None:
+            z = (guard.X_kW @ arm.tool_pose())[2, 3]
+            if guard.below is not None and z < guard.below:
+                stop = "below"
+                break
+            if (guard.lag_ref is not None and z - guard.lag_ref[k - 1] > guard.lag_gap
+                    and (guard.lag_above is None or z > guard.lag_above)):
+                stop = "lag"
+                break
+        if guard.goal is not None and k >= guard.settle_from:
+            d, a = pose_gap(arm.tool_pose(), guard.goal)
+            if d < guard.pos_tol and a < guard.ang_tol:
+                stop = "settled"
+                break
+    return GuardRun(ft, stop, np.array(poses) if guard.record else None, np.array(frames) if guard.record else None)
+
+
+def guarded(arm: Arm, X_WDs: list[np.ndarray], guard: Guard) -> GuardRun:
+    """A guarded trajectory on ``arm``: the policy's arm sends it to the cell
+    in one command (``arm.guarded``); any other arm runs :func:`run_guarded`."""
+    if len(X_WDs) == 0:
+        return GuardRun([], None, np.zeros((0, 4, 4)) if guard.record else None,
+                        np.zeros((0, 3, 3)) if guard.record else None)
+    many = getattr(arm, "guarded", None)
+    return many(X_WDs, guard) if many is not None else run_guarded(arm, X_WDs, guard)
 
 
 def step_through(arm: Arm, targets: list[np.ndarray]) -> list[np.ndarray]:
@@ -136,23 +249,17 @@ def move_linear(arm: Arm, X_goal: np.ndarray, speed: float = 0.15, ang_speed: fl
     X0 = arm.tool_pose()
     dist, ang = pose_gap(X0, X_goal)
     n = max(1, int(np.ceil(max(dist / speed, ang / ang_speed) / arm.dt)))
-    path = interpolate_poses(X0, X_goal, n)
-    first = 1
-    if watch is None and n > 1:
-        # Nothing is read before the path's end: one trajectory.
-        step_through(arm, path[:n - 1])
-        first = n
-    k = 0
-    for k, X in enumerate((path + [X_goal] * max_settle_steps)[first - 1:], start=first):
-        r = arm.step(X)
-        if watch is not None and watch.update(r) > watch.limit:
-            arm.step(arm.tool_pose())
-            return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
-        if k >= n:
-            d, a = pose_gap(arm.tool_pose(), X_goal)
-            if d < pos_tol and a < ang_tol:
-                return MotionResult(True, None, k * arm.dt, watch.peak if watch else 0.0)
-    return MotionResult(False, "not_converged", k * arm.dt, watch.peak if watch else 0.0)
+    settle = dict(goal=X_goal, settle_from=n, pos_tol=pos_tol, ang_tol=ang_tol)
+    run = guarded(arm, interpolate_poses(X0, X_goal, n) + [X_goal] * max_settle_steps,
+                  watch.guard(**settle) if watch is not None else Guard(**settle))
+    k = len(run.ft)
+    if watch is None:
+        return MotionResult(run.stop == "settled", None if run.stop else "not_converged", k * arm.dt, 0.0)
+    watch.update_all(run.ft)
+    if run.stop == "force_limit":
+        arm.step(arm.tool_pose())
+        return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
+    return MotionResult(run.stop == "settled", None if run.stop else "not_converged", k * arm.dt, watch.peak)
 
 
 def move_until_contact(arm: Arm, X_start: np.ndarray, axis_W: np.ndarray, speed: float, max_dist: float,
@@ -161,14 +268,16 @@ def move_until_contact(arm: Arm, X_start: np.ndarray, axis_W: np.ndarray, speed:
     ``threshold`` (contact) or the bound of ``watch`` (failure)."""
     axis_W = np.asarray(axis_W, float) / np.linalg.norm(axis_W)
     n = int(np.ceil(max_dist / (speed * arm.dt)))
-    for k in range(1, n + 1):
-        d = k * speed * arm.dt
-        f = watch.update(arm.step(X_start @ make_pose(p=X_start[:3, :3].T @ axis_W * d)))
-        if f > watch.limit:
-            arm.step(arm.tool_pose())
-            return MotionResult(False, "force_limit", k * arm.dt, watch.peak, d)
-        if f > threshold:
-            return MotionResult(True, None, k * arm.dt, watch.peak, d)
+    ds = [k * speed * arm.dt for k in range(1, n + 1)]
+    run = guarded(arm, [X_start @ make_pose(p=X_start[:3, :3].T @ axis_W * d) for d in ds],
+                  watch.guard(contact=threshold))
+    watch.update_all(run.ft)
+    k = len(run.ft)
+    if run.stop == "force_limit":
+        arm.step(arm.tool_pose())
+        return MotionResult(False, "force_limit", k * arm.dt, watch.peak, ds[k - 1])
+    if run.stop == "contact":
+        return MotionResult(True, None, k * arm.dt, watch.peak, ds[k - 1])
     return MotionResult(False, "no_contact", n * arm.dt, watch.peak, max_dist)
 
 
@@ -197,19 +306,32 @@ def insert_compliant(arm: Arm, X_Ws: np.ndarray, start_dz: float, depth: float, 
     max_steps = int(np.ceil((start_dz - z_end) / step)) * (max_repress + 2) + dwell_steps
     z, k, dwell, attempts = start_dz, 0, 0, 1
     while dwell < dwell_steps and k < max_steps:
-        z = max(z - step, z_end)
-        dwell += z == z_end
-        k += 1
-        if watch.update(arm.step(pre_insertion_pose(X_Ws, z))) > watch.limit:
+        # The rest of the press as one guarded trajectory: it stops on the
+        # force bound, or where the plug stalls while re-seats are left.
+        zs, zz, dw = [], z, dwell
+        while dw < dwell_steps and k + len(zs) < max_steps:
+            zz = max(zz - step, z_end)
+            zs.append(zz)
+            dw += zz == z_end
+        stall = dict(X_kW=X_sW, lag_ref=np.array(zs), lag_gap=stall_gap, lag_above=-depth + 5e-4)
+        run = guarded(arm, [pre_insertion_pose(X_Ws, v) for v in zs],
+                      watch.guard(**stall) if attempts <= max_repress else watch.guard())
+        watch.update_all(run.ft)
+        j = len(run.ft)
+        k += j
+        z = zs[j - 1]
+        dwell += sum(v == z_end for v in zs[:j])
+        if run.stop == "force_limit":
             arm.step(arm.tool_pose())
             return MotionResult(False, "force_limit", k * arm.dt, watch.peak, attempts=attempts)
-        z_meas = (X_sW @ arm.tool_pose())[2, 3]
-        if attempts <= max_repress and z_meas - z > stall_gap and z_meas > -depth + 5e-4:
-            z_up = z_meas + lift
+        if run.stop == "lag":
+            z_up = (X_sW @ arm.tool_pose())[2, 3] + lift
+            ups = []
             while z < z_up:
                 z = min(z + 2 * step, z_up)
-                k += 1
-                watch.update(arm.step(pre_insertion_pose(X_Ws, z)))
+                ups.append(z)
+            k += len(ups)
+            watch.update_all(step_through(arm, [pre_insertion_pose(X_Ws, v) for v in ups]))
             attempts += 1
             dwell = 0
     return MotionResult(True, None, k * arm.dt, watch.peak, attempts=attempts)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, move_linear, pose_gap, tare
+from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, guarded, move_linear, pose_gap, step_through, tare
 from vfi.errors import InputError
 from vfi.geometry import make_pose, rot_x, rot_y, rot_z
 from vfi.sensors import FT_RANGE, filter_step, make_ft_filter
@@ -125,27 +125,22 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
     X_sW = np.linalg.inv(X_Ws)
     arm.set_stiffness(INSERT_STIFFNESS, X_Ws[:3, :3])
     z_end, step = -depth - overshoot, speed * arm.dt
-    z, seated, failure = hover_dz, False, None
-    raw = []
+    zs, z = [], hover_dz
     for _ in range(int(np.ceil((hover_dz - z_end) / step)) + 1):
         z = max(z - step, z_end)
-        readings = arm.step(probe_pose(X_Ws, dx, dy, yaw, z, tilt))
-        if watch.update(readings) > force_limit:
-            failure = "force_limit"
-            break
-        z_meas = (X_sW @ arm.tool_pose())[2, 3]
-        if z_meas < -depth + 5e-4:
-            seated = True
-            break
-        if z_meas - z > stall_gap:
-            break
+        zs.append(z)
+    # Until the bound, the seat or the stall, without a round trip per period.
+    run = guarded(arm, [probe_pose(X_Ws, dx, dy, yaw, v, tilt) for v in zs],
+                  watch.guard(X_kW=X_sW, below=-depth + 5e-4, lag_ref=np.array(zs), lag_gap=stall_gap))
+    watch.update_all(run.ft)
+    z = zs[len(run.ft) - 1]
+    failure = "force_limit" if run.stop == "force_limit" else None
+    seated = run.stop == "below"
     t_contact = arm.t
     if failure is None:
-        for _ in range(dwell_steps):
-            rd = np.atleast_2d(arm.step(probe_pose(X_Ws, dx, dy, yaw, z, tilt)))
-            watch.update(rd)
-            raw.append(rd)
-        raw = np.vstack(raw)
+        rds = [np.atleast_2d(r) for r in step_through(arm, [probe_pose(X_Ws, dx, dy, yaw, z, tilt)] * dwell_steps)]
+        watch.update_all(rds)
+        raw = np.vstack(rds)
         failure = ft_check(raw)
     depth_reached = -float((X_sW @ arm.tool_pose())[2, 3])
     if failure is None:
@@ -404,23 +399,25 @@ def slide_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, ax
         watch = ForceWatch(rd.tare, force_limit)
         watch.peak = rd.peak_force
         R_sW = X_Ws[:3, :3].T
-        kf, rows, raw = None, [], []
+        kf, rows = None, []
         n = int(np.ceil(sweep / (speed * arm.dt)))
-        for s in np.minimum(np.arange(1, n + 1) * speed * arm.dt, sweep):
-            p = start + s * e
-            rds = np.atleast_2d(arm.step(probe_pose(X_Ws, p[0], p[1], yaw, rd.z_hold)))
-            raw.append(rds)
-            if watch.update(rds) > force_limit:
-                out.failure = "force_limit"
-                break
+        ss = np.minimum(np.arange(1, n + 1) * speed * arm.dt, sweep)
+        ps = [start + s * e for s in ss]
+        # The slide as one guarded trajectory that logs the encoders after
+        # every period: it stops on the bound, or where the tip drops past the rim.
+        run = guarded(arm, [probe_pose(X_Ws, p[0], p[1], yaw, rd.z_hold) for p in ps],
+                      watch.guard(X_kW=X_sW, below=-rd.depth - drop, record=True))
+        raw = [np.atleast_2d(r) for r in run.ft]
+        watch.update_all(raw)
+        if run.stop == "force_limit":
+            out.failure = "force_limit"
+        for s, rds, X_WT, R_WF in list(zip(ss, raw, run.X_WTs, run.R_WFs))[:len(raw) - (run.stop == "force_limit")]:
             kf = kf or make_ft_filter(arm.dt / len(rds))
             w = np.array([filter_step(kf, r) for r in rds])[-1] - watch.tare
-            R = R_sW @ arm.tool_R_WF()
-            x, y, z = (X_sW @ arm.tool_pose())[:3, 3]
+            R = R_sW @ R_WF
+            x, y, z = (X_sW @ X_WT)[:3, 3]
             rows.append(np.r_[s, x - dx, y - dy, z, R @ w[:3], R @ w[3:]])
-            if z < -rd.depth - drop:
-                out.dropped = True
-                break
+        out.dropped = run.stop == "below"
         out.path = np.array(rows).reshape(-1, 10)
         out.peak_force = watch.peak
         if out.failure is None and raw:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, MotionResult, move_linear, tare
+from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, MotionResult, guarded, move_linear, tare
 from vfi.control.probe import PROBE_HOVER_DZ, PROBE_SPEED, STALL_GAP, probe_pose
 
 
@@ -38,22 +38,27 @@ def spiral_search(arm: Arm, X_Ws: np.ndarray, depth: float, watch_limit: float, 
     watch = ForceWatch(tare(arm), watch_limit)
     arm.set_stiffness(INSERT_STIFFNESS, X_Ws[:3, :3])
     z, step = PROBE_HOVER_DZ, PROBE_SPEED * arm.dt
-    z_contact = None
+    zs = []
     while z > -depth:
         z -= step
-        if watch.update(arm.step(probe_pose(X_Ws, 0.0, 0.0, 0.0, z))) > watch_limit:
-            return MotionResult(False, "force_limit", arm.t - t0, watch.peak), np.zeros(2), watch.tare
-        z_meas = (X_sW @ arm.tool_pose())[2, 3]
-        if z_meas < -drop:
-            return MotionResult(True, None, arm.t - t0, watch.peak), np.zeros(2), watch.tare
-        if z_meas - z > stall_gap:
-            z_contact = z_meas
-            break
-    if z_contact is None:
+        zs.append(z)
+    run = guarded(arm, [probe_pose(X_Ws, 0.0, 0.0, 0.0, v) for v in zs],
+                  watch.guard(X_kW=X_sW, below=-drop, lag_ref=np.array(zs), lag_gap=stall_gap))
+    watch.update_all(run.ft)
+    if run.stop == "force_limit":
+        return MotionResult(False, "force_limit", arm.t - t0, watch.peak), np.zeros(2), watch.tare
+    if run.stop != "lag":
+        # In the opening at once, or no contact down to the depth.
         return MotionResult(True, None, arm.t - t0, watch.peak), np.zeros(2), watch.tare
-    for p in spiral_offsets(pitch, max_radius, speed * arm.dt)[1:]:
-        if watch.update(arm.step(probe_pose(X_Ws, p[0], p[1], 0.0, z))) > watch_limit:
-            return MotionResult(False, "force_limit", arm.t - t0, watch.peak), p, watch.tare
-        if (X_sW @ arm.tool_pose())[2, 3] < z_contact - drop:
-            return MotionResult(True, None, arm.t - t0, watch.peak), p, watch.tare
+    z = zs[len(run.ft) - 1]
+    z_contact = (X_sW @ arm.tool_pose())[2, 3]
+    path = spiral_offsets(pitch, max_radius, speed * arm.dt)[1:]
+    run = guarded(arm, [probe_pose(X_Ws, p[0], p[1], 0.0, z) for p in path],
+                  watch.guard(X_kW=X_sW, below=z_contact - drop))
+    watch.update_all(run.ft)
+    p = path[len(run.ft) - 1]
+    if run.stop == "force_limit":
+        return MotionResult(False, "force_limit", arm.t - t0, watch.peak), p, watch.tare
+    if run.stop == "below":
+        return MotionResult(True, None, arm.t - t0, watch.peak), p, watch.tare
     return MotionResult(False, "spiral_exhausted", arm.t - t0, watch.peak), p, watch.tare

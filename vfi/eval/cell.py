@@ -21,12 +21,15 @@ import sys
 from collections.abc import Callable
 from multiprocessing.connection import Connection
 
+from vfi.control.motion import run_guarded
 from vfi.protocol import (
     Ack,
     ArmState,
     Done,
     EpisodeStart,
     Failed,
+    Guarded,
+    GuardStopped,
     Link,
     Load,
     Loaded,
@@ -97,6 +100,9 @@ class PolicyHost:
             elif isinstance(msg, Steps):
                 fts = [arm.step(X, msg.gripper) for X in msg.X_WDs]
                 self._send(SteppedMany(ft=fts, state=arm_state(arm)))
+            elif isinstance(msg, Guarded):
+                run = run_guarded(arm, list(msg.X_WDs), msg.guard)
+                self._send(GuardStopped(run=run, state=arm_state(arm)))
             elif isinstance(msg, Observe):
                 self._send(arm.observe(tuple(msg.cameras)))
             elif isinstance(msg, SetStiffness):
