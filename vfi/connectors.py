@@ -1,7 +1,9 @@
 """Connector library: socket opening and plug cross-sections as data.
 
-Each connector type is one :class:`ConnectorSpec`; adding a type is adding a
-spec to :data:`CONNECTORS`. Geometry is given in the socket frame ``s`` (origin
+Each connector type is one :class:`ConnectorSpec`, read from a TOML file:
+the shipped ones from ``vfi/connector_specs/NAME.toml`` (package data), a
+user's from the directories :data:`ENV_VAR` names (``--connectors DIR`` on
+any command); docs/connectors.md gives the format. Geometry is given in the socket frame ``s`` (origin
 at the centre of the opening on the face, z out of the face, x along the long
 side) in millimetres and converted to SI by the accessors. Cross-sections are
 unions of 2-D boxes so that the simulator builds them from box primitives only
@@ -16,7 +18,13 @@ This module is nominal (data-sheet) data and may be read by any layer.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+import os
+import re
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import tomllib
 
 from vfi.errors import InputError
 
@@ -148,95 +156,281 @@ def _extent(boxes) -> tuple[float, float]:
     return x1 - x0, y1 - y0
 
 
-def _hdmi() -> ConnectorSpec:
-    # HDMI Type A: receptacle 14.00 x 4.55 mm, plug 13.90 x 4.45 mm (HDMI 1.4a,
-    # section 4.1.3, Type A mechanical drawings) -> 0.05 mm per side. The lower
-    # corners are bevelled at 45 deg; the plug's bevel legs are 1.74 mm (bottom
-    # edge 10.42 mm), the receptacle's bevel sits 0.05 mm outside it.
-    pw, ph, pb = 13.90, 4.45, 1.74
-    sw, sh = 14.00, 4.55
-    # Receptacle bevel line offset outward by the clearance (normal distance).
-    sb = (sw / 2 + sh / 2) - (pw / 2 + ph / 2) + pb - 0.05 * 2**0.5  # legs from the corner
-    s_fill = sb * 2**0.5
-    s_plug = pb * 2**0.5
-    return ConnectorSpec(
-        name="hdmi",
-        source="HDMI Specification 1.4a, Type A receptacle/plug outline (14.00 x 4.55 / 13.90 x 4.45 mm)",
-        opening=(Box2(0, 0, sw, sh),),
-        fills=(
-            Box2(-sw / 2, -sh / 2, s_fill, s_fill, 45.0),
-            Box2(sw / 2, -sh / 2, s_fill, s_fill, 45.0),
-        ),
-        plug=(
-            Box2(0, pb / 2, pw, ph - pb),
-            Box2(0, 0, pw - 2 * pb, ph),
-            Box2(-pw / 2 + pb, -ph / 2 + pb, s_plug, s_plug, 45.0),
-            Box2(pw / 2 - pb, -ph / 2 + pb, s_plug, s_plug, 45.0),
-        ),
-        insertion_depth_mm=9.0,
-        chamfer_mm=0.3,
-        seat_tolerance_mm=0.3,
-        plug_mass_kg=0.020,
-        overmold_mm=(20.0, 8.0, 16.0),
-        shell_rgba=(0.78, 0.78, 0.80, 1.0),
-        interior_rgba=(0.04, 0.04, 0.05, 1.0),
-        plug_rgba=(0.75, 0.75, 0.78, 1.0),
-        cell_mm=(22.0, 12.0),
+# ---------------------------------------------------------------- spec files
+
+SPEC_DIR = Path(__file__).with_name("connector_specs")
+"""The shipped spec files, one ``NAME.toml`` per type (package data)."""
+SHIPPED = ("rj45", "hdmi", "usb-a")
+"""The shipped types in their order in :data:`CONNECTORS`: the panel draws
+its ports from that order, so the records of given seeds depend on it. A
+user's types follow, in file-name order."""
+ENV_VAR = "VFI_CONNECTORS"
+"""Directories (``os.pathsep``-separated) whose ``*.toml`` specs are added to
+the shipped ones when this module is imported; ``--connectors DIR`` appends
+to it, so that every process the command starts loads the same types."""
+
+_NAME = re.compile(r"[a-z0-9][a-z0-9_-]*")
+_EPS = 1e-9
+"""Geometric tolerance (mm): boxes that meet within it touch, not overlap."""
+_BOX_KEYS = {"cx": True, "cy": True, "w": True, "h": True, "angle": False, "z0": False, "z1": False}
+"""Fields of a box: required (True) or optional (False)."""
+
+
+def _number(v, where: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> float:
+    """``v`` as a float, or an InputError naming ``where`` and the allowed range."""
+    rng = f"{'(' if lo_open else '['}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise InputError(f"{where}: expected a finite number in {rng}, got {v!r}")
+    if (lo is not None and (v < lo or (lo_open and v <= lo))) or (hi is not None and v > hi):
+        raise InputError(f"{where} = {v!r}: must be in {rng}")
+    return float(v)
+
+
+def _numbers(v, n: int, where: str, **range_) -> tuple[float, ...]:
+    if not isinstance(v, list | tuple) or len(v) != n:
+        raise InputError(f"{where}: expected a list of {n} numbers, got {v!r}")
+    return tuple(_number(x, f"{where}[{i}]", **range_) for i, x in enumerate(v))
+
+
+def _box(d, where: str) -> Box2:
+    if not isinstance(d, dict):
+        raise InputError(f"{where}: expected a table of {', '.join(_BOX_KEYS)}, got {d!r}")
+    missing = [k for k, req in _BOX_KEYS.items() if req and k not in d]
+    unknown = sorted(set(d) - set(_BOX_KEYS))
+    if missing or unknown:
+        what = f"missing field {missing[0]!r}" if missing else f"unknown field {unknown[0]!r}"
+        raise InputError(f"{where}: {what}; a box has {', '.join(_BOX_KEYS)} (angle, z0, z1 optional)")
+    z0 = _number(d.get("z0", 0.0), f"{where}.z0", lo=0.0)
+    z1 = d.get("z1")
+    return Box2(_number(d["cx"], f"{where}.cx"), _number(d["cy"], f"{where}.cy"),
+                _number(d["w"], f"{where}.w", lo=0.0, lo_open=True), _number(d["h"], f"{where}.h", lo=0.0, lo_open=True),
+                _number(d.get("angle", 0.0), f"{where}.angle", lo=-180.0, hi=180.0), z0,
+                None if z1 is None else _number(z1, f"{where}.z1", lo=z0, lo_open=True))
+
+
+def _boxes(v, where: str, least: int) -> tuple[Box2, ...]:
+    if not isinstance(v, list) or len(v) < least:
+        raise InputError(f"{where}: expected a list of at least {least} box table(s), got {v!r}")
+    return tuple(_box(d, f"{where}[{i}]") for i, d in enumerate(v))
+
+
+def _corners(b: Box2) -> list[tuple[float, float]]:
+    a = math.radians(b.angle)
+    c, s = math.cos(a), math.sin(a)
+    return [(b.cx + c * u - s * v, b.cy + s * u + c * v)
+            for u, v in ((-b.w / 2, -b.h / 2), (b.w / 2, -b.h / 2), (b.w / 2, b.h / 2), (-b.w / 2, b.h / 2))]
+
+
+def _overlap(a: Box2, b: Box2) -> bool:
+    """The two (possibly turned) boxes share more than a boundary (separating axes)."""
+    pa, pb = _corners(a), _corners(b)
+    for box in (a, b):
+        t = math.radians(box.angle)
+        for ax in ((math.cos(t), math.sin(t)), (-math.sin(t), math.cos(t))):
+            ia = [x * ax[0] + y * ax[1] for x, y in pa]
+            ib = [x * ax[0] + y * ax[1] for x, y in pb]
+            if min(max(ia), max(ib)) - max(min(ia), min(ib)) <= _EPS:
+                return False
+    return True
+
+
+def _aabb(b: Box2) -> tuple[float, float, float, float]:
+    xs, ys = zip(*_corners(b))
+    return min(xs), min(ys), max(xs), max(ys)
+
+
+def _covered(r: tuple[float, float, float, float], boxes: tuple[Box2, ...]) -> bool:
+    """The rectangle ``r`` (x0, y0, x1, y1) lies within the union of the
+    axis-aligned ``boxes`` (checked cell by cell of the grid of their edges)."""
+    xs = sorted({r[0], r[2], *(v for b in boxes for v in (b.cx - b.w / 2, b.cx + b.w / 2) if r[0] < v < r[2])})
+    ys = sorted({r[1], r[3], *(v for b in boxes for v in (b.cy - b.h / 2, b.cy + b.h / 2) if r[1] < v < r[3])})
+    for xa, xb in zip(xs, xs[1:]):
+        for ya, yb in zip(ys, ys[1:]):
+            if not any(b.cx - b.w / 2 - _EPS <= xa and xb <= b.cx + b.w / 2 + _EPS
+                       and b.cy - b.h / 2 - _EPS <= ya and yb <= b.cy + b.h / 2 + _EPS for b in boxes):
+                return False
+    return True
+
+
+def _check_geometry(s: ConnectorSpec, where: str) -> None:
+    """The rules a spec's boxes obey beyond their own fields, so that the
+    builders (``tasks.builders``) make the cell the spec describes:
+
+    - ``opening``: axis-aligned through-boxes (no angle, z0 or z1). The first,
+      the main body, is centred on the socket origin and carries the lead-in
+      chamfer. Each further box is a notch (the RJ45 latch slot): it meets the
+      main body's top or bottom edge, lies within its width, reaches beyond
+      it, and overlaps no other notch; the shell ring and the chamfer's edge
+      segments are built for that shape only.
+    - ``fills``: material inside the opening (HDMI's bevels, USB-A's tongue):
+      each overlaps the opening (a fill wholly in the wall is a misplaced
+      box), starts above the back stop and ends at or above it.
+    - ``plug``: the boxes that start at the tip and are not turned are the
+      plug's main body; it is smaller than the opening's main body on both
+      axes (a positive clearance), and every plug box lies within the opening
+      (a turned box by its axis-aligned bound, the conservative check).
+    - No plug box overlaps a fill at a depth the plug reaches: the nominal
+      plug must seat.
+    """
+    body = s.opening[0]
+    if body.cx != 0.0 or body.cy != 0.0:
+        raise InputError(f"{where}: opening[0] (the main body) must be centred on the socket origin: cx = cy = 0, "
+                         f"got ({body.cx!r}, {body.cy!r})")
+    for i, b in enumerate(s.opening):
+        if b.angle != 0.0 or b.z0 != 0.0 or b.z1 is not None:
+            raise InputError(f"{where}: opening[{i}]: opening boxes are axis-aligned and run through the face "
+                             "(no angle, z0 or z1)")
+    W, H = body.w, body.h
+    for i, n in enumerate(s.opening[1:], 1):
+        y0, y1 = n.cy - n.h / 2, n.cy + n.h / 2
+        on_edge = any(y0 - _EPS <= e <= y1 + _EPS for e in (H / 2, -H / 2))
+        if not on_edge or abs(n.cx) + n.w / 2 > W / 2 + _EPS or (y1 <= H / 2 + _EPS and y0 >= -H / 2 - _EPS):
+            raise InputError(f"{where}: opening[{i}] is a notch: it must meet the main body's top or bottom edge "
+                             f"(y = +-{H / 2!r} mm), lie within its width (|x| <= {W / 2!r} mm) and reach beyond it")
+        for j, m in enumerate(s.opening[1:i], 1):
+            if _overlap(n, m):
+                raise InputError(f"{where}: opening[{i}] overlaps opening[{j}]; notches are disjoint boxes")
+    D = s.insertion_depth_mm
+    for i, f in enumerate(s.fills):
+        if not any(_overlap(f, o) for o in s.opening):
+            raise InputError(f"{where}: fills[{i}] lies outside the opening; a fill is material inside it")
+        if f.z0 >= D or (f.z1 is not None and f.z1 > D):
+            raise InputError(f"{where}: fills[{i}]: z0 = {f.z0!r}, z1 = {f.z1!r} must lie within the insertion depth "
+                             f"[0, {D!r}] mm (z0 < insertion_depth_mm)")
+    if not any(b.angle == 0.0 and b.z0 == 0.0 for b in s.plug):
+        raise InputError(f"{where}: plug: no main body (a box with no angle that starts at the tip, z0 = 0)")
+    pw, ph = (v / MM for v in s.plug_body_wh)
+    if pw >= W or ph >= H:
+        raise InputError(f"{where}: plug: its main body {pw!r} x {ph!r} mm is not smaller than the opening's main body "
+                         f"{W!r} x {H!r} mm: the clearance per side must be > 0")
+    for i, p in enumerate(s.plug):
+        if not _covered(_aabb(p), s.opening):
+            raise InputError(f"{where}: plug[{i}] is larger than the opening: it reaches outside the union of the opening boxes")
+        for j, f in enumerate(s.fills):
+            if f.z0 < D - p.z0 and _overlap(p, f):
+                raise InputError(f"{where}: plug[{i}] overlaps fills[{j}] at a depth the plug reaches: it cannot seat")
+    if s.seat_tolerance_mm >= D or s.chamfer_mm >= D:
+        raise InputError(f"{where}: chamfer_mm and seat_tolerance_mm must be < insertion_depth_mm = {D!r}")
+    x0, y0, x1, y1 = _bounds(s.opening)
+    need = (x1 - x0 + 2 * s.chamfer_mm, y1 - y0 + 2 * s.chamfer_mm)
+    if s.cell_mm[0] <= need[0] or s.cell_mm[1] <= need[1]:
+        raise InputError(f"{where}: cell_mm = {list(s.cell_mm)!r}: the panel cell must hold the chamfered opening, "
+                         f"more than {need[0]!r} x {need[1]!r} mm")
+
+
+_FIELDS = {f.name: f for f in fields(ConnectorSpec)}
+
+
+def spec_from_data(data: dict, where: str) -> ConnectorSpec:
+    """A spec from plain data (a parsed TOML file, or :func:`spec_data`'s
+    dict off the wire), every field checked: an InputError naming ``where``
+    (the file), the field and what it allows for a missing, unknown or
+    mistyped field, a value out of its range, or boxes that break the rules
+    of :func:`_check_geometry`."""
+    if not isinstance(data, dict):
+        raise InputError(f"{where}: expected a table of the fields {', '.join(_FIELDS)}")
+    missing = [k for k in _FIELDS if k not in data]
+    if missing:
+        raise InputError(f"{where}: missing field {missing[0]!r} (a spec has {', '.join(_FIELDS)}; docs/connectors.md)")
+    unknown = sorted(set(data) - set(_FIELDS))
+    if unknown:
+        raise InputError(f"{where}: unknown field {unknown[0]!r} (a spec has {', '.join(_FIELDS)}; docs/connectors.md)")
+    name, source = data["name"], data["source"]
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise InputError(f"{where}: name = {name!r}: expected lower-case letters, digits, '-' and '_'")
+    if not isinstance(source, str) or not source.strip():
+        raise InputError(f"{where}: source: expected the drawing's citation (a non-empty string), got {source!r}")
+    pos = dict(lo=0.0, lo_open=True)
+    spec = ConnectorSpec(
+        name=name, source=source,
+        opening=_boxes(data["opening"], f"{where}: opening", 1),
+        fills=_boxes(data["fills"], f"{where}: fills", 0),
+        plug=_boxes(data["plug"], f"{where}: plug", 1),
+        insertion_depth_mm=_number(data["insertion_depth_mm"], f"{where}: insertion_depth_mm", **pos),
+        chamfer_mm=_number(data["chamfer_mm"], f"{where}: chamfer_mm", **pos),
+        seat_tolerance_mm=_number(data["seat_tolerance_mm"], f"{where}: seat_tolerance_mm", **pos),
+        plug_mass_kg=_number(data["plug_mass_kg"], f"{where}: plug_mass_kg", **pos),
+        overmold_mm=_numbers(data["overmold_mm"], 3, f"{where}: overmold_mm", **pos),
+        shell_rgba=_numbers(data["shell_rgba"], 4, f"{where}: shell_rgba", lo=0.0, hi=1.0),
+        interior_rgba=_numbers(data["interior_rgba"], 4, f"{where}: interior_rgba", lo=0.0, hi=1.0),
+        plug_rgba=_numbers(data["plug_rgba"], 4, f"{where}: plug_rgba", lo=0.0, hi=1.0),
+        cell_mm=_numbers(data["cell_mm"], 2, f"{where}: cell_mm", **pos),
     )
+    _check_geometry(spec, where)
+    return spec
 
 
-def _rj45() -> ConnectorSpec:
-    # 8P8C (RJ45) per FCC 47 CFR 68.500 subpart F, 8-position jack and plug:
-    # jack opening 0.470 x 0.275 in (11.94 x 6.99 mm) with the 0.250 in
-    # (6.35 mm) latch slot; plug 0.460 x 0.265 in (11.68 x 6.73 mm), latch tab
-    # 6.10 mm wide, starting 2 mm behind the plug face.
-    return ConnectorSpec(
-        name="rj45",
-        source="FCC 47 CFR 68.500 subpart F, 8-position miniature jack/plug (inch dimensions x 25.4)",
-        opening=(Box2(0, 0, 11.94, 6.99), Box2(0, 3.495 + 0.8, 6.35, 1.6)),
-        fills=(),
-        plug=(Box2(0, 0, 11.68, 6.73), Box2(0, 3.365 + 0.7, 6.10, 1.4, z0=2.0)),
-        insertion_depth_mm=12.0,
-        chamfer_mm=0.4,
-        seat_tolerance_mm=0.3,
-        plug_mass_kg=0.015,
-        overmold_mm=(14.0, 10.0, 14.0),
-        shell_rgba=(0.10, 0.10, 0.11, 1.0),
-        interior_rgba=(0.02, 0.02, 0.02, 1.0),
-        plug_rgba=(0.85, 0.88, 0.92, 1.0),
-        cell_mm=(18.0, 16.0),
-    )
+def spec_data(spec: ConnectorSpec) -> dict:
+    """``spec`` as plain data (lists, floats, strings) in the spec file's
+    schema, :func:`spec_from_data`'s inverse: how a spec crosses the cell
+    protocol to a policy's process."""
+    def box(b: Box2) -> dict:
+        d = {k: float(getattr(b, k)) for k in ("cx", "cy", "w", "h", "angle", "z0")}
+        return d if b.z1 is None else dict(d, z1=float(b.z1))
+
+    out = {}
+    for k in _FIELDS:
+        v = getattr(spec, k)
+        out[k] = [box(b) for b in v] if k in ("opening", "fills", "plug") else list(v) if isinstance(v, tuple) else v
+    return out
 
 
-def _usb_a() -> ConnectorSpec:
-    # USB 2.0 Specification, section 6.5.3 (Series "A" receptacle and plug):
-    # receptacle opening 12.50 x 5.12 mm, plug shell 12.00 x 4.50 mm. The
-    # receptacle tongue (1.84 mm thick, recessed 1 mm) sits in the plug's
-    # pocket; its offset towards +y leaves one mirror axis.
-    return ConnectorSpec(
-        name="usb-a",
-        source="USB 2.0 Specification rev. 2.0, section 6.5.3, Series A receptacle/plug",
-        opening=(Box2(0, 0, 12.50, 5.12),),
-        fills=(Box2(0, 0.77, 11.0, 1.84, z0=1.0),),
-        plug=(
-            Box2(0, -1.375, 12.0, 1.75),
-            Box2(0, 2.125, 12.0, 0.25),
-            Box2(-5.825, 0.75, 0.35, 2.5),
-            Box2(5.825, 0.75, 0.35, 2.5),
-        ),
-        insertion_depth_mm=11.0,
-        chamfer_mm=0.3,
-        seat_tolerance_mm=0.3,
-        plug_mass_kg=0.012,
-        overmold_mm=(16.0, 8.0, 18.0),
-        shell_rgba=(0.80, 0.80, 0.82, 1.0),
-        interior_rgba=(0.05, 0.05, 0.06, 1.0),
-        plug_rgba=(0.78, 0.78, 0.80, 1.0),
-        cell_mm=(20.0, 12.0),
-    )
+def load_spec_file(path: str | Path) -> ConnectorSpec:
+    """The spec in one TOML file, named as the file is (``NAME.toml``)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path}: not a valid TOML file: {e}") from None
+    spec = spec_from_data(data, str(path))
+    if spec.name != path.stem:
+        raise InputError(f"{path}: name = {spec.name!r}: must be the file's name without .toml ({path.stem!r})")
+    return spec
 
 
-CONNECTORS: dict[str, ConnectorSpec] = {s.name: s for s in (_rj45(), _hdmi(), _usb_a())}
+CONNECTORS: dict[str, ConnectorSpec] = {}
+"""Every known type by name: the shipped ones, then a user's."""
+_SPEC_FILES: dict[str, Path] = {}
+"""The file each type of :data:`CONNECTORS` came from."""
+_LOADED_DIRS: set[Path] = set()
+
+
+def add_connectors(directory: str | Path) -> list[str]:
+    """Add the specs of ``directory/*.toml`` to :data:`CONNECTORS` (in
+    file-name order) and return their names; a directory already added adds
+    nothing. An InputError, before any is added, for a directory that is
+    missing or holds no spec file, a bad file, or a type whose name another
+    file already gave (the message names both files)."""
+    d = Path(directory).expanduser().resolve()
+    if d in _LOADED_DIRS:
+        return []
+    if not d.is_dir():
+        raise InputError(f"--connectors {directory}: no such directory")
+    files = sorted(d.glob("*.toml"))
+    if not files:
+        raise InputError(f"--connectors {directory}: holds no *.toml connector spec")
+    specs = [load_spec_file(p) for p in files]
+    for p, s in zip(files, specs):
+        if s.name in _SPEC_FILES:
+            raise InputError(f"{p}: connector type {s.name!r} is already defined by {_SPEC_FILES[s.name]}")
+    for p, s in zip(files, specs):
+        CONNECTORS[s.name] = s
+        _SPEC_FILES[s.name] = p
+    _LOADED_DIRS.add(d)
+    return [s.name for s in specs]
+
+
+def _load_shipped() -> None:
+    for name in SHIPPED:
+        p = SPEC_DIR / f"{name}.toml"
+        CONNECTORS[name] = load_spec_file(p)
+        _SPEC_FILES[name] = p
+
+
+_load_shipped()
+for _d in filter(None, os.environ.get(ENV_VAR, "").split(os.pathsep)):
+    add_connectors(_d)
 
 
 def get_spec(name: str) -> ConnectorSpec:
