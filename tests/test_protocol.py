@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from vfi import protocol as P
+from vfi.connectors import get_spec, spec_data
 from vfi.observation import CameraFrame, Observation
 from vfi.protocol import ProtocolError, decode, encode
 
@@ -20,8 +21,8 @@ EXAMPLES = {
     "ArmState": STATE,
     "Loaded": P.Loaded(name="vision-only", uses_truth=False),
     "EpisodeStart": P.EpisodeStart(
-        episode=3, socket="hdmi", cell=dict(panel_xyz=[0.55, 0.0, 0.08], panel_pos_range=0.03, n_ports=5,
-                                            approach_cameras=True),
+        episode=3, socket="hdmi", connector=spec_data(get_spec("hdmi")),
+        cell=dict(panel_xyz=[0.55, 0.0, 0.08], panel_pos_range=0.03, n_ports=5, approach_cameras=True),
         X_panel_s_cad=[np.eye(4), np.eye(4) * 2], port_types=["hdmi", "rj45"], calib_dir=None, force_limit=40.0,
         dt=0.02, state=STATE, oracle_X_Ws=np.arange(16.0).reshape(4, 4) / 7),
     "Stepped": P.Stepped(ft=RNG.normal(size=(10, 6)), state=STATE),
@@ -175,8 +176,9 @@ def _start(arm):
     from vfi.eval.cell import arm_state
 
     return lambda truth: P.EpisodeStart(
-        episode=0, socket="hdmi", cell=dict(panel_xyz=[0.55, 0.0, 0.08], panel_pos_range=0.03, panel_z_range=0.005,
-                                            panel_rot_range_deg=10.0, n_ports=5, approach_cameras=True),
+        episode=0, socket="hdmi", connector=spec_data(get_spec("hdmi")),
+        cell=dict(panel_xyz=[0.55, 0.0, 0.08], panel_pos_range=0.03, panel_z_range=0.005,
+                  panel_rot_range_deg=10.0, n_ports=5, approach_cameras=True),
         X_panel_s_cad=[np.eye(4)], port_types=["hdmi"], calib_dir=None, force_limit=40.0, dt=arm.dt,
         state=arm_state(arm), oracle_X_Ws=np.eye(4) if truth else None)
 

@@ -6,6 +6,11 @@ figures, printed as one JSON object on the last line. Bad input is a
 :class:`vfi.errors.InputError` raised before anything is built or written,
 printed as ``vfi: error: ...`` with exit status 2; any other exception is a
 bug or a failure of the run and propagates as a traceback (exit status 1).
+
+``--connectors DIR``, anywhere on any command's line, adds the connector
+types of ``DIR/*.toml`` (docs/connectors.md) to the shipped ones: it is
+appended to ``VFI_CONNECTORS``, which every process the command starts
+(campaign workers, the policy host) inherits.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
+import os
 import sys
 
 import tyro
@@ -61,14 +67,49 @@ def _config_file(args: list[str]) -> str | None:
     return None
 
 
+def _connectors_dirs(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(``argv`` without its ``--connectors DIR`` options, the DIRs)."""
+    rest, dirs, it = [], [], iter(argv)
+    for a in it:
+        if a == "--connectors":
+            d = next(it, None)
+            if d is None:
+                raise InputError("--connectors: give a directory of connector spec files (*.toml)")
+            dirs.append(d)
+        elif a.startswith("--connectors="):
+            dirs.append(a.split("=", 1)[1])
+        else:
+            rest.append(a)
+    return rest, dirs
+
+
+def _use_connectors(dirs: list[str]) -> None:
+    """Load the types of ``VFI_CONNECTORS`` and ``dirs`` here, and name
+    ``dirs`` in ``VFI_CONNECTORS`` for the processes this one starts."""
+    from vfi import connectors  # importing it loads VFI_CONNECTORS
+
+    for d in dirs:
+        connectors.add_connectors(d)
+        old = os.environ.get(connectors.ENV_VAR)
+        new = os.path.abspath(os.path.expanduser(d))
+        os.environ[connectors.ENV_VAR] = os.pathsep.join(filter(None, (old, new)))
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
+    command = argv
+    try:
+        argv, dirs = _connectors_dirs(argv)
+        _use_connectors(dirs)
+    except InputError as e:
+        print(f"vfi: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
     for key in sorted(COMMANDS, key=lambda k: -len(k)):
         if tuple(argv[: len(key)]) == key:
             cls, runner, load_defaults = resolve(key)
             assert dataclasses.is_dataclass(cls), f"{cls.__name__} is not a config dataclass"
             args = argv[len(key):]
-            set_command(argv)
+            set_command(command)
             try:
                 path = _config_file(args) if load_defaults else None
                 default = load_defaults(path) if path else None

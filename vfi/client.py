@@ -92,10 +92,10 @@ def episode_context(link: Link, start: EpisodeStart):
     """The policy's :class:`~policies.base.EpisodeContext`, made from what the cell sent."""
     from policies.base import EpisodeContext
     from vfi.config import NominalCell
-    from vfi.connectors import get_spec
+    from vfi.connectors import spec_from_data
 
     cell = dict(start.cell, panel_xyz=tuple(start.cell["panel_xyz"]))
-    return EpisodeContext(arm=ClientArm(link, start.dt, start.state), spec=get_spec(start.socket),
+    return EpisodeContext(arm=ClientArm(link, start.dt, start.state), spec=spec_from_data(start.connector, "EpisodeStart.connector"),
                           cell=NominalCell(**cell), X_panel_s_cad=list(start.X_panel_s_cad),
                           port_types=list(start.port_types), calib_dir=start.calib_dir,
                           force_limit=start.force_limit, oracle_X_Ws=start.oracle_X_Ws)

@@ -78,6 +78,8 @@ class EpisodeStart:
     episode: int
     socket: str
     """Target connector type (``vfi.connectors``)."""
+    connector: dict
+    """Its spec as plain data (``vfi.connectors.spec_data``): the host needs no spec files."""
     cell: dict
     """The nominal cell (``vfi.config.NominalCell`` fields)."""
     X_panel_s_cad: list

@@ -292,8 +292,15 @@ def _ray_session(address: str | None):
     a cluster that refuses this driver (another token, say) is an InputError."""
     ray = _import_ray()
     try:
-        ray.init(address=address or "local", include_dashboard=False, log_to_driver=False,
-                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}})
+        # A joined cluster's workers do not inherit this process's environment:
+        # a user's connector types (--connectors) reach them as the variable
+        # naming their directories (the same paths on every node).
+        from vfi.connectors import ENV_VAR
+
+        env = {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}
+        if os.environ.get(ENV_VAR):
+            env[ENV_VAR] = os.environ[ENV_VAR]
+        ray.init(address=address or "local", include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
     except ConnectionError as e:
         if address is None:
             raise

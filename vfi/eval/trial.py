@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 
 from vfi.config import CellConfig, check_range, parse_perturb
-from vfi.connectors import get_spec
+from vfi.connectors import get_spec, spec_data
 from vfi.errors import InputError
 from vfi.eval.results import RUN_IDENTITY_IGNORES, ResultsWriter, check_output_path, normalise, read_records, run_identity
 from vfi.eval.stats import wilson_interval
@@ -199,7 +199,8 @@ def episode_start(env, arm, episode: int, calib_dir: str | None, force_limit: fl
     from vfi.eval.cell import arm_state
     from vfi.protocol import EpisodeStart
 
-    return EpisodeStart(episode=episode, socket=env.connector.name, cell=dataclasses.asdict(env.cell.nominal()),
+    return EpisodeStart(episode=episode, socket=env.connector.name, connector=spec_data(env.connector),
+                        cell=dataclasses.asdict(env.cell.nominal()),
                         X_panel_s_cad=port_poses_in_panel(env.layout), port_types=list(env.layout.types),
                         calib_dir=calib_dir, force_limit=force_limit, dt=arm.dt, state=arm_state(arm),
                         oracle_X_Ws=env.target_socket_pose if uses_truth else None)
