@@ -251,3 +251,16 @@ def test_a_users_made_up_type_seats_in_one_oracle_trial_from_a_fresh_process(tmp
     assert rec["config"]["socket"] == "mini" and {"mini", "rj45", "hdmi", "usb-a"} <= set(rec["ports"])
     assert rec["success"], rec
     assert rec["seat_depth_mm"] == pytest.approx(8.0, abs=0.3)
+
+
+@pytest.mark.sim
+def test_a_users_type_reaches_the_campaigns_process_workers(tmp_path):
+    """The workers are fresh spawned interpreters: they load the type from
+    VFI_CONNECTORS, which the command line's --connectors set."""
+    specs = tmp_path / "my_connectors"
+    specs.mkdir()
+    _write(specs, MINI)
+    r = _vfi(["campaign", "--policies", "oracle", "--sockets", "mini", "--episodes", "1", "--workers", "2",
+              "--out", str(tmp_path / "c"), "--connectors", str(specs)], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(r.stdout.splitlines()[-1])["summary"]["oracle/mini"]["success"] == 1
