@@ -178,7 +178,7 @@ _BOX_KEYS = {"cx": True, "cy": True, "w": True, "h": True, "angle": False, "z0":
 
 def _number(v, where: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> float:
     """``v`` as a float, or an InputError naming ``where`` and the allowed range."""
-    rng = f"{'(' if lo_open else '['}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
+    rng = f"{'(' if lo_open or lo is None else '['}{'-inf' if lo is None else lo}, {'inf)' if hi is None else f'{hi}]'}"
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         raise InputError(f"{where}: expected a finite number in {rng}, got {v!r}")
     if (lo is not None and (v < lo or (lo_open and v <= lo))) or (hi is not None and v > hi):
