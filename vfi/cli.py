@@ -9,8 +9,8 @@ bug or a failure of the run and propagates as a traceback (exit status 1).
 
 ``--connectors DIR``, anywhere on any command's line, adds the connector
 types of ``DIR/*.toml`` (docs/connectors.md) to the shipped ones: it is
-appended to ``VFI_CONNECTORS``, which every process the command starts
-(campaign workers, the policy host) inherits.
+appended to ``VFI_CONNECTORS``, which the processes the command starts (the
+campaign's workers) inherit; the policy host is sent its spec.
 """
 
 from __future__ import annotations
