@@ -66,7 +66,7 @@ class CellArm:
         during it, (n, 6), in the sensor frame."""
         link = _LINKS[self._handle]
         a = np.concatenate([CartesianImpedanceController.action_from_pose(X_WD), [GRIPPER_CMD if gripper is None else gripper]])
-        link.env.step(a)
+        link.env.control_period(a)
         self.steps += 1
         if link.on_step is not None:
             link.on_step(self.steps)

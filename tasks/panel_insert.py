@@ -447,6 +447,7 @@ class PanelInsertEnv(BaseEnv):
         return nominal_grasp(self.connector)
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        self._gripper_cmd = None
         rng = self._rng(2)
         cell = self.cell
         pp = options.get("panel_pose")
@@ -464,7 +465,7 @@ class PanelInsertEnv(BaseEnv):
             if body is not None:
                 body.set_pose(Pose.create(_pose(X_panel)))
         # The seats of the target type stand still for the episode: the
-        # success check (every control step) reads their inverses.
+        # success check reads their inverses.
         self._X_sW_seats = [inv(X) for t, X in zip(self.layout.types, self.socket_poses()) if t == self.connector.name]
         ge = options.get("grasp_error")
         if ge is not None:
@@ -649,6 +650,27 @@ class PanelInsertEnv(BaseEnv):
         self.X_HP_true = self.X_HP_true @ make_pose(p=np.array([dx, dy, 0.0]))
         self.grip_drive._objs[0].set_pose_in_parent(_pose(self.X_HP_true))
         self.slip.update(done=True, t=self._sim_time())
+
+    def control_period(self, action: np.ndarray) -> None:
+        """One control period of the cell: ``action`` (the arm's tool target,
+        position and rotation vector, then the fingers' opening) to the
+        controllers, then the simulation substeps. ``step`` does the same and
+        then makes Gym's return (``evaluate`` for the info, the observation,
+        the reward), which nothing in the cell reads at the control rate: an
+        episode is scored once, at its end. The action goes as float32,
+        as ``step`` carries it (so the motion is ``step``'s), and the fingers'
+        drive target is set only when their command changes (setting the
+        same target again changes nothing)."""
+        a = np.asarray(action, np.float32)[None]
+        if np.isnan(a).any():
+            raise ValueError(f"a NaN in the cell's action {action}")
+        ctrls = self.agent.controller.controllers
+        ctrls["arm"].set_action(a[:, :6])
+        if self._gripper_cmd != a[0, 6]:
+            ctrls["gripper"].set_action(torch.from_numpy(a[:, 6:]))
+            self._gripper_cmd = a[0, 6]
+        self._step_action(None)
+        self._elapsed_steps += 1
 
     def drain_ft(self) -> np.ndarray:
         """F/T readings taken since the last call, (n, 6)."""
