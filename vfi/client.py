@@ -16,6 +16,7 @@ import traceback
 
 import numpy as np
 
+from vfi.control.motion import Guard, GuardRun
 from vfi.observation import Observation
 from vfi.protocol import (
     Ack,
@@ -23,6 +24,8 @@ from vfi.protocol import (
     Done,
     EpisodeStart,
     Failed,
+    Guarded,
+    GuardStopped,
     Link,
     Load,
     Loaded,
@@ -62,6 +65,13 @@ class ClientArm:
         self._state = r.state
         return r.ft
 
+    def guarded(self, X_WDs: list[np.ndarray], guard: Guard) -> GuardRun:
+        """A guarded trajectory (:func:`vfi.control.motion.guarded`) in one
+        round trip: the cell's controller checks ``guard`` after every period."""
+        r = self._link.ask(Guarded(np.asarray(X_WDs, float), guard), GuardStopped)
+        self._state = r.state
+        return r.run
+
     def tool_pose(self) -> np.ndarray:
         """Tool pose from the joint encoders and the kinematic model."""
         return self._state.X_WT.copy()
@@ -92,10 +102,10 @@ def episode_context(link: Link, start: EpisodeStart):
     """The policy's :class:`~policies.base.EpisodeContext`, made from what the cell sent."""
     from policies.base import EpisodeContext
     from vfi.config import NominalCell
-    from vfi.connectors import get_spec
+    from vfi.connectors import spec_from_data
 
     cell = dict(start.cell, panel_xyz=tuple(start.cell["panel_xyz"]))
-    return EpisodeContext(arm=ClientArm(link, start.dt, start.state), spec=get_spec(start.socket),
+    return EpisodeContext(arm=ClientArm(link, start.dt, start.state), spec=spec_from_data(start.connector, "EpisodeStart.connector"),
                           cell=NominalCell(**cell), X_panel_s_cad=list(start.X_panel_s_cad),
                           port_types=list(start.port_types), calibration=start.calibration,
                           force_limit=start.force_limit, oracle_X_Ws=start.oracle_X_Ws)

@@ -29,9 +29,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vfi.cell_calibration import CellCalibration, StereoCameras, WristCamera
+from vfi.control.motion import Guard, GuardRun
 from vfi.observation import CameraFrame, Observation
 
-VERSION = 1
+VERSION = 2
 """Protocol version: a message of another version is refused, not guessed at."""
 
 _HEADER = struct.Struct("<I")
@@ -79,6 +80,8 @@ class EpisodeStart:
     episode: int
     socket: str
     """Target connector type (``vfi.connectors``)."""
+    connector: dict
+    """Its spec as plain data (``vfi.connectors.spec_data``): the host needs no spec files."""
     cell: dict
     """The nominal cell (``vfi.config.NominalCell`` fields)."""
     X_panel_s_cad: list
@@ -111,6 +114,14 @@ class SteppedMany:
 
     ft: list
     """One (n, 6) array of raw samples per period."""
+    state: ArmState
+
+
+@dataclass(frozen=True)
+class GuardStopped:
+    """Reply to :class:`Guarded`: what the trajectory did and the state after it."""
+
+    run: GuardRun
     state: ArmState
 
 
@@ -153,6 +164,17 @@ class Steps:
 
 
 @dataclass(frozen=True)
+class Guarded:
+    """Command a guarded trajectory: tool targets of several control periods,
+    one each, that the cell's controller stops after the first period meeting
+    one of ``guard``'s checks (``vfi.control.motion.run_guarded``)."""
+
+    X_WDs: np.ndarray
+    """(n, 4, 4) tool targets."""
+    guard: Guard
+
+
+@dataclass(frozen=True)
 class SetStiffness:
     """Diagonal impedance stiffness (6) in frame k (``R_Wk``; None: world axes)."""
 
@@ -188,8 +210,8 @@ class Failed:
 
 
 MESSAGES: dict[str, type] = {c.__name__: c for c in (
-    ArmState, Loaded, EpisodeStart, Stepped, SteppedMany, CameraFrame, Observation, Ack, Load, Step, Steps,
-    SetStiffness, Observe, Done, Failed, CellCalibration, WristCamera, StereoCameras)}
+    ArmState, Loaded, EpisodeStart, Stepped, SteppedMany, GuardRun, GuardStopped, CameraFrame, Observation, Ack,
+    Load, Step, Steps, Guard, Guarded, SetStiffness, Observe, Done, Failed, CellCalibration, WristCamera, StereoCameras)}
 """Every message type, by its name on the wire. The reply to :class:`Observe`
 is what a policy sees, :class:`vfi.observation.Observation` with its
 :class:`vfi.observation.CameraFrame` values, sent as it is; the calibration
