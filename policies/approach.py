@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from policies import steps
 from policies.base import EpisodeContext, Policy, PolicyOutcome
-from policies.bounds import insert_at
 from policies.vision import CHECKPOINTS, WRIST_FILE
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.hardware import mono_camera_poses, mono_K
@@ -147,18 +147,8 @@ class VisionApproachPolicy(Policy):
         self.acquisitions, self.max_iters = acquisitions, max_iters
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
-        X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
-        if X_Ws is None:
-            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        cams, G, zero = fixed_cameras(ctx)
-        res = approach_step(ctx, X_Ws, cams, G, zero, self.acquisitions, self.max_iters)
-        # A failed look corrects nothing (never a guess): insert where the
-        # looks that measured put the socket, or at the coarse pose; say why.
-        target = res.X_Ws_corrected if res.measured else X_Ws
-        out = insert_at(ctx, target)
-        out.t_detect_s = t_detect + res.wall_s
-        E = [est.E_W for est in res.estimates if est.E_W is not None]
-        out.extra = dict(extra, approach_failure=res.failure, approach_looks=len(res.estimates),
-                         approach_E_mm=[[float(v) * 1e3 for v in e] for e in E],
-                         approach_X_WT=res.X_WT_final.tolist() if res.measured else None)
-        return out
+        est = steps.coarse_pose(ctx, self.coarse)
+        if est.X_Ws is None:
+            return steps.stopped(est)
+        est = steps.approach(ctx, est, self.acquisitions, self.max_iters)
+        return steps.finish(steps.insert(ctx, est), est)

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from policies.approach import approach_step, fixed_cameras
+from policies import steps
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import INSERT_SPEED, MAX_REPRESS
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
@@ -194,9 +194,9 @@ class _ForcePolicy(Policy):
         face = () if self.face_net(socket) is None else (force_checkpoint(socket, self.face_probe),)
         return (force_checkpoint(socket),) + face
 
-    def insert(self, ctx: EpisodeContext, X_Ws: np.ndarray) -> PolicyOutcome:
-        return force_insert(ctx, X_Ws, self.net(ctx.spec.name), self.max_corrections, self.face_net(ctx.spec.name),
-                            self.face_probe or "straight")
+    def force_stage(self, ctx: EpisodeContext, est: steps.Estimate) -> PolicyOutcome:
+        return steps.force_stage(ctx, est, self.net(ctx.spec.name), self.max_corrections, self.face_net(ctx.spec.name),
+                                 self.face_probe or "straight")
 
 
 class VisionForcePolicy(_ForcePolicy):
@@ -207,17 +207,11 @@ class VisionForcePolicy(_ForcePolicy):
     needs_approach_cameras = True
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
-        X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
-        if X_Ws is None:
-            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        cams, G, zero = fixed_cameras(ctx)
-        res = approach_step(ctx, X_Ws, cams, G, zero)
-        target = res.X_Ws_corrected if res.measured else X_Ws
-        out = self.insert(ctx, target)
-        out.t_detect_s = t_detect + res.wall_s
-        out.extra = dict(extra, **out.extra, approach_failure=res.failure, approach_looks=len(res.estimates),
-                         approach_X_WT=res.X_WT_final.tolist() if res.measured else None)
-        return out
+        est = steps.coarse_pose(ctx, self.coarse)
+        if est.X_Ws is None:
+            return steps.stopped(est)
+        est = steps.approach(ctx, est)
+        return steps.finish(self.force_stage(ctx, est), est)
 
 
 class WristForcePolicy(_ForcePolicy):
@@ -227,13 +221,32 @@ class WristForcePolicy(_ForcePolicy):
     calib_files = (WRIST_FILE,)
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
-        X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
-        if X_Ws is None:
-            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        out = self.insert(ctx, X_Ws)
-        out.t_detect_s = t_detect
-        out.extra = dict(extra, **out.extra)
-        return out
+        est = steps.coarse_pose(ctx, self.coarse)
+        if est.X_Ws is None:
+            return steps.stopped(est)
+        return steps.finish(self.force_stage(ctx, est), est)
+
+
+def spiral_insert(ctx: EpisodeContext, X_Ws: np.ndarray) -> PolicyOutcome:
+    """Above ``X_Ws``, the spiral search under a light press; where the plug
+    drops into the chamfer, the compliant insertion."""
+    arm, spec = ctx.arm, ctx.spec
+    t0 = arm.t
+    r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))
+    if not r.ok:
+        return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, failure=r.reason)
+    r, p, tare0 = spiral_search(arm, X_Ws, spec.insertion_depth, ctx.force_limit, SPIRAL_PITCH, SPIRAL_RADIUS,
+                                drop=0.5 * spec.chamfer)
+    peak = r.peak_force
+    failure, attempts = r.reason, 1
+    if r.ok:
+        X_target = X_Ws @ make_pose(p=np.array([p[0], p[1], 0.0]))
+        watch = ForceWatch(tare0, ctx.force_limit)
+        z_now = (np.linalg.inv(X_target) @ arm.tool_pose())[2, 3]
+        ri = insert_compliant(arm, X_target, z_now, spec.insertion_depth, INSERT_SPEED, watch, max_repress=MAX_REPRESS)
+        peak, failure, attempts = max(peak, watch.peak), ri.reason, ri.attempts
+    return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, attempts=attempts, peak_force_n=peak, failure=failure,
+                         extra=dict(spiral_stop_mm=[float(v) * 1e3 for v in p]))
 
 
 class SpiralPolicy(Policy):
@@ -254,30 +267,9 @@ class SpiralPolicy(Policy):
         self.coarse = VisionOnlyPolicy()
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
-        X_Ws, t_detect, failure, extra = self.coarse.locate(ctx)
-        if X_Ws is None:
-            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        start = "coarse"
+        est = steps.coarse_pose(ctx, self.coarse)
+        if est.X_Ws is None:
+            return steps.stopped(est)
         if ctx.cell.approach_cameras and ctx.calibration.stereo is not None:
-            cams, G, zero = fixed_cameras(ctx)
-            res = approach_step(ctx, X_Ws, cams, G, zero)
-            t_detect += res.wall_s
-            if res.measured:
-                X_Ws, start = res.X_Ws_corrected, "approach"
-        arm, spec = ctx.arm, ctx.spec
-        t0 = arm.t
-        r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))
-        if not r.ok:
-            return PolicyOutcome(X_Ws, t_detect_s=t_detect, t_insert_s=arm.t - t0, failure=r.reason, extra=extra)
-        r, p, tare0 = spiral_search(arm, X_Ws, spec.insertion_depth, ctx.force_limit, SPIRAL_PITCH, SPIRAL_RADIUS,
-                             drop=0.5 * spec.chamfer)
-        peak = r.peak_force
-        failure, attempts = r.reason, 1
-        if r.ok:
-            X_target = X_Ws @ make_pose(p=np.array([p[0], p[1], 0.0]))
-            watch = ForceWatch(tare0, ctx.force_limit)
-            z_now = (np.linalg.inv(X_target) @ arm.tool_pose())[2, 3]
-            ri = insert_compliant(arm, X_target, z_now, spec.insertion_depth, INSERT_SPEED, watch, max_repress=MAX_REPRESS)
-            peak, failure, attempts = max(peak, watch.peak), ri.reason, ri.attempts
-        return PolicyOutcome(X_Ws, t_detect_s=t_detect, t_insert_s=arm.t - t0, attempts=attempts, peak_force_n=peak,
-                             failure=failure, extra=dict(extra, spiral_start=start, spiral_stop_mm=[float(v) * 1e3 for v in p]))
+            est = steps.approach(ctx, est)
+        return steps.finish(steps.spiral(ctx, est), est)

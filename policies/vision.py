@@ -23,8 +23,8 @@ import time
 
 import numpy as np
 
+from policies import steps
 from policies.base import EpisodeContext, Policy, PolicyOutcome
-from policies.bounds import insert_at
 from vfi.cell_calibration import CellCalibration
 from vfi.connectors import CONNECTORS
 from vfi.control.motion import camera_above_pose, move_linear, rectangular_search_path
@@ -261,10 +261,7 @@ class VisionOnlyPolicy(Policy):
         return X2, dt
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
-        X_Ws, t_detect, failure, extra = self.locate(ctx)
-        if X_Ws is None:
-            return PolicyOutcome(None, t_detect_s=t_detect, failure=failure, extra=extra)
-        out = insert_at(ctx, X_Ws)
-        out.t_detect_s = t_detect
-        out.extra = extra
-        return out
+        est = steps.coarse_pose(ctx, self)
+        if est.X_Ws is None:
+            return steps.stopped(est)
+        return steps.finish(steps.insert(ctx, est), est)

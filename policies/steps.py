@@ -1,0 +1,105 @@
+"""The steps a policy is made of, one call each, so that a policy's ``run``
+reads as its recipe:
+
+- :func:`coarse_pose`: Zhang et al.'s wrist RGB-D look (detector, 6-D pose,
+  the second look at a flagged yaw); ``policies.vision``.
+- :func:`approach`: the two-camera paper's approach correction from the
+  fixed cameras; ``policies.approach``.
+- :func:`insert`: pre-insertion pose, tare, compliant insertion (Zhang et
+  al., III-C); ``policies.bounds``.
+- :func:`force_stage`: the two-camera paper's force stage, presses and
+  network corrections, then the insertion; ``policies.force``.
+- :func:`spiral`: the classic spiral search under a light press, then the
+  insertion; ``policies.force``.
+
+The perception steps hand on an :class:`Estimate`; the insertion steps end
+the episode with a ``PolicyOutcome``, to which :func:`finish` adds what
+perception took and recorded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from policies.base import EpisodeContext, PolicyOutcome
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Where the perception steps put the target socket."""
+
+    X_Ws: np.ndarray | None
+    """The socket pose the next step starts from; None: perception failed."""
+    t_detect_s: float
+    """Wall-clock time of perception so far (s)."""
+    failure: str | None = None
+    """Why perception found no pose."""
+    source: str = "coarse"
+    """Which step measured ``X_Ws``: ``coarse`` or ``approach``."""
+    extra: dict = field(default_factory=dict)
+    """What the steps recorded."""
+
+
+def coarse_pose(ctx: EpisodeContext, locator) -> Estimate:
+    """The wrist camera's look: ``locator.locate(ctx)`` (a
+    ``policies.vision.VisionOnlyPolicy``, which holds the loaded models)."""
+    X_Ws, t_detect, failure, extra = locator.locate(ctx)
+    return Estimate(X_Ws, t_detect, failure, extra=extra)
+
+
+def approach(ctx: EpisodeContext, est: Estimate, acquisitions: int = 3, max_iters: int = 3) -> Estimate:
+    """The approach correction from ``est``: the target moves to where the
+    looks measured the socket; a failed look corrects nothing (never a
+    guess) and leaves ``est``'s pose; the record says which."""
+    from policies.approach import approach_step, fixed_cameras
+
+    cams, G, zero = fixed_cameras(ctx)
+    res = approach_step(ctx, est.X_Ws, cams, G, zero, acquisitions, max_iters)
+    E = [e.E_W for e in res.estimates if e.E_W is not None]
+    extra = dict(est.extra, approach_failure=res.failure, approach_looks=len(res.estimates),
+                 approach_E_mm=[[float(v) * 1e3 for v in e] for e in E],
+                 approach_X_WT=res.X_WT_final.tolist() if res.measured else None)
+    if not res.measured:
+        return replace(est, t_detect_s=est.t_detect_s + res.wall_s, extra=extra)
+    return replace(est, X_Ws=res.X_Ws_corrected, t_detect_s=est.t_detect_s + res.wall_s, source="approach",
+                   extra=extra)
+
+
+def insert(ctx: EpisodeContext, est: Estimate) -> PolicyOutcome:
+    """The compliant insertion at ``est``'s pose, no search."""
+    from policies.bounds import insert_at
+
+    return insert_at(ctx, est.X_Ws)
+
+
+def force_stage(ctx: EpisodeContext, est: Estimate, net, max_corrections: int, face_net=None,
+                face_probe: str = "straight") -> PolicyOutcome:
+    """Presses at ``est``'s pose with the force networks' corrections between
+    them, then the insertion (``policies.force.force_insert``)."""
+    from policies.force import force_insert
+
+    return force_insert(ctx, est.X_Ws, net, max_corrections, face_net, face_probe)
+
+
+def spiral(ctx: EpisodeContext, est: Estimate) -> PolicyOutcome:
+    """The spiral search from ``est``'s pose, then the insertion where the
+    plug dropped in (``policies.force.spiral_insert``)."""
+    from policies.force import spiral_insert
+
+    out = spiral_insert(ctx, est.X_Ws)
+    out.extra = dict(spiral_start=est.source, **out.extra)
+    return out
+
+
+def stopped(est: Estimate) -> PolicyOutcome:
+    """The episode's end where perception found no pose."""
+    return PolicyOutcome(None, t_detect_s=est.t_detect_s, failure=est.failure, extra=est.extra)
+
+
+def finish(out: PolicyOutcome, est: Estimate) -> PolicyOutcome:
+    """``out`` with perception's time and record."""
+    out.t_detect_s = est.t_detect_s
+    out.extra = dict(est.extra, **out.extra)
+    return out
