@@ -166,3 +166,30 @@ def test_ft_press_reads_commanded_force_and_friction(hdmi_env):
     # at the cell's dynamic friction coefficient.
     assert r["slide_tangential_n"] < -0.5
     assert abs(r["slide_tangential_n"]) / r["slide_normal_n"] == pytest.approx(0.15, abs=0.06)
+
+
+def test_the_control_period_is_env_step_without_its_return(hdmi_env):
+    """CellArm's control period (the controllers, the substeps; the fingers'
+    target only when their command changes) moves the arm exactly as
+    ManiSkill's env.step with the same actions, a change of the fingers'
+    command included, and counts the same time."""
+    from tasks.controller import CartesianImpedanceController
+    from tasks.interface import GRIPPER_CMD
+
+    env = hdmi_env
+
+    def run(period):
+        env.reset(seed=5)
+        X = CellArm(env).tool_pose()
+        out = []
+        for k in range(12):
+            X_k = X.copy()
+            X_k[2, 3] -= 2e-4 * k
+            a = np.r_[CartesianImpedanceController.action_from_pose(X_k), GRIPPER_CMD if k < 6 else 0.006]
+            period(a)
+            out.append(np.r_[env.agent.robot.get_qpos().numpy()[0], env._sim_time()])
+        return np.array(out)
+
+    stepped, periods = run(env.step), run(env.control_period)
+    assert np.array_equal(stepped, periods)
+    assert not np.allclose(periods[6, 7:9], periods[11, 7:9])  # the fingers did open
