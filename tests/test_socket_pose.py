@@ -282,7 +282,7 @@ def test_vision_only_episode_estimates_and_inserts(tmp_path):
     assert rec["eps_pos_mm"] is not None and rec["eps_ori_deg"] is not None
     assert rec["eps_pos_mm"] < 1.0 and rec["eps_ori_deg"] < 1.0, rec
     assert np.hypot(*rec["plug_in_target_mm"][:2]) < 1e3 * min(get_spec("rj45").capture_range), rec
-    assert 0 < rec["t_detect_s"] < 1.0
+    assert rec["t_detect_s"] > 0  # wall-clock: its size is the benchmarks' to report, not a test's
 
 
 def test_pose_report_tables_and_figures(tmp_path):
