@@ -253,13 +253,13 @@ def move_linear(arm: Arm, X_goal: np.ndarray, speed: float = 0.15, ang_speed: fl
     run = guarded(arm, interpolate_poses(X0, X_goal, n) + [X_goal] * max_settle_steps,
                   watch.guard(**settle) if watch is not None else Guard(**settle))
     k = len(run.ft)
-    if watch is None:
-        return MotionResult(run.stop == "settled", None if run.stop else "not_converged", k * arm.dt, 0.0)
-    watch.update_all(run.ft)
-    if run.stop == "force_limit":
-        arm.step(arm.tool_pose())
-        return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
-    return MotionResult(run.stop == "settled", None if run.stop else "not_converged", k * arm.dt, watch.peak)
+    if watch is not None:
+        watch.update_all(run.ft)
+        if run.stop == "force_limit":
+            arm.step(arm.tool_pose())
+            return MotionResult(False, "force_limit", k * arm.dt, watch.peak)
+    return MotionResult(run.stop == "settled", None if run.stop else "not_converged", k * arm.dt,
+                        watch.peak if watch is not None else 0.0)
 
 
 def move_until_contact(arm: Arm, X_start: np.ndarray, axis_W: np.ndarray, speed: float, max_dist: float,
