@@ -26,8 +26,8 @@ from vfi.control.probe import check_design
 from vfi.errors import InputError
 from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
-from vfi.paths import APPROACH_DZ, DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path
-from vfi.provenance import ROOT, check_calibration, code_version, command_line, parse_calib_dir, without_hardware_seed
+from vfi.paths import APPROACH_DZ, DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, STEREO_FILE, calib_path
+from vfi.provenance import ROOT, code_version, command_line, parse_calib_dir, without_hardware_seed
 from vfi.seeds import TRAIN, check_evaluation_seeds, check_training_seeds
 
 YAW_SEATS_DEG = 0.65
@@ -136,8 +136,8 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
 def run_collect_force(a: CollectForce) -> dict:
     from tqdm import tqdm
 
-    from calibration.stereo import StereoCalibration
     from tasks import make_env
+    from vfi.cell_calibration import CellCalibration
     from vfi.config import parse_perturb
     from vfi.eval.trial import check_force_limit
     from vfi.hardware import mono_camera_poses, mono_K
@@ -161,10 +161,9 @@ def run_collect_force(a: CollectForce) -> dict:
     calib_dir = calib_path(parse_calib_dir(a.calib_dir))
     if calib_dir is None:
         raise InputError("--calib-dir none: the labelling look needs the taught stereo.json")
-    hashes = check_calibration(calib_dir, ("stereo.json",), cell.hardware())
+    cal = CellCalibration.read(calib_dir, (STEREO_FILE,), cell.hardware())
     check_output_path(a.out)
-    cal = StereoCalibration.load(os.path.join(calib_dir, "stereo.json"))
-    config = dict(schema=SCHEMA, version=VERSION, socket=a.socket, cell=cell.to_dict(), calibration=hashes,
+    config = dict(schema=SCHEMA, version=VERSION, socket=a.socket, cell=cell.to_dict(), calibration=cal.files,
                   max_offset_mm=a.max_offset_mm, max_yaw_deg=a.max_yaw_deg, near_frac=a.near_frac, near_mm=a.near_mm,
                   presses=a.presses, force_limit=a.force_limit,
                   seeds=dict(first=a.seed, episodes=a.episodes, split=split), probe=a.probe,
@@ -176,7 +175,8 @@ def run_collect_force(a: CollectForce) -> dict:
         env = make_env(a.socket, cell) if todo else None
         cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(cell.panel_xyz)]
         for seed in tqdm(todo, desc=f"collect force {a.socket}"):
-            recs, why = collect_episode(env, seed, a.presses, cams, cal.G, cal.zero(a.socket), a.max_offset_mm * 1e-3,
+            recs, why = collect_episode(env, seed, a.presses, cams, cal.stereo.G, cal.stereo.zero(a.socket),
+                                        a.max_offset_mm * 1e-3,
                                         np.radians(a.max_yaw_deg), a.force_limit, a.near_frac, a.near_mm * 1e-3,
                                         a.probe)
             if why:
