@@ -479,6 +479,12 @@ class PanelInsertEnv(BaseEnv):
             rv = axis / np.linalg.norm(axis) * np.radians(cell.grasp_rot_err_deg) * rng.random()
         self.grasp_error = dict(dxy=[float(v) for v in dxy], rotvec=[float(v) for v in rv])
         self.X_HP_true = self.X_HP_nominal @ make_pose(rotvec_to_R(rv), np.array([dxy[0], dxy[1], 0.0]))
+        # A plug handed over the other way up: held half a turn about its own axis.
+        turned = options.get("plug_turned", False)
+        if not isinstance(turned, bool):
+            raise ValueError(f"reset option plug_turned={turned!r}: expected True or False")
+        if turned:
+            self.X_HP_true = self.X_HP_true @ make_pose(rot_z(np.pi))
         self.grip_drive._objs[0].set_pose_in_parent(_pose(self.X_HP_true))
         qpos = options.get("qpos", HOME_QPOS)
         self.agent.reset(torch.as_tensor(np.asarray(qpos, np.float32)[None]))

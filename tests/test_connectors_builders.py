@@ -58,18 +58,25 @@ def test_socket_geometry(name):
     assert _solid(prims, np.array([e + 0.6 * c, 0, -0.5 * c]))
 
 
-@pytest.mark.parametrize("name", list(CONNECTORS))
-def test_single_mirror_axis(name):
-    """Each opening is symmetric under x -> -x but not under y -> -y (or a
-    180 deg turn), the asymmetry Zhang et al. relies on."""
+SYMMETRY = {"rj45": (True, False), "hdmi": (True, False), "usb-a": (True, False), "usb-c": (True, True),
+            "displayport": (False, False)}
+"""Whether each opening is symmetric under x -> -x and under y -> -y."""
+
+
+@pytest.mark.parametrize("name", list(SYMMETRY))
+def test_each_opening_has_the_symmetry_of_its_drawing(name):
+    """RJ45, HDMI and USB-A mirror across their wide side's middle but not
+    top to bottom (the asymmetry Zhang et al. rely on); USB-C mirrors both
+    ways, so a half turn maps it onto itself; DisplayPort's one bevel (its
+    key) breaks both."""
     s = CONNECTORS[name]
     prims = socket_prims(s, *s.cell_mm, s.insertion_depth_mm + 2)
     xs = np.linspace(-s.body_w / 2 - 1e-3, s.body_w / 2 + 1e-3, 41)
     ys = np.linspace(-s.body_h / 2 - 1.2e-3, s.body_h / 2 + 1.2e-3, 41)
     z = -2.0e-3
     occ = np.array([[_solid(prims, np.array([x, y, z])) for x in xs] for y in ys])
-    assert np.array_equal(occ, occ[:, ::-1])
-    assert not np.array_equal(occ, occ[::-1, :])
+    assert (np.array_equal(occ, occ[:, ::-1]), np.array_equal(occ, occ[::-1, :])) == SYMMETRY[name]
+    assert np.array_equal(occ, occ[::-1, ::-1]) == (SYMMETRY[name] == (True, True))
 
 
 def test_panel_has_every_port():

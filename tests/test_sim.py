@@ -156,6 +156,21 @@ def test_aligned_plug_seats_and_offset_plug_never_does(name):
     env.close()
 
 
+@pytest.mark.parametrize("name,seats", [("usb-c", True), ("displayport", False), ("usb-a", False)])
+def test_a_half_turned_plug_seats_only_in_a_symmetric_opening(name, seats):
+    """USB-C's opening and plug are both symmetric under a half turn, so a plug
+    held the other way up seats; DisplayPort's bevel (the key) and USB-A's
+    tongue stop it at the face or at the tongue."""
+    env = make(name)
+    env.reset(seed=0, options=dict(plug_turned=True))
+    r = scripted_insert(env.unwrapped)
+    env.close()
+    if seats:
+        assert r.success, r
+    else:
+        assert not r.success and r.seat_depth <= (CONNECTORS[name].inner_stop or 0.0) + 1e-4, r
+
+
 def test_ft_press_reads_commanded_force_and_friction(hdmi_env):
     env = hdmi_env
     env.reset(seed=3, options=dict(panel_pose=dict(dxyz=(0, 0, 0), abg_deg=(0, 0, 0))))

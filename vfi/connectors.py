@@ -160,7 +160,7 @@ def _extent(boxes) -> tuple[float, float]:
 
 SPEC_DIR = Path(__file__).with_name("connector_specs")
 """The shipped spec files, one ``NAME.toml`` per type (package data)."""
-SHIPPED = ("rj45", "hdmi", "usb-a")
+SHIPPED = ("rj45", "hdmi", "usb-a", "usb-c", "displayport")
 """The shipped types in their order in :data:`CONNECTORS`: the panel draws
 its ports from that order, so the records of given seeds depend on it. A
 user's types follow, in file-name order."""
