@@ -31,7 +31,7 @@ from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_in
 from vfi.control.probe import SET_FORCE_N, ProbeReading, press_probe, probe_pose, run_probe
 from vfi.control.search import spiral_search
 from vfi.geometry import make_pose, rot_z
-from vfi.paths import ROOT, STEREO_FILE
+from vfi.paths import CHECKPOINT_DIR, STEREO_FILE, model_file
 
 MAX_CORRECTION_MM = 3.0
 """A correction larger than this (mm, lateral) is outside the network's training
@@ -49,9 +49,10 @@ FACE_PROBE = "corner"
 
 
 def force_checkpoint(socket: str, probe: str = "straight") -> str:
-    """The shipped force network of a socket type for a probe design."""
+    """The force network of a socket type for a probe design: the shipped
+    file, or the user's of the same name (``--models``, :func:`vfi.paths.model_file`)."""
     suffix = "" if probe == "straight" else f"_{probe}"
-    return os.path.join(ROOT, "checkpoints", f"force_{socket}{suffix}.pt")
+    return model_file(os.path.join(CHECKPOINT_DIR, f"force_{socket}{suffix}.pt"))
 
 
 def press_correction(net, rd: ProbeReading, spec: ConnectorSpec) -> tuple[np.ndarray, bool]:
@@ -116,14 +117,20 @@ def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: in
     same offset and yaw, and that network gives the correction: the straight
     press there tells the side of the offset, the tilted ones its size
     (docs/force.md, "Probes"). A stall inside the opening is a yaw jam and
-    takes the straight network's correction (``press_correction``)."""
+    takes the straight network's correction (``press_correction``).
+
+    Where the last press still stalls, the compliant insertion is tried at
+    its offset (``extra["last_insertion"]``): the press stops at the first
+    stall, the insertion keeps pushing through a lag of its own and re-seats,
+    which lets a plug turned by a fraction of a degree turn into a tight
+    opening (USB-C, 0.045 mm per side: docs/force.md)."""
     arm, spec = ctx.arm, ctx.spec
     t0 = arm.t
     r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))
     if not r.ok:
         return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, failure=r.reason)
     off = np.zeros(3)  # dx, dy (m), yaw (rad) about the estimate
-    steps, peak, failure, seated = [], 0.0, None, False
+    steps, peak, failure, insert, last = [], 0.0, None, False, False
     for attempt in range(max_corrections + 1):
         rd = press_probe(arm, X_Ws, off[0], off[1], off[2], spec.insertion_depth, ctx.force_limit)
         peak = max(peak, rd.peak_force)
@@ -135,10 +142,10 @@ def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: in
             failure = rd.failure
             break
         if rd.went_in:
-            seated = True
+            insert = True
             break
         if attempt == max_corrections:
-            failure = "not_seated_after_corrections"
+            insert = last = True
             break
         c, info = stall_correction(arm, X_Ws, off, rd, spec, ctx.force_limit, net, face_net, face_probe)
         peak = max(peak, info.pop("peak_force"))
@@ -151,16 +158,16 @@ def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: in
             break
         off = off + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
     attempts = len(steps)
-    if seated:
+    if insert:
         X_target = X_Ws @ make_pose(rot_z(off[2]), np.array([off[0], off[1], 0.0]))
         watch = ForceWatch(rd.tare, ctx.force_limit)
         z_now = (np.linalg.inv(X_target) @ arm.tool_pose())[2, 3]
         r = insert_compliant(arm, X_target, z_now, spec.insertion_depth, INSERT_SPEED, watch, max_repress=MAX_REPRESS)
         peak = max(peak, watch.peak)
-        failure = r.reason
-        attempts += r.attempts - 1
+        failure = "not_seated_after_corrections" if last and r.reason is None else r.reason
+        attempts += r.attempts - (0 if last else 1)
     return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, attempts=attempts, peak_force_n=peak, failure=failure,
-                         extra=dict(force_steps=steps))
+                         extra=dict(force_steps=steps, last_insertion=last))
 
 
 class _ForcePolicy(Policy):

@@ -83,7 +83,7 @@ def test_calibrate_stereo_bad_cell_is_refused_before_anything_is_built(perturb, 
 def test_a_missing_force_network_is_refused(tmp_path, capsys, monkeypatch):
     import policies.force
 
-    monkeypatch.setattr(policies.force, "ROOT", str(tmp_path))
+    monkeypatch.setattr(policies.force, "CHECKPOINT_DIR", str(tmp_path / "checkpoints"))
     out = tmp_path / "r.jsonl"
     err = _error(capsys, ["trial", "--policy", "wrist-force", "--socket", "usb-a", "--out", str(out)])
     assert "force_usb-a.pt, which does not exist" in err and not out.exists()
@@ -98,7 +98,7 @@ def test_a_truth_labelled_force_network_is_refused_unless_asked(tmp_path, capsys
     from vfi.eval.trial import TrialConfig, prepare
     from vfi.force.network import ForceNet, save_force_net
 
-    monkeypatch.setattr(policies.force, "ROOT", str(tmp_path))
+    monkeypatch.setattr(policies.force, "CHECKPOINT_DIR", str(tmp_path / "checkpoints"))
     save_force_net(ForceNet(4, n_features("straight")), str(tmp_path / "checkpoints" / "force_usb-a.pt"),
                    dict(labels="truth", socket="usb-a"))
     out = tmp_path / "r.jsonl"

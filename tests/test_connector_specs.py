@@ -200,7 +200,7 @@ def test_a_users_directory_adds_its_types_after_the_shipped_ones(tmp_path, regis
     _write(tmp_path, MINI)
     _write(tmp_path, dict(MINI, name="abc"))
     assert registry.add_connectors(tmp_path) == ["abc", "mini"]
-    assert list(registry.CONNECTORS) == ["rj45", "hdmi", "usb-a", "abc", "mini"]
+    assert list(registry.CONNECTORS) == ["rj45", "hdmi", "usb-a", "usb-c", "displayport", "abc", "mini"]
     assert registry.get_spec("mini") == spec_from_data(MINI, "x")
     assert registry.add_connectors(tmp_path) == []  # once per directory
 
@@ -212,7 +212,7 @@ def test_a_name_clash_names_both_files_and_adds_nothing(tmp_path, registry):
         registry.add_connectors(tmp_path)
     assert str(e.value) == (f"{tmp_path / 'hdmi.toml'}: connector type 'hdmi' is already defined by "
                             f"{C.SPEC_DIR / 'hdmi.toml'}")
-    assert list(registry.CONNECTORS) == ["rj45", "hdmi", "usb-a"]
+    assert list(registry.CONNECTORS) == ["rj45", "hdmi", "usb-a", "usb-c", "displayport"]
     with pytest.raises(InputError, match="no such directory"):
         registry.add_connectors(tmp_path / "absent")
 
@@ -265,3 +265,38 @@ def test_a_users_type_reaches_the_campaigns_process_workers(tmp_path):
               "--out", str(tmp_path / "c"), "--connectors", str(specs)], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads(r.stdout.splitlines()[-1])["summary"]["oracle/mini"]["success"] == 1
+
+
+@pytest.mark.sim
+def test_the_new_connector_path_runs_end_to_end_at_its_smallest_size(tmp_path):
+    """docs/new_connector.md, as scripts/new_connector.sh runs it at its
+    smallest size: detector data and training with the new class, the stereo
+    calibration's per-rim zero of the new type, vision-labelled presses and
+    the force network, and a vision-force trial that reads all of them from
+    the scratch directories (nothing in the repository is written)."""
+    import torch
+
+    from calibration.stereo import StereoCalibration
+    from vfi.force.network import load_force_net
+    from vfi.provenance import sha256
+
+    specs, out = tmp_path / "specs", tmp_path / "run"
+    specs.mkdir()
+    _write(specs, MINI)
+    env = dict(os.environ, VFI=os.path.join(os.path.dirname(sys.executable), "vfi"))
+    env.pop(C.ENV_VAR, None)
+    r = subprocess.run(["bash", os.path.join(ROOT, "scripts", "new_connector.sh"), str(specs), "mini", str(out), "small"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stderr[-3000:]
+    steps = [line.split("\t")[0] for line in (out / "times.tsv").read_text().splitlines()]
+    assert steps == ["detector data", "detector training", "stereo calibration", "force data", "force network", "trial"]
+    ck = torch.load(out / "models" / "detector.pt", weights_only=True)
+    assert ck["meta"]["types"] == ["rj45", "hdmi", "usb-a", "usb-c", "displayport", "mini"]
+    assert "mini" in StereoCalibration.load(str(out / "calib" / "stereo.json")).zeros
+    load_force_net(str(out / "models" / "force_mini.pt"))
+    (rec,) = [json.loads(line) for line in (out / "trial.jsonl").read_text().splitlines()]
+    assert rec["config"]["policy"] == "vision-force" and rec["config"]["socket"] == "mini"
+    # The trial read the user's models and calibration, not the shipped ones.
+    for name in ("detector.pt", "force_mini.pt"):
+        assert rec["config"]["checkpoints"][name] == sha256(str(out / "models" / name))
+    assert rec["config"]["calib_dir"] == str(out / "calib")

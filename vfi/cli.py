@@ -11,6 +11,9 @@ bug or a failure of the run and propagates as a traceback (exit status 1).
 types of ``DIR/*.toml`` (docs/connectors.md) to the shipped ones: it is
 appended to ``VFI_CONNECTORS``, which the processes the command starts (the
 campaign's workers) inherit; the policy host is sent its spec.
+``--models DIR`` does the same for model files (``VFI_MODELS``): a file in
+DIR stands in for the shipped ``checkpoints/`` file of the same name
+(docs/new_connector.md).
 """
 
 from __future__ import annotations
@@ -67,20 +70,25 @@ def _config_file(args: list[str]) -> str | None:
     return None
 
 
-def _connectors_dirs(argv: list[str]) -> tuple[list[str], list[str]]:
-    """(``argv`` without its ``--connectors DIR`` options, the DIRs)."""
+def _dir_options(argv: list[str], option: str, what: str) -> tuple[list[str], list[str]]:
+    """(``argv`` without its ``option DIR`` options, the DIRs)."""
     rest, dirs, it = [], [], iter(argv)
     for a in it:
-        if a == "--connectors":
+        if a == option:
             d = next(it, None)
             if d is None:
-                raise InputError("--connectors: give a directory of connector spec files (*.toml)")
+                raise InputError(f"{option}: give a directory of {what}")
             dirs.append(d)
-        elif a.startswith("--connectors="):
+        elif a.startswith(option + "="):
             dirs.append(a.split("=", 1)[1])
         else:
             rest.append(a)
     return rest, dirs
+
+
+def _append_env(var: str, d: str) -> None:
+    old = os.environ.get(var)
+    os.environ[var] = os.pathsep.join(filter(None, (old, os.path.abspath(os.path.expanduser(d)))))
 
 
 def _use_connectors(dirs: list[str]) -> None:
@@ -90,17 +98,27 @@ def _use_connectors(dirs: list[str]) -> None:
 
     for d in dirs:
         connectors.add_connectors(d)
-        old = os.environ.get(connectors.ENV_VAR)
-        new = os.path.abspath(os.path.expanduser(d))
-        os.environ[connectors.ENV_VAR] = os.pathsep.join(filter(None, (old, new)))
+        _append_env(connectors.ENV_VAR, d)
+
+
+def _use_models(dirs: list[str]) -> None:
+    """Name ``dirs`` in ``VFI_MODELS``, each checked to be a directory."""
+    from vfi.paths import MODELS_ENV
+
+    for d in dirs:
+        if not os.path.isdir(os.path.expanduser(d)):
+            raise InputError(f"--models {d}: no such directory (give a directory of model files)")
+        _append_env(MODELS_ENV, d)
 
 
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     command = argv
     try:
-        argv, dirs = _connectors_dirs(argv)
+        argv, dirs = _dir_options(argv, "--connectors", "connector spec files (*.toml)")
         _use_connectors(dirs)
+        argv, dirs = _dir_options(argv, "--models", "model files")
+        _use_models(dirs)
     except InputError as e:
         print(f"vfi: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -292,10 +292,12 @@ def _ray_session(address: str | None):
         # a user's connector types (--connectors) reach them as the variable
         # naming their directories (the same paths on every node).
         from vfi.connectors import ENV_VAR
+        from vfi.paths import MODELS_ENV
 
         env = {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}
-        if os.environ.get(ENV_VAR):
-            env[ENV_VAR] = os.environ[ENV_VAR]
+        for var in (ENV_VAR, MODELS_ENV):
+            if os.environ.get(var):
+                env[var] = os.environ[var]
         ray.init(address=address or "local", include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
     except ConnectionError as e:
         if address is None:

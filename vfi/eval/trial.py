@@ -28,7 +28,7 @@ from vfi.errors import InputError
 from vfi.eval.results import RUN_IDENTITY_IGNORES, ResultsWriter, check_output_path, normalise, read_records, run_identity
 from vfi.eval.stats import wilson_interval
 from vfi.geometry import inv, pose_error
-from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path
+from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path, model_file
 from vfi.provenance import checkpoint_hashes, code_version, parse_calib_dir
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
@@ -177,7 +177,7 @@ def prepare(cfg: TrialConfig) -> Prepared:
     calib_dir = parse_calib_dir(cfg.calib_dir)
     # The records name the directory as given; the default reads the shipped files from any working directory.
     calibration = CellCalibration.read(calib_path(calib_dir), cls.calib_files, cell.hardware())
-    checkpoints = cls.checkpoints
+    checkpoints = tuple(model_file(p) for p in cls.checkpoints)
     if cls.extra_checkpoints is not Policy.extra_checkpoints:
         # The policy runs in its own process (vfi.eval.cell): an instance is
         # made here only to ask one that says which files it loads per socket type.

@@ -23,7 +23,7 @@ from torch.nn import functional as F
 
 from vfi.calib_io import check_fields, check_schema
 from vfi.errors import InputError
-from vfi.paths import DETECTOR_CHECKPOINT
+from vfi.paths import DETECTOR_CHECKPOINT, model_file
 
 CHECKPOINT_SCHEMA = "vfi-socket-detector"
 DEFAULT_DETECTOR = Path(DETECTOR_CHECKPOINT)
@@ -180,8 +180,9 @@ _META_FIELDS = {"types": list, "input_size": list, "widths": list, "stride": int
 
 
 def load_detector(path: str | Path = DEFAULT_DETECTOR) -> SocketDetector:
-    """Read and validate a checkpoint written by :func:`save_detector`."""
-    path = Path(path)
+    """Read and validate a checkpoint written by :func:`save_detector` (the
+    shipped one through ``--models``, :func:`vfi.paths.model_file`)."""
+    path = Path(model_file(str(path)))
     if not path.is_file():
         raise DetectorError(f"detector checkpoint {str(path)!r} does not exist (train one: vfi train detector)")
     try:

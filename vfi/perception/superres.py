@@ -22,7 +22,7 @@ from torch.nn import functional as F
 
 from vfi.calib_io import check_schema
 from vfi.errors import InputError
-from vfi.paths import ESPCN_CHECKPOINT
+from vfi.paths import ESPCN_CHECKPOINT, model_file
 
 SCALE = 4
 DEFAULT_CHECKPOINT = ESPCN_CHECKPOINT
@@ -78,7 +78,9 @@ def save_espcn(model: ESPCN, path: str, meta: dict | None = None) -> str:
 
 def load_espcn(path: str = DEFAULT_CHECKPOINT) -> ESPCN:
     """Load a checkpoint written by :func:`save_espcn`; a clear
-    :class:`SuperResError` when it is missing, corrupt or not an ESPCN x4."""
+    :class:`SuperResError` when it is missing, corrupt or not an ESPCN x4
+    (the shipped one through ``--models``, :func:`vfi.paths.model_file`)."""
+    path = model_file(path)
     if not os.path.exists(path):
         raise SuperResError(f"super-resolution checkpoint {path!r} does not exist (make it with `vfi train superres`)")
     try:
