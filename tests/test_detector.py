@@ -134,6 +134,11 @@ def test_scoring():
     swapped = [Detection((0, 0, 30, 15), "rj45", 0.9), Detection((50, 0, 80, 25), "hdmi", 0.8)]
     m = score_detections([(swapped, lab)], tuple(TYPES))
     assert m["map50"] == 0.0 and m["type_accuracy"] == 0.0
+    # Each labelled socket counted by what the best detection took it for; the truncated one not at all.
+    assert m["confusion"]["hdmi"] == dict(rj45=1, hdmi=0, **{"usb-a": 0}, missed=0)
+    assert m["confusion"]["rj45"]["hdmi"] == 1 and sum(m["confusion"]["usb-a"].values()) == 0
+    low = [Detection((0, 0, 30, 15), "hdmi", 0.2)]  # under the detector's threshold: missed
+    assert score_detections([(low, lab)], tuple(TYPES))["confusion"]["hdmi"]["missed"] == 1
     half = [Detection((0, 0, 30, 15), "hdmi", 0.9), Detection((200, 0, 230, 15), "hdmi", 0.95)]
     m = score_detections([(half, lab)], tuple(TYPES))
     assert m["ap50"]["hdmi"] == pytest.approx(0.5) and m["ap50"]["rj45"] == 0.0

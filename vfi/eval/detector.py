@@ -62,7 +62,7 @@ class TrainDetector:
     """Checkpoint path."""
     seed: int = 0
     """Initialisation and augmentation seed."""
-    iters: int = 1800
+    iters: int = 3600
     """Optimizer steps (batches of 8 crops)."""
     widths: tuple[int, int, int] = (32, 64, 96)
     """Network channels at strides 4, 8, 16."""
@@ -145,7 +145,7 @@ def run_eval_detector(a: EvalDetector) -> dict:
     res = dict(command="eval detector", checkpoint=a.checkpoint, data=a.data or a.out, n_images=len(data.images),
                first_seed=min(im.episode_seed for im in data.images), map50=_fig(m["map50"]),
                ap50={k: _fig(v) for k, v in m["ap50"].items()}, type_accuracy=_fig(m["type_accuracy"]),
-               n_sockets=m["n_gt"], ms_per_image_median=round(1e3 * statistics.median(times), 1),
+               n_sockets=m["n_gt"], confusion=m["confusion"], ms_per_image_median=round(1e3 * statistics.median(times), 1),
                ms_per_image_p90=round(1e3 * float(np.percentile(times, 90)), 1), threads=1)
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "eval.json"), "w") as f:

@@ -29,7 +29,7 @@ from vfi.perception.detector_data import Dataset, DatasetError, LabelledImage
 
 @dataclass(frozen=True)
 class TrainConfig:
-    iters: int = 1800
+    iters: int = 3600
     """Optimizer steps."""
     batch: int = 8
     """Crops per step."""
@@ -161,11 +161,16 @@ def average_precision(scores: list[float], tp: list[bool], n_gt: int) -> float:
 
 
 def score_detections(per_image: list[tuple[list[Detection], LabelledImage]], types: tuple[str, ...],
-                     iou_thr: float = 0.5) -> dict:
-    """mAP@iou_thr (per type and mean) and type accuracy over images."""
+                     iou_thr: float = 0.5, confusion_score: float = 0.3) -> dict:
+    """mAP@iou_thr (per type and mean), type accuracy and the confusion
+    table over images. ``confusion[true][seen]`` counts each labelled socket
+    by what a policy would take it for: the type of the highest-scoring
+    detection at ``confusion_score`` or above (the detector's default
+    threshold) that overlaps it by ``iou_thr``, or ``missed``."""
     scores = {t: [] for t in types}
     hits = {t: [] for t in types}
     n_gt = {t: 0 for t in types}
+    confusion = {t: dict.fromkeys((*types, "missed"), 0) for t in types}
     typed_ok = typed_n = 0
     for dets, lab in per_image:
         gt = [s for s in lab.sockets if not s.truncated]
@@ -188,6 +193,13 @@ def score_detections(per_image: list[tuple[list[Detection], LabelledImage]], typ
                 else:
                     scores[t].append(x.score)
                     hits[t].append(False)
+        kept = [x for x in dets if x.score >= confusion_score]
+        iou_k = box_iou(np.array([s.box for s in gt]), np.array([x.box for x in kept]))
+        for i, s in enumerate(gt):
+            over = [j for j in range(len(kept)) if iou_k[i, j] >= iou_thr]
+            seen = kept[max(over, key=lambda j: kept[j].score)].socket_type if over else "missed"
+            if s.socket_type in confusion:
+                confusion[s.socket_type][seen] += 1
         # Type accuracy: each labelled socket's best class-agnostic match.
         if gt and dets:
             iou = box_iou(np.array([s.box for s in gt]), np.array([x.box for x in dets]))
@@ -199,7 +211,7 @@ def score_detections(per_image: list[tuple[list[Detection], LabelledImage]], typ
     ap = {t: average_precision(scores[t], hits[t], n_gt[t]) for t in types}
     valid = [v for v in ap.values() if not math.isnan(v)]
     return dict(map50=float(np.mean(valid)) if valid else float("nan"), ap50=ap, n_gt=n_gt,
-                type_accuracy=typed_ok / typed_n if typed_n else float("nan"), n_matched=typed_n)
+                type_accuracy=typed_ok / typed_n if typed_n else float("nan"), n_matched=typed_n, confusion=confusion)
 
 
 def evaluate(det: SocketDetector, data: Dataset, split: str | None = None, images: list[np.ndarray] | None = None,
