@@ -33,6 +33,9 @@ SCHEMA = "vfi.stereo_calibration"
 ZERO_FIELDS = {"offsets_px": "offset_px", "angle_offsets_deg": "angle_deg",
                "offset_slopes_px_per_deg": "slope_px_per_deg"}
 """The file's per-type fields and the `TaughtZero` attribute each holds."""
+SCATTER_FIELD = "offset_scatter_px"
+"""The per-type field of `TaughtZero.scatter_px` (NaN, a rim no teaching
+episode saw, is written as null; files before it have none)."""
 
 
 @dataclass(frozen=True)
@@ -61,8 +64,11 @@ class StereoCalibration:
         return self.zeros.get(socket_type)
 
     def zero_fields(self) -> dict[str, dict[str, np.ndarray]]:
-        """The zeros as the file lays them out: field -> socket type -> per camera."""
-        return {f: {t: np.asarray(getattr(z, a), float) for t, z in self.zeros.items()} for f, a in ZERO_FIELDS.items()}
+        """The zeros as the file lays them out: field -> socket type -> per
+        camera (the scatter only for the types it was recorded for)."""
+        out = {f: {t: np.asarray(getattr(z, a), float) for t, z in self.zeros.items()} for f, a in ZERO_FIELDS.items()}
+        out[SCATTER_FIELD] = {t: np.asarray(z.scatter_px, float) for t, z in self.zeros.items() if z.scatter_px is not None}
+        return out
 
     @property
     def factor_m_per_px(self) -> np.ndarray:
@@ -83,7 +89,8 @@ class StereoCalibration:
         return save_json(path, SCHEMA, dict(
             G=[float(v) for v in self.G.ravel()], residual_px=[float(v) for v in self.residual_px],
             rms_px=[float(v) for v in self.rms_px],
-            **{f: {t: v.tolist() for t, v in per_type.items()} for f, per_type in self.zero_fields().items()},
+            **{f: {t: np.where(np.isfinite(v), v, None).tolist() for t, v in per_type.items()}
+               for f, per_type in self.zero_fields().items()},
             n_samples=int(self.n_samples), socket_type=self.socket_type,
             image_shift_px=[[float(v) for v in r] for r in self.image_shift_px],
             factor_m_per_px=[float(v) for v in self.factor_m_per_px],
@@ -101,7 +108,9 @@ class StereoCalibration:
         G = np.array(d["G"], float).reshape(2, 2)
         if abs(np.linalg.det(G)) < 1e3:
             raise CalibrationError(f"{path!r}: G is singular (the two cameras see the same axis): {d['G']}")
-        zeros = {t: TaughtZero(v, slopes.get(t, np.zeros(2)), angles.get(t, np.zeros(2))) for t, v in offsets.items()}
+        scatter = _scatter(path, d.get(SCATTER_FIELD, {}))
+        zeros = {t: TaughtZero(v, slopes.get(t, np.zeros(2)), angles.get(t, np.zeros(2)), scatter.get(t))
+                 for t, v in offsets.items()}
         # Files taught before the mounts' shift was taught have none: zero.
         shift = np.zeros((2, 2))
         if "image_shift_px" in d:
@@ -117,6 +126,19 @@ class StereoCalibration:
     def cameras(self, cams: list) -> list:
         """The drawing's cameras (`MonoCamera`) with the taught image shifts."""
         return [c.shifted(s) for c, s in zip(cams, self.image_shift_px)]
+
+
+def _scatter(path: str, v) -> dict[str, np.ndarray]:
+    """The file's `SCATTER_FIELD`: socket type -> 2 x 2 numbers >= 0 or null."""
+    def ok(c):
+        return c is None or isinstance(c, (int, float)) and not isinstance(c, bool) and np.isfinite(c) and c >= 0
+
+    if not isinstance(v, dict) or not all(isinstance(k, str) and isinstance(x, list) and len(x) == 2 and
+                                          all(isinstance(r, list) and len(r) == 2 and all(map(ok, r)) for r in x)
+                                          for k, x in v.items()):
+        raise CalibrationError(f"{path!r}: field {SCATTER_FIELD!r} must map socket types to 2 x 2 numbers >= 0 "
+                               f"(or null), got {v!r}")
+    return {k: np.array([[np.nan if c is None else c for c in r] for r in x], float) for k, x in v.items()}
 
 
 def _per_type_pairs(path: str, d: dict, name: str, per_rim: bool = False) -> dict[str, np.ndarray]:
@@ -207,6 +229,13 @@ MAX_IMAGE_SHIFT_PX = 200.0
 the cameras' 1 m is ~165 px."""
 
 
+SHIFT_NEAR_FRAC = 0.8
+"""`teach_image_shift`'s coarse search takes the placement nearest the
+drawing's among those with this fraction of the most edge points: on the
+five-type panel an RJ45's neighbour gave camera 2 more points one port
+(37 px) away than at the taught hover itself (docs/calibration.md)."""
+
+
 def teach_image_shift(img: np.ndarray, cam, X_WT: np.ndarray, X_Ws: np.ndarray, spec, visible_mm: float,
                       search_px: float = 90.0) -> np.ndarray:
     """Where the camera's image of the taught hover lies against the drawing's
@@ -227,7 +256,7 @@ def teach_image_shift(img: np.ndarray, cam, X_WT: np.ndarray, X_Ws: np.ndarray, 
             return m.n_points, m
         return measure
 
-    d, _ = most_edge_points(search_px, 6.0, around(np.zeros(2)))
+    d, _ = most_edge_points(search_px, 6.0, around(np.zeros(2)), near_frac=SHIFT_NEAR_FRAC)
     if d is None:
         raise CalibrationError(f"stereo calibration: the plug and the opening are not within +-{search_px:.0f} px "
                                "of where the drawing puts them (a camera mounted too far off)")

@@ -52,10 +52,18 @@ def coarse_pose(ctx: EpisodeContext, locator) -> Estimate:
 def approach(ctx: EpisodeContext, est: Estimate, acquisitions: int = 3, max_iters: int = 3) -> Estimate:
     """The approach correction from ``est``: the target moves to where the
     looks measured the socket; a failed look corrects nothing (never a
-    guess) and leaves ``est``'s pose; the record says which."""
+    guess) and leaves ``est``'s pose; the record says which. No look is
+    taken where the calibration's zero for the type scattered more than the
+    type's capture range (`TaughtZero.scatter_mm`): a correction cannot be
+    surer than the zero it is measured from (USB-C: docs/approach.md)."""
     from policies.approach import approach_step, fixed_cameras
 
     cams, G, zero = fixed_cameras(ctx)
+    scatter = None if zero is None or G is None else zero.scatter_mm(G)
+    if scatter is not None and scatter > 1e3 * min(ctx.spec.capture_range):
+        extra = dict(est.extra, approach_failure=f"zero_scatter_{scatter:.2f}mm", approach_looks=0, approach_E_mm=[],
+                     approach_X_WT=None)
+        return replace(est, extra=extra)
     res = approach_step(ctx, est.X_Ws, cams, G, zero, acquisitions, max_iters)
     E = [e.E_W for e in res.estimates if e.E_W is not None]
     extra = dict(est.extra, approach_failure=res.failure, approach_looks=len(res.estimates),

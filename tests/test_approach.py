@@ -386,3 +386,34 @@ def test_approach_step_finds_an_opening_the_coarse_pose_misses_by_3_mm(socket, o
     r = (np.linalg.inv(env.target_socket_pose) @ res.X_WT_final @ X_TP)[:2, 3]
     assert np.all(np.abs(r) < np.array(env.connector.capture_range)), r
     env.close()
+
+
+def test_no_look_is_taken_where_the_taught_zero_scatters_beyond_the_capture_range():
+    """The approach step (policies.steps.approach) cannot correct more surely
+    than the zero it measures against: with a zero whose scatter, through the
+    cameras' factor, exceeds the type's capture range, the arm does not move
+    and the coarse pose stands; a tight zero of the same calibration lets it look."""
+    from policies.base import EpisodeContext
+    from policies.steps import Estimate, approach
+    from vfi.cell_calibration import CellCalibration, StereoCameras
+
+    spec = get_spec("usb-c")
+    G = np.array([[3300.0, 0.0], [0.0, 3150.0]])  # ~0.3 mm/px, the cell's cameras
+
+    class NoArm:
+        def __getattr__(self, name):
+            raise AssertionError(f"the arm was used ({name})")
+
+    def ctx_with(scatter_px, arm):
+        zero = dict(offset_px=np.zeros((2, 2)), slope_px_per_deg=np.zeros((2, 2)), angle_deg=np.zeros(2),
+                    scatter_px=np.asarray(scatter_px, float))
+        cal = CellCalibration(stereo=StereoCameras(G, np.zeros((2, 2)), {"usb-c": zero}))
+        return EpisodeContext(arm=arm, spec=spec, cell=CellConfig(), X_panel_s_cad=[], port_types=[], calibration=cal)
+
+    est = Estimate(np.eye(4), 0.5, extra=dict(search_stops=0))
+    out = approach(ctx_with([[2.3, 2.3], [1.0, 0.5]], NoArm()), est)  # 0.7 mm against a 0.245 mm capture range
+    assert out.X_Ws is est.X_Ws and out.source == "coarse" and out.t_detect_s == 0.5
+    assert out.extra["approach_failure"] == "zero_scatter_0.70mm" and out.extra["approach_looks"] == 0
+    assert out.extra["search_stops"] == 0
+    with pytest.raises(AssertionError, match="the arm was used"):
+        approach(ctx_with([[0.3, 0.3], [0.2, 0.2]], NoArm()), est)  # 0.09 mm: it looks

@@ -211,3 +211,47 @@ def test_an_offset_is_taught_where_the_robot_seated_the_plug_on_a_randomized_pan
     # The hover is straight above the seat at the approach height.
     assert np.linalg.norm(arm.tool_pose()[:3, 3] - X0[:3, 3]) < 5e-5
     env.close()
+
+
+def test_the_shift_search_takes_the_placement_nearest_the_drawing_among_the_nearly_best():
+    """A neighbouring port a port away can hold more edge points than the
+    taught hover itself: the coarse search prefers the drawing's placement
+    when it holds at least SHIFT_NEAR_FRAC of the most."""
+    from calibration.stereo import SHIFT_NEAR_FRAC
+    from vfi.perception.approach_measure import most_edge_points
+    from vfi.perception.edges import EdgeError
+
+    def measure(node):
+        if np.allclose(node, (36.0, 0.0)):
+            return 50, "neighbour"
+        if np.allclose(node, (0.0, 6.0)):
+            return 45, "hover"
+        raise EdgeError("nothing")
+
+    assert most_edge_points(90.0, 6.0, measure)[1] == "neighbour"
+    node, what = most_edge_points(90.0, 6.0, measure, near_frac=SHIFT_NEAR_FRAC)
+    assert what == "hover" and np.allclose(node, (0.0, 6.0))
+    # Too few points near the drawing: the far placement (a mount that is off) stands.
+    assert most_edge_points(90.0, 6.0, lambda n: (30, "hover") if np.allclose(n, (0.0, 6.0)) else measure(n),
+                            near_frac=SHIFT_NEAR_FRAC)[1] == "neighbour"
+
+
+def test_the_zeros_scatter_round_trips_and_gives_its_size_in_the_panel_plane(tmp_path):
+    G, d, dx = synthetic()
+    cal = fit_stereo(d, dx, "hdmi")
+    assert cal.zero("hdmi").scatter_px is None and cal.zero("hdmi").scatter_mm(cal.G) is None
+    z = cal.zero("hdmi")
+    cal.zeros["hdmi"] = TaughtZero(z.offset_px, z.slope_px_per_deg, z.angle_deg, np.array([[0.5, np.nan], [2.0, 1.0]]))
+    path = cal.save(str(tmp_path / "stereo.json"))
+    back = StereoCalibration.load(path).zero("hdmi")
+    assert np.array_equal(back.scatter_px, [[0.5, np.nan], [2.0, 1.0]], equal_nan=True)
+    # The largest rim's scatter through its camera's factor: 2 px at 1 / |G row 2|.
+    assert back.scatter_mm(cal.G) == pytest.approx(2.0e3 / np.linalg.norm(cal.G[1]))
+    data = json.loads(open(path).read())
+    data["offset_scatter_px"] = {"hdmi": [[0.5, -1.0], [2.0, 1.0]]}
+    (tmp_path / "negative.json").write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match="offset_scatter_px"):
+        StereoCalibration.load(str(tmp_path / "negative.json"))
+    del data["offset_scatter_px"]
+    (tmp_path / "before.json").write_text(json.dumps(data))
+    assert StereoCalibration.load(str(tmp_path / "before.json")).zero("hdmi").scatter_px is None

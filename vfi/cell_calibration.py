@@ -48,14 +48,14 @@ class StereoCameras:
     zeros: dict = field(default_factory=dict)
     """Per taught socket type, its zero error (the fields of
     :class:`vfi.perception.approach_measure.TaughtZero`: ``offset_px``,
-    ``slope_px_per_deg``, ``angle_deg``)."""
+    ``slope_px_per_deg``, ``angle_deg``, and ``scatter_px`` where the file has it)."""
 
     def zero(self, socket_type: str):
         """The :class:`~vfi.perception.approach_measure.TaughtZero` taught for ``socket_type`` (None if it was not)."""
         from vfi.perception.approach_measure import TaughtZero
 
         z = self.zeros.get(socket_type)
-        return None if z is None else TaughtZero(z["offset_px"], z["slope_px_per_deg"], z["angle_deg"])
+        return None if z is None else TaughtZero(z["offset_px"], z["slope_px_per_deg"], z["angle_deg"], z.get("scatter_px"))
 
     def cameras(self, drawn: list) -> list:
         """The drawing's cameras (``MonoCamera``) moved by the taught image shifts."""
@@ -109,6 +109,8 @@ class CellCalibration:
 
             s = StereoCalibration.load(os.path.join(calib_dir, STEREO_FILE))
             zeros = {t: dict(offset_px=z.offset_px, slope_px_per_deg=z.slope_px_per_deg,
-                             angle_deg=np.asarray(z.angle_deg, float)) for t, z in s.zeros.items()}
+                             angle_deg=np.asarray(z.angle_deg, float),
+                             **({} if z.scatter_px is None else dict(scatter_px=z.scatter_px)))
+                     for t, z in s.zeros.items()}
             stereo = StereoCameras(s.G, s.image_shift_px, zeros)
         return cls(hashes, wrist, stereo)

@@ -345,9 +345,11 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
             raise CalibrationError(f"calibrate stereo: no {t} offset could be taught: {skipped[t][0]}")
         z = cal.zeros[t] = taught_zero(*(np.array([r[k] for r in taught], float)
                                          for k in ("dx_px", "view_yaw_deg", "angle_deg")))
-        # What is left of each episode's offset, per camera and rim, once the yaw line is taken out.
+        # What is left of each episode's offset, per camera and rim, once the
+        # yaw line is taken out: kept with the zero (the approach step's gate).
         spread[t] = np.nanstd([np.array(r["dx_px"], float) - z.offset_at(np.array(r["view_yaw_deg"]))
                                for r in taught], axis=0)
+        cal.zeros[t] = dataclasses.replace(z, scatter_px=spread[t])
     path = cal.save(os.path.join(a.out, "stereo.json"), prov)
     write_records(os.path.join(a.out, "stereo_samples.jsonl"), [
         *(dict(d_mm=[float(v) * 1e3 for v in dk], dx_px=[float(v) for v in xk], angle_deg=[float(v) for v in ak])

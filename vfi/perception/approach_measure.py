@@ -156,15 +156,28 @@ class TaughtZero:
     """Its change per degree of view yaw, per camera and rim ((2, 2) px/deg; (2,) as above)."""
     angle_deg: np.ndarray
     """The plug edges' image angle (measured minus drawn) at zero tilt, per camera (deg)."""
+    scatter_px: np.ndarray | None = None
+    """How far the teaching episodes' Delta X_i scattered about the zero, per
+    camera and rim ((2, 2) px standard deviation; NaN for a rim no episode
+    saw; None in files taught before it was recorded)."""
 
     def __post_init__(self):
-        for name in ("offset_px", "slope_px_per_deg"):
+        for name in ("offset_px", "slope_px_per_deg", *(("scatter_px",) if self.scatter_px is not None else ())):
             v = np.asarray(getattr(self, name), float)
             if v.shape == (2,):
                 v = np.repeat(v[:, None], 2, axis=1)
             if v.shape != (2, 2):
                 raise ValueError(f"TaughtZero.{name} must be (2, 2) (camera, rim) or (2,), got {v.shape}")
             object.__setattr__(self, name, v)
+
+    def scatter_mm(self, G: np.ndarray) -> float | None:
+        """The zero's scatter in the panel plane: the largest over cameras and
+        rims of ``scatter_px`` times the camera's factor (1 / |G row|), in mm
+        (None where no scatter was recorded or no rim was seen)."""
+        if self.scatter_px is None or not np.isfinite(self.scatter_px).any():
+            return None
+        factor_mm = 1e3 / np.linalg.norm(np.asarray(G, float), axis=1)
+        return float(np.nanmax(self.scatter_px * factor_mm[:, None]))
 
     def offset_at(self, yaw_deg: np.ndarray) -> np.ndarray:
         """The zero at each camera's view yaw: (camera, rim) px."""
@@ -547,13 +560,17 @@ def pooled_dx(meas: list[list[ViewMeasurement]], zero_px: np.ndarray | None = No
     return np.nanmean(d, axis=1)
 
 
-def most_edge_points(half: float, step: float, measure) -> tuple[np.ndarray | None, object]:
+def most_edge_points(half: float, step: float, measure, near_frac: float = 1.0) -> tuple[np.ndarray | None, object]:
     """Over the square grid of ``step`` within ``half`` each way, the node
     (2,) at which ``measure(node)`` -> (edge points, what it measured) finds
     the most edge points, and what it measured there; nodes where it raises
-    EdgeError are passed over ((None, None) where every node does). The
-    search of `find_opening` and of the stereo calibration's image shift."""
-    best_n, best = -1, (None, None)
+    EdgeError are passed over ((None, None) where every node does). With
+    ``near_frac`` < 1, of the nodes with at least that fraction of the most
+    points the one nearest the grid's centre is taken (the drawing as the
+    prior: a neighbouring port's edges can hold as many points a port
+    away). The search of `find_opening` and of the stereo calibration's
+    image shift."""
+    found = []
     g = np.arange(-half, half + 1e-9, step)
     for du in g:
         for dv in g:
@@ -562,9 +579,15 @@ def most_edge_points(half: float, step: float, measure) -> tuple[np.ndarray | No
                 n, out = measure(node)
             except EdgeError:
                 continue
-            if n > best_n:
-                best_n, best = n, (node, out)
-    return best
+            found.append((n, node, out))
+    if not found:
+        return None, None
+    most = max(n for n, _, _ in found)
+    if near_frac >= 1.0:
+        _, node, out = next(f for f in found if f[0] == most)
+    else:
+        _, node, out = min((f for f in found if f[0] >= near_frac * most), key=lambda f: float(np.hypot(*f[1])))
+    return node, out
 
 
 def find_opening(acq: list[np.ndarray], cams: list[MonoCamera], X_WT: np.ndarray, X_Ws: np.ndarray,
