@@ -95,7 +95,7 @@ def candidates(detections, socket_type: str) -> list:
 
 FIXTURE_MARGIN = 0.005
 """Slack (m) of the fixture check beyond the randomization ranges."""
-OUTLINE_TYPES = ("hdmi", "usb-a")
+OUTLINE_TYPES = ("hdmi", "usb-a", "displayport")
 """Types whose opening outline the yaw step traces on the face, so that its
 rectangle's size can check the detector's label between them (the two the
 detector confuses). The RJ45's dark shell merges with its opening: its
