@@ -363,9 +363,9 @@ def test_candidates_order_and_the_fixture_check():
 @pytest.mark.sim
 def test_flagged_yaw_takes_a_second_look():
     """Issue 24, section 2, on a development episode whose first look the
-    yaw check flags (USB-A, seed 7008: the long sides' fits over 2 deg
-    apart, the yaw over 1.5 deg off; how far moves with the arm's path by
-    micrometres, 4.3 deg before the two-rate control law): locate looks
+    yaw check flags (USB-A, seed 7007 on the five-type panel, 7008 on the
+    three-type one: the long sides' fits over 2 deg apart, the yaw over
+    1.5 deg off; how far moves with the arm's path by micrometres): locate looks
     again from above the socket, takes that estimate, which is better, and
     says so in its extra; without the second look the flagged estimate is
     what it returns."""
@@ -380,7 +380,7 @@ def test_flagged_yaw_takes_a_second_look():
     env = make_env("usb-a", CellConfig())
     yaw_err = {}
     for second in (False, True):
-        env.reset(seed=7008)
+        env.reset(seed=7007)
         arm = CellArm(env)
         X_Ws, _, failure, extra = VisionOnlyPolicy(second_look=second).locate(episode_context(env, arm, None, cal))
         assert failure is None and extra["yaw_flag"] and extra["yaw_spread_deg"] > 2.0
