@@ -120,10 +120,9 @@ def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: in
     takes the straight network's correction (``press_correction``).
 
     Where the last press still stalls, the compliant insertion is tried at
-    its offset (``extra["last_insertion"]``): the press stops at the first
-    stall, the insertion keeps pushing through a lag of its own and re-seats,
-    which lets a plug turned by a fraction of a degree turn into a tight
-    opening (USB-C, 0.045 mm per side: docs/force.md)."""
+    its offset (``extra["last_insertion"]``): the press stops at its first
+    stall, the insertion pushes on through a larger lag and re-seats
+    (docs/force.md, "The policies")."""
     arm, spec = ctx.arm, ctx.spec
     t0 = arm.t
     r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))

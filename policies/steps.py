@@ -55,7 +55,7 @@ def approach(ctx: EpisodeContext, est: Estimate, acquisitions: int = 3, max_iter
     guess) and leaves ``est``'s pose; the record says which. No look is
     taken where the calibration's zero for the type scattered more than the
     type's capture range (`TaughtZero.scatter_mm`): a correction cannot be
-    surer than the zero it is measured from (USB-C: docs/approach.md)."""
+    surer than the zero it is measured from (USB-C: docs/approach.md, "What limits it")."""
     from policies.approach import approach_step, fixed_cameras
 
     cams, G, zero = fixed_cameras(ctx)

@@ -18,19 +18,6 @@ stand in for the shipped ones of the same name (``--models DIR``; the
 processes a command starts inherit it): a detector trained with a new
 connector type, that type's force networks."""
 
-
-def model_file(path: str) -> str:
-    """Where the model file ``path`` is read from: a shipped file
-    (``checkpoints/NAME``) is taken from the first directory of
-    :data:`MODELS_ENV` that holds a ``NAME``, else from ``checkpoints/``;
-    any other path is itself."""
-    if os.path.dirname(os.path.abspath(path)) != CHECKPOINT_DIR:
-        return path
-    for d in filter(None, os.environ.get(MODELS_ENV, "").split(os.pathsep)):
-        p = os.path.join(d, os.path.basename(path))
-        if os.path.isfile(p):
-            return p
-    return path
 SHIPPED_CALIBRATION = os.path.join(ROOT, "calibration", "data")
 """The calibration files taught on the default cell and shipped with vfi."""
 DEFAULT_CALIB_DIR = "calibration/data"
@@ -62,3 +49,17 @@ def calib_path(calib_dir: str | None) -> str | None:
     """The directory ``--calib-dir`` reads: the shipped files for the
     default, the given path otherwise (None: the data-sheet ablation)."""
     return SHIPPED_CALIBRATION if calib_dir == DEFAULT_CALIB_DIR else calib_dir
+
+
+def model_file(path: str) -> str:
+    """Where the model file ``path`` is read from: a shipped file
+    (``checkpoints/NAME``) is taken from the first directory of
+    :data:`MODELS_ENV` that holds a ``NAME``, else from ``checkpoints/``;
+    any other path is itself."""
+    if os.path.dirname(os.path.abspath(path)) != CHECKPOINT_DIR:
+        return path
+    for d in filter(None, os.environ.get(MODELS_ENV, "").split(os.pathsep)):
+        p = os.path.join(d, os.path.basename(path))
+        if os.path.isfile(p):
+            return p
+    return path
