@@ -32,8 +32,8 @@ def test_what_crosses_is_what_the_loaders_read():
     assert np.array_equal(cal.stereo.G, s.G) and cal.stereo.zeros.keys() == s.zeros.keys()
     for t in s.zeros:
         a, b = cal.stereo.zero(t), s.zero(t)
-        for f in ("offset_px", "slope_px_per_deg", "angle_deg"):
-            assert np.array_equal(getattr(a, f), getattr(b, f)), (t, f)
+        for f in ("offset_px", "slope_px_per_deg", "angle_deg", "scatter_px"):
+            assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), (t, f)
     assert cal.stereo.zero("no-such-type") is None
     drawn = [MonoCamera(mono_K(), X) for X in mono_camera_poses(CellConfig().nominal().panel_xyz)]
     for c, d in zip(cal.stereo.cameras(drawn), s.cameras(drawn)):

@@ -14,7 +14,7 @@ worker. ``--calib-dir none`` (the data-sheet ablation) is
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -46,16 +46,15 @@ class StereoCameras:
     image_shift_px: np.ndarray
     """Per camera, where its image of the taught hover lies against the drawing's (2 x 2: du, dv px)."""
     zeros: dict = field(default_factory=dict)
-    """Per taught socket type, its zero error (the fields of
-    :class:`vfi.perception.approach_measure.TaughtZero`: ``offset_px``,
-    ``slope_px_per_deg``, ``angle_deg``, and ``scatter_px`` where the file has it)."""
+    """Per taught socket type, its zero error: the fields of
+    :class:`vfi.perception.approach_measure.TaughtZero` by name."""
 
     def zero(self, socket_type: str):
         """The :class:`~vfi.perception.approach_measure.TaughtZero` taught for ``socket_type`` (None if it was not)."""
         from vfi.perception.approach_measure import TaughtZero
 
         z = self.zeros.get(socket_type)
-        return None if z is None else TaughtZero(z["offset_px"], z["slope_px_per_deg"], z["angle_deg"], z.get("scatter_px"))
+        return None if z is None else TaughtZero(**z)
 
     def cameras(self, drawn: list) -> list:
         """The drawing's cameras (``MonoCamera``) moved by the taught image shifts."""
@@ -108,9 +107,6 @@ class CellCalibration:
             from calibration.stereo import StereoCalibration
 
             s = StereoCalibration.load(os.path.join(calib_dir, STEREO_FILE))
-            zeros = {t: dict(offset_px=z.offset_px, slope_px_per_deg=z.slope_px_per_deg,
-                             angle_deg=np.asarray(z.angle_deg, float),
-                             **({} if z.scatter_px is None else dict(scatter_px=z.scatter_px)))
-                     for t, z in s.zeros.items()}
+            zeros = {t: {f.name: getattr(z, f.name) for f in fields(z)} for t, z in s.zeros.items()}
             stereo = StereoCameras(s.G, s.image_shift_px, zeros)
         return cls(hashes, wrist, stereo)
