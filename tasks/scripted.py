@@ -10,8 +10,8 @@ import numpy as np
 
 from tasks.interface import CellArm
 from tasks.panel_insert import PanelInsertEnv
-from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
-from vfi.geometry import make_pose
+from vfi.control.motion import INSERT_STIFFNESS, ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
+from vfi.geometry import make_pose, rot_z
 from vfi.paths import DEFAULT_FORCE_LIMIT
 
 
@@ -24,16 +24,18 @@ class ScriptedResult:
 
 
 def scripted_insert(env: PanelInsertEnv, offset_xy=(0.0, 0.0), force_limit: float = DEFAULT_FORCE_LIMIT,
-                    speed: float = 0.01, start_dz: float = 0.01) -> ScriptedResult:
+                    speed: float = 0.01, start_dz: float = 0.01, yaw: float = 0.0,
+                    stiffness=INSERT_STIFFNESS) -> ScriptedResult:
     """Insert at the true target socket pose shifted by ``offset_xy`` (m, in
-    the socket frame)."""
+    the socket frame) and turned by ``yaw`` (rad) about the socket axis, with
+    the insertion's ``stiffness`` (socket frame)."""
     arm = CellArm(env)
-    X_Ws = env.target_socket_pose @ make_pose(p=np.array([offset_xy[0], offset_xy[1], 0.0]))
+    X_Ws = env.target_socket_pose @ make_pose(rot_z(yaw), np.array([offset_xy[0], offset_xy[1], 0.0]))
     r = move_linear(arm, pre_insertion_pose(X_Ws, start_dz))
     if not r.ok:
         return ScriptedResult(False, env.seated()[1], 0.0, r.reason)
     watch = ForceWatch(tare(arm), force_limit)
-    r = insert_compliant(arm, X_Ws, start_dz, env.connector.insertion_depth, speed, watch)
+    r = insert_compliant(arm, X_Ws, start_dz, env.connector.insertion_depth, speed, watch, stiffness=stiffness)
     ok, depth = env.seated()
     return ScriptedResult(ok, depth, watch.peak, r.reason)
 

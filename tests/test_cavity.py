@@ -84,8 +84,9 @@ def test_out_of_range_cavities_are_refused(item, msg):
 
 @pytest.mark.sim
 def test_cameras_see_the_housing_the_seat_is_the_cavity():
-    """HDMI, one seed, the largest cavity error (0.5 mm, 2 deg) against the
-    drawn cell: the vision-only policy's socket estimate and the wrist and
+    """HDMI, one seed, the largest cavity error (0.5 mm, 2 deg; drawn along
+    the long axis here, past the 0.35 mm capture range: a diagonal one the
+    yaw-compliant insertion can take up) against the drawn cell: the vision-only policy's socket estimate and the wrist and
     fixed cameras' frames at its detection pose are identical; the true seat
     moved by 0.5 mm and 2 deg from the housing (the drawn cell's seat); the
     oracle seats at the cavity; inserting where the opening is seen does not."""
@@ -98,7 +99,7 @@ def test_cameras_see_the_housing_the_seat_is_the_cavity():
     from vfi.eval.trial import episode_context
     from vfi.paths import SHIPPED_CALIBRATION, STEREO_FILE, WRIST_FILE
 
-    seed, policy, runs = 1000, VisionOnlyPolicy(), {}
+    seed, policy, runs = 1007, VisionOnlyPolicy(), {}
     cal = CellCalibration.read(SHIPPED_CALIBRATION, (WRIST_FILE, STEREO_FILE), CellConfig().hardware())
     for key, items in (("drawn", []), ("cavity", ["socket_cavity_err=0.0005", "socket_cavity_yaw_deg=2"])):
         env = make_env("hdmi", parse_perturb(items))

@@ -225,6 +225,31 @@ def test_a_press_stalled_inside_the_opening_keeps_its_lateral_offset():
 
 
 @pytest.mark.sim
+def test_the_insertion_turns_a_yawed_plug_into_line_that_the_press_holds():
+    """2.5 degrees of yaw: the press (stiff about the socket axis) stalls in
+    the chamfer with the yaw it was given; the compliant insertion, soft about
+    the axis (``INSERT_YAW_STIFFNESS``), is turned into line by the chamfer
+    and seats, and with the press's stiffness it jams as the press did."""
+    from vfi.control.motion import INSERT_STIFFNESS, PRESS_STIFFNESS, ForceWatch, insert_compliant, move_linear, tare
+    from vfi.control.probe import press_probe, probe_pose
+    from vfi.geometry import make_pose, rot_z
+
+    env, arm, X_Ws = _hdmi_above_its_taught_seat()
+    yaw = np.radians(2.5)
+    rd = press_probe(arm, X_Ws, 0.0, 0.0, yaw, env.connector.insertion_depth, 40.0)
+    assert not rd.went_in and rd.failure is None and rd.depth < 0.6e-3, rd
+    X_yawed = X_Ws @ make_pose(rot_z(yaw))
+    r = insert_compliant(arm, X_yawed, 0.003, env.connector.insertion_depth, 0.01, ForceWatch(rd.tare, 40.0),
+                         stiffness=PRESS_STIFFNESS)
+    assert r.reason is None and not env.seated()[0], env.seated()
+    assert move_linear(arm, probe_pose(X_Ws, 0.0, 0.0, yaw, 0.003), speed=0.01).ok
+    r = insert_compliant(arm, X_yawed, 0.003, env.connector.insertion_depth, 0.01, ForceWatch(tare(arm), 40.0),
+                         stiffness=INSERT_STIFFNESS)
+    assert r.reason is None and env.seated()[0], env.seated()
+    env.close()
+
+
+@pytest.mark.sim
 def test_a_second_press_reaches_its_hover_when_the_kinematic_model_is_off():
     """With joint zero offsets the software's model (and its gravity
     compensation) is slightly wrong: after a stalled press the arm, still at

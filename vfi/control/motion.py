@@ -281,9 +281,19 @@ def move_until_contact(arm: Arm, X_start: np.ndarray, axis_W: np.ndarray, speed:
     return MotionResult(False, "no_contact", n * arm.dt, watch.peak, max_dist)
 
 
-INSERT_STIFFNESS = (400.0, 400.0, 800.0, 40.0, 40.0, 40.0)
+PRESS_STIFFNESS = (400.0, 400.0, 800.0, 40.0, 40.0, 40.0)
+"""Socket-frame stiffness of the force stage's probing press: the
+insertion's, but stiff about the socket axis, so that a yaw-jammed plug holds
+its yaw and its moment about the axis is read (``vfi.control.probe``)."""
+INSERT_YAW_STIFFNESS = 0.1
+"""Stiffness about the socket axis while inserting (N m/rad): a remote-centre
+compliance's yaw. A plug turned 1.5-2.5 deg whose corners meet the chamfer is
+turned into line by the contact's moment (a few mN m) and goes in, where at
+the tilt stiffness (40 N m/rad) it jams (docs/cell.md, "Yaw compliance")."""
+INSERT_STIFFNESS = PRESS_STIFFNESS[:5] + (INSERT_YAW_STIFFNESS,)
 """Socket-frame stiffness while inserting: soft laterally and in tilt so the
-chamfer can steer the plug, stiffer along the insertion axis."""
+chamfer can steer the plug, softer still about the socket axis
+(``INSERT_YAW_STIFFNESS``), stiffer along the insertion axis."""
 
 
 def insert_compliant(arm: Arm, X_Ws: np.ndarray, start_dz: float, depth: float, speed: float,

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, guarded, move_linear, pose_gap, step_through, tare
+from vfi.control.motion import PRESS_STIFFNESS, Arm, ForceWatch, guarded, move_linear, pose_gap, step_through, tare
 from vfi.errors import InputError
 from vfi.geometry import make_pose, rot_x, rot_y, rot_z
 from vfi.sensors import FT_RANGE, filter_step, make_ft_filter
@@ -43,8 +43,8 @@ SET_FORCE_N = STALL_GAP * 900.0
 through the grasp; the force network's features carry it."""
 HOVER_TOL = (0.3e-3, np.radians(0.3))
 """How close to its hover (m, rad) a press may start from when the move there
-did not reach its own tolerance: between presses the arm keeps the soft
-insertion stiffness, and with the kinematic model slightly off (joint zero
+did not reach its own tolerance: between presses the arm keeps the press's
+soft stiffness (``PRESS_STIFFNESS``), and with the kinematic model slightly off (joint zero
 offsets) its gravity compensation is off by a few hundredths of a newton,
 ~0.1 mm at 400 N/m; the press itself runs at that stiffness anyway."""
 DWELL_STEPS = 6
@@ -123,7 +123,7 @@ def press_probe(arm: Arm, X_Ws: np.ndarray, dx: float, dy: float, yaw: float, de
         return ProbeReading(np.zeros(6), 0.0, False, r.reason, watch.peak, arm.t - t0, np.zeros(6))
     watch = ForceWatch(tare(arm), force_limit)
     X_sW = np.linalg.inv(X_Ws)
-    arm.set_stiffness(INSERT_STIFFNESS, X_Ws[:3, :3])
+    arm.set_stiffness(PRESS_STIFFNESS, X_Ws[:3, :3])
     z_end, step = -depth - overshoot, speed * arm.dt
     zs, z = [], hover_dz
     for _ in range(int(np.ceil((hover_dz - z_end) / step)) + 1):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vfi.control.motion import INSERT_STIFFNESS, Arm, ForceWatch, MotionResult, guarded, move_linear, tare
+from vfi.control.motion import PRESS_STIFFNESS, Arm, ForceWatch, MotionResult, guarded, move_linear, tare
 from vfi.control.probe import PROBE_HOVER_DZ, PROBE_SPEED, STALL_GAP, probe_pose
 
 
@@ -36,7 +36,7 @@ def spiral_search(arm: Arm, X_Ws: np.ndarray, depth: float, watch_limit: float, 
     if not r.ok:
         return MotionResult(False, r.reason, arm.t - t0, watch.peak), np.zeros(2), np.zeros(6)
     watch = ForceWatch(tare(arm), watch_limit)
-    arm.set_stiffness(INSERT_STIFFNESS, X_Ws[:3, :3])
+    arm.set_stiffness(PRESS_STIFFNESS, X_Ws[:3, :3])
     z, step = PROBE_HOVER_DZ, PROBE_SPEED * arm.dt
     zs = []
     while z > -depth:
