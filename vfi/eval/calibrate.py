@@ -343,8 +343,7 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
         taught = [r for r in episodes if r["socket"] == t]
         if not taught:
             raise CalibrationError(f"calibrate stereo: no {t} offset could be taught: {skipped[t][0]}")
-        z = cal.zeros[t] = taught_zero(*(np.array([r[k] for r in taught], float)
-                                         for k in ("dx_px", "view_yaw_deg", "angle_deg")))
+        z = taught_zero(*(np.array([r[k] for r in taught], float) for k in ("dx_px", "view_yaw_deg", "angle_deg")))
         # What is left of each episode's offset, per camera and rim, once the
         # yaw line is taken out: kept with the zero (the approach step's gate).
         spread[t] = np.nanstd([np.array(r["dx_px"], float) - z.offset_at(np.array(r["view_yaw_deg"]))

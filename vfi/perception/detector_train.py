@@ -193,16 +193,14 @@ def score_detections(per_image: list[tuple[list[Detection], LabelledImage]], typ
                 else:
                     scores[t].append(x.score)
                     hits[t].append(False)
-        kept = [x for x in dets if x.score >= confusion_score]
-        iou_k = box_iou(np.array([s.box for s in gt]), np.array([x.box for x in kept]))
+        iou = box_iou(np.array([s.box for s in gt]), np.array([x.box for x in dets]))
         for i, s in enumerate(gt):
-            over = [j for j in range(len(kept)) if iou_k[i, j] >= iou_thr]
-            seen = kept[max(over, key=lambda j: kept[j].score)].socket_type if over else "missed"
+            over = [j for j, x in enumerate(dets) if x.score >= confusion_score and iou[i, j] >= iou_thr]
+            seen = dets[max(over, key=lambda j: dets[j].score)].socket_type if over else "missed"
             if s.socket_type in confusion:
                 confusion[s.socket_type][seen] += 1
         # Type accuracy: each labelled socket's best class-agnostic match.
         if gt and dets:
-            iou = box_iou(np.array([s.box for s in gt]), np.array([x.box for x in dets]))
             for i, s in enumerate(gt):
                 j = int(np.argmax(iou[i]))
                 if iou[i, j] >= iou_thr:
