@@ -6,6 +6,8 @@ a real cell would not measure.
 
 from __future__ import annotations
 
+import weakref
+from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -25,7 +27,8 @@ from tasks.builders import (
     plug_prims,
     port_poses_in_panel,
 )
-from tasks.robot import HOME_QPOS, ROBOT_COLLISION_BIT, PandaVfi  # noqa: F401  (registers the agent)
+from tasks.robot import HOME_QPOS, IMPEDANCE_MODE, ROBOT_COLLISION_BIT, PandaVfi  # noqa: F401  (registers the agent)
+from tasks.wrist_ft import FLANGE_LINK, FT_LINK, SensorJoint, sensor_joint, wrench_on_sensor
 from vfi.config import CellConfig
 from vfi.connectors import CONNECTORS, MM, get_spec
 from vfi.geometry import (
@@ -58,14 +61,45 @@ from vfi.hardware import (
     plug_com_from_tip,
 )
 from vfi.observation import CameraFrame, Observation
-from vfi.sensors import DepthNoiseModel, FTSensorModel, ImageNoiseModel, to_mono
+from vfi.sensors import DepthNoiseModel, FTSensorModel, ImageNoiseModel, filter_step, make_ft_filter, to_mono
 
-# PhysX's tolerance length scales contact margins: the default (0.1 m) gives
-# ~0.5 mm margins, ten times the HDMI clearance, and plugs stop on a ghost rim
-# (docs/cell.md). The engine must exist before the first scene, so it is made
-# at import, before any gym.make, and kept alive here.
 PHYSX_TOLERANCE_LENGTH = 1e-4
-_ENGINE = physx.PhysxEngine(PHYSX_TOLERANCE_LENGTH, 0.2)
+"""PhysX's tolerance length (m) in the cell. It scales contact margins: the
+default (0.1 m) gives ~0.5 mm margins, ten times the HDMI clearance, and plugs
+stop on a ghost rim (docs/cell.md)."""
+
+_engine: physx.PhysxEngine | None = None
+_leases = 0
+
+
+def _lease_engine() -> Callable[[], None]:
+    """Hold a PhysX engine with the cell's tolerance length while a cell
+    lives; returns its release (idempotent). PhysX has one engine per
+    process, made with the first scene and kept while any scene or holder
+    lives: the cell makes it before its first scene, and lets it go with its
+    last cell, so that a stock task made afterwards gets PhysX's defaults
+    (docs/maniskill.md). Not made at import: importing vfi changes no other
+    task's physics. SAPIEN caches the collision meshes it cooked, with the
+    engine's tolerances (a later scene reuses them): the cache is emptied
+    when the cell's engine is made and when it goes."""
+    global _engine, _leases
+    if _leases == 0:
+        physx.clear_cache()
+        _engine = physx.PhysxEngine(PHYSX_TOLERANCE_LENGTH, 0.2)
+    _leases += 1
+    held = [True]
+
+    def release() -> None:
+        global _engine, _leases
+        if held[0]:
+            held[0] = False
+            _leases -= 1
+            if _leases == 0:
+                physx.clear_cache()
+                _engine = None
+
+    return release
+
 
 MAX_LINEAR_VELOCITY = 10.0
 """m/s. PhysX derives a body's default velocity cap from the tolerance length
@@ -102,8 +136,9 @@ only during that camera's exposure, as strobed machine-vision lights are)."""
 MONO_ROOM_LIGHT = 0.2
 """Share of the room light a mono exposure collects: its shutter is open for
 the strobe pulse only, so the lamp dominates (the two-camera paper, section 7)."""
-FT_LINK = "panda_hand"
-FLANGE_LINK = "panda_link8"
+DENSE_REWARD_SCALE = 0.1
+"""Distance (m) of the dense reward's tanh: its shaping term is 1 - tanh(d /
+scale), d the plug tip's distance to the nearest target seat."""
 
 
 def _rgb8(cam) -> np.ndarray:
@@ -112,6 +147,11 @@ def _rgb8(cam) -> np.ndarray:
 
 def _pose(X: np.ndarray) -> sapien.Pose:
     return sapien.Pose(p=X[:3, 3].astype(np.float32), q=R_to_quat_wxyz(X[:3, :3]).astype(np.float32))
+
+
+def _raw_pose(X: np.ndarray) -> np.ndarray:
+    """[p; q wxyz] of a 4x4, float32 (ManiSkill's raw pose)."""
+    return np.r_[X[:3, 3], R_to_quat_wxyz(X[:3, :3])].astype(np.float32)
 
 
 def _mat(p: Any) -> np.ndarray:
@@ -201,16 +241,28 @@ class PanelInsertEnv(BaseEnv):
     """
 
     SUPPORTED_ROBOTS = ["panda_vfi"]
+    SUPPORTED_OBS_MODES = ("state", "state_dict", "none", "rgb")
+    SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
     agent: PandaVfi
 
     def __init__(self, *args, socket_type: str = "hdmi", cell: CellConfig | None = None,
-                 robot_uids="panda_vfi", **kwargs):
+                 robot_uids="panda_vfi", control_mode: str = IMPEDANCE_MODE, **kwargs):
+        for name, modes in (("reward_mode", self.SUPPORTED_REWARD_MODES), ("obs_mode", self.SUPPORTED_OBS_MODES)):
+            if kwargs.get(name) not in (None, *modes):
+                raise NotImplementedError(f"{name}={kwargs[name]!r}: {self.__class__.__name__} supports {', '.join(modes)}")
         self.connector = get_spec(socket_type)
         self.cell = (cell or CellConfig()).validate()
         self.hw = _hardware(self.cell)
         self._X_W_panel = np.eye(4)
+        # A cell dropped without close() lets the engine go when collected.
+        self._release_engine = _lease_engine()
+        weakref.finalize(self, self._release_engine)
         super().__init__(*args, robot_uids=robot_uids, reconfiguration_freq=1, sim_backend="physx_cpu",
-                         render_backend="cpu", control_mode="impedance", **kwargs)
+                         render_backend="cpu", control_mode=control_mode, **kwargs)
+
+    def close(self):
+        super().close()
+        self._release_engine()
 
     # ------------------------------------------------------------------ config
     @property
@@ -494,7 +546,8 @@ class PanelInsertEnv(BaseEnv):
         self.plug.set_linear_velocity(torch.zeros(1, 3))
         self.plug.set_angular_velocity(torch.zeros(1, 3))
         self.agent.controller.reset()
-        self.agent.controller.controllers["arm"].q_offset = np.r_[self.hw["q_offset"], 0.0, 0.0]
+        if self.control_mode == IMPEDANCE_MODE:
+            self.agent.controller.controllers["arm"].q_offset = np.r_[self.hw["q_offset"], 0.0, 0.0]
         # The slip the plug makes in the fingers at first contact (none drawn
         # when grasp_slip is 0, so other draws stay as they were).
         self.slip = None
@@ -510,6 +563,7 @@ class PanelInsertEnv(BaseEnv):
         self.image_model = ImageNoiseModel()
         self.ft_buffer: list[np.ndarray] = []
         self._ft_pending: list[np.ndarray] = []
+        self._fresh_ft_obs()
         self._disturbance = None
         # Each camera's last render, valid while the scene stands still: a
         # simulation step or a reset empties it.
@@ -568,38 +622,82 @@ class PanelInsertEnv(BaseEnv):
         return dict(success=torch.tensor([ok]), seat_depth=torch.tensor([depth]))
 
     def _get_obs_extra(self, info: dict):
-        return dict()
+        """The observation's sensors, as a stock task's ``extra``: ``tcp_pose``
+        (the hand's TCP, [p; q wxyz]) and ``ft``, the tared, Kalman-filtered
+        wrist wrench (F frame, N and N m) at the end of the last control
+        period, the readings of which (raw) are ``ft_period``. The tare is
+        the filtered mean of the episode's first period (the plug in free
+        space above the panel); zero before it. With a state observation also
+        the truths a state-based policy gets in stock tasks: ``plug_pose``
+        (the tip, X_WP) and ``seat_pose`` (the nearest target seat, X_Ws)."""
+        self._measure_pending_ft()
+        if self.ft_buffer:
+            # The period's readings are the cell's (drain_ft), read once here.
+            self.ft_period = np.array(self.ft_buffer)
+            self.ft_buffer = []
+            filtered = np.array([filter_step(self._ft_filter, z) for z in self.ft_period])
+            if self._ft_tare is None:
+                self._ft_tare = filtered.mean(axis=0)
+            self._ft_obs = filtered[-1] - self._ft_tare
+        out = dict(tcp_pose=self.agent.tcp.pose.raw_pose,
+                   ft=torch.as_tensor(self._ft_obs, dtype=torch.float32)[None])
+        if self.obs_mode_struct.use_state:
+            out.update(plug_pose=torch.as_tensor(_raw_pose(self.plug_pose()))[None],
+                       seat_pose=torch.as_tensor(_raw_pose(self._nearest_seat()))[None])
+        return out
+
+    def _fresh_ft_obs(self) -> None:
+        """The observation's F/T state from scratch: filter, tare, last
+        period (what only _get_obs_extra reads; the sensor's noise streams go
+        on)."""
+        self._ft_filter = make_ft_filter(1.0 / SIM_FREQ)
+        self._ft_tare: np.ndarray | None = None
+        self._ft_obs = np.zeros(6)
+        self.ft_period = np.zeros((0, 6))
+
+    def set_state_dict(self, state: dict, env_idx: torch.Tensor = None):
+        """The simulator's state, as in stock tasks. The scene changed under
+        the sensors: the cameras' still renders are dropped, the samples not
+        yet read too, and the F/T observation starts afresh."""
+        super().set_state_dict(state, env_idx)
+        self._still.clear()
+        self._ft_pending = []
+        self.ft_buffer = []
+        self._fresh_ft_obs()
+
+    def _nearest_seat(self) -> np.ndarray:
+        """X_Ws of the target seat nearest the plug tip (the shaping's goal)."""
+        p_W = self.plug_pose()[:3, 3]
+        return min((inv(X_sW) for X_sW in self._X_sW_seats), key=lambda X: float(np.linalg.norm(X[:3, 3] - p_W)))
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        """1 - tanh(d / DENSE_REWARD_SCALE), d the plug tip's distance to the
+        full-depth point of the nearest target seat, plus 1 when seated (at
+        most 2). For RL shaping only: vfi scores an episode by ``success``."""
+        X_Ws = self._nearest_seat()
+        p_seat = X_Ws[:3, :3] @ np.array([0.0, 0.0, -self.connector.insertion_depth]) + X_Ws[:3, 3]
+        d = float(np.linalg.norm(self.plug_pose()[:3, 3] - p_seat))
+        return torch.tensor([1.0 - np.tanh(d / DENSE_REWARD_SCALE) + float(info["success"][0])])
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return self.compute_dense_reward(obs, action, info) / 2.0
 
     # --------------------------------------------------------------- sensing
     def _sim_time(self) -> float:
         return self._elapsed_steps[0].item() / CONTROL_FREQ
 
-    def _ft_links(self) -> tuple:
-        """(articulation, index of the sensor's link, R and p of its joint
-        frame in the sensor frame F): looked up once per scene, as ft_true
-        runs at the simulation rate. The hand is fixed to the flange (its
-        joint's parent), so X_FJ is that joint's pose in its parent."""
-        cache = getattr(self, "_ft_cache", None)
+    def _ft_joint(self) -> SensorJoint:
+        """The sensor's joint, looked up once per scene (ft_true runs at the
+        simulation rate)."""
+        j = getattr(self, "_ft_cache", None)
         arti = self.agent.robot._objs[0]
-        if cache is None or cache[0] is not arti:
-            link = self.agent.robot.links_map[FT_LINK]._objs[0]
-            assert link.joint.parent_link.name.endswith(FLANGE_LINK), link.joint.parent_link.name
-            X_FJ = _mat(link.joint.get_pose_in_parent())
-            cache = (arti, arti.get_links().index(link), X_FJ[:3, :3].copy(), X_FJ[:3, 3].tolist())
-            self._ft_cache = cache
-        return cache
+        if j is None or j.articulation is not arti:
+            j = self._ft_cache = sensor_joint(arti, FT_LINK)
+        return j
 
     def ft_true(self) -> np.ndarray:
         """Ideal wrench the hand (tool side) exerts on the sensor, in F."""
-        arti, index, R, (px, py, pz) = self._ft_links()
-        w = arti.get_link_incoming_joint_forces()[index]
-        f = R @ w[:3]
-        # p x f written out in Python floats (the same arithmetic): np.cross
-        # costs more than the rest of this function.
-        fx, fy, fz = f.tolist()
-        tau = R @ w[3:] + np.array([py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx])
-        # Joint force is parent -> child; the sensor carries its negative.
-        return -np.concatenate([f, tau])
+        return wrench_on_sensor(self._ft_joint())
 
     def ft_payload_truth(self) -> dict:
         """The 'CMM' reference for F/T calibration: true bias and the mass and

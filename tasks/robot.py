@@ -15,6 +15,10 @@ from mani_skill.agents.robots.panda import Panda
 from tasks.controller import CartesianImpedanceControllerConfig
 from vfi.control.robot_model import HOME_Q
 
+IMPEDANCE_MODE = "impedance"
+"""Control mode of vfi's Cartesian impedance law (tasks.controller)."""
+STOCK_MODES = ("pd_joint_delta_pos", "pd_ee_delta_pose")
+"""The stock Panda's control modes the cell's robot offers too."""
 ROBOT_COLLISION_BIT = 29
 """Group-2 collision bit shared by the robot links and the grasped plug: the
 plug is held by a drive (see ``panel_insert``), not by finger contacts."""
@@ -37,7 +41,14 @@ class PandaVfi(Panda):
             normalize_action=False,
             mimic={self.gripper_joint_names[0]: {"joint": self.gripper_joint_names[1]}},
         )
-        return dict(impedance=dict(arm=arm, gripper=gripper, balance_passive_force=False))
+        # The stock Panda's joint and end-effector PD modes after the cell's
+        # own (the default): they balance passive forces, for which ManiSkill
+        # turns the robot's gravity off (the F/T sensor then feels no hand
+        # weight), and vfi's motion primitives (tasks.interface) need the
+        # impedance mode.
+        stock = super()._controller_configs
+        return {IMPEDANCE_MODE: dict(arm=arm, gripper=gripper, balance_passive_force=False),
+                **{m: stock[m] for m in STOCK_MODES}}
 
     def _after_init(self):
         super()._after_init()

@@ -48,8 +48,10 @@ class RobotState:
 class PandaModel:
     """Pinocchio model of the Panda with a configurable tool frame and payload."""
 
-    def __init__(self, X_WB: np.ndarray | None = None):
-        self.model = pin.buildModelFromUrdf(panda_urdf_path())
+    def __init__(self, X_WB: np.ndarray | None = None, urdf_path: str | None = None):
+        """``urdf_path``: another Panda description (ManiSkill's ``panda_v3``
+        with a wrist camera's mass below the hand); None: ``panda_v2``."""
+        self.model = pin.buildModelFromUrdf(urdf_path or panda_urdf_path())
         self.data = self.model.createData()
         self.hand_frame = self.model.getFrameId("panda_hand")
         self.X_WB = np.eye(4) if X_WB is None else X_WB
