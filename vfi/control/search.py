@@ -24,15 +24,19 @@ def spiral_offsets(pitch: float, max_radius: float, step: float) -> np.ndarray:
 
 
 def spiral_search(arm: Arm, X_Ws: np.ndarray, depth: float, watch_limit: float, pitch: float, max_radius: float,
-                  drop: float, speed: float = 0.004, stall_gap: float = STALL_GAP) -> tuple[MotionResult, np.ndarray, np.ndarray]:
+                  drop: float, speed: float = 0.004, stall_gap: float = STALL_GAP,
+                  hover_tol: tuple[float, float] | None = None) -> tuple[MotionResult, np.ndarray, np.ndarray]:
     """Press at the estimated socket until contact, then slide the press along
     the spiral; stop where the plug drops ``drop`` below the contact height
     (it found the opening's chamfer). Returns the result, the lateral offset
-    (socket frame) where it stopped and the free-space tare."""
+    (socket frame) where it stopped and the free-space tare. ``hover_tol``
+    (m, rad): how still the hover before the press must settle; None:
+    :func:`move_linear`'s (an arm with a long held part settles coarser)."""
     t0 = arm.t
     X_sW = np.linalg.inv(X_Ws)
     watch = ForceWatch(np.zeros(6), watch_limit)
-    r = move_linear(arm, probe_pose(X_Ws, 0.0, 0.0, 0.0, PROBE_HOVER_DZ), speed=0.05, watch=watch)
+    tol = {} if hover_tol is None else dict(pos_tol=hover_tol[0], ang_tol=hover_tol[1])
+    r = move_linear(arm, probe_pose(X_Ws, 0.0, 0.0, 0.0, PROBE_HOVER_DZ), speed=0.05, watch=watch, **tol)
     if not r.ok:
         return MotionResult(False, r.reason, arm.t - t0, watch.peak), np.zeros(2), np.zeros(6)
     watch = ForceWatch(tare(arm), watch_limit)
