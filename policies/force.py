@@ -1,41 +1,44 @@
 """The force-stage policies.
 
 - ``vision-force``: the hybrid. Zhang et al.'s coarse pose from the wrist
-  camera, the two-camera paper's approach correction, then the paper's force
-  stage: a press that either seats the plug or stalls; a stalled press's wrench
-  goes through the force network, whose correction (lateral and yaw, socket
-  frame) the next press takes, at most ``max_corrections`` times (the paper
-  inserts "in two steps"); then the same compliant insertion as every policy.
+  camera, the two-camera paper's approach look, then one belief over the
+  socket (:func:`belief_insert`, docs/belief.md) that weighs each of them
+  and every contact after: the plug is inserted where the belief is sure it
+  will be captured, and probed where it is not; a stalled press's wrench
+  goes through the force network of the two-camera paper's force stage and
+  its correction is fused, gated, into the belief; at most ``max_probes``
+  presses (the paper inserts "in two steps"); then the same compliant
+  insertion as every policy.
 - ``wrist-force``: the same without the fixed cameras (coarse pose, force stage).
 - ``spiral``: the classic force-guided search from the approach pose (the
   coarse pose in a cell without fixed cameras): a spiral on the socket face
   under a light press until the plug drops in, then the insertion.
 
-The force limit is armed in every motion. A reading the sensor cannot be
-trusted on (saturated, non-finite, or far outside what the network was trained
-on) ends the episode with its reason instead of a correction.
+The force limit is armed in every motion and ends the episode. A reading
+that cannot be trusted (saturated, non-finite, implausible to the belief)
+adds nothing, and the record says why.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
 from policies import steps
 from policies.base import EpisodeContext, Policy, PolicyOutcome
-from policies.bounds import INSERT_SPEED, MAX_REPRESS
+from policies.bounds import INSERT_SPEED, MAX_REPRESS, insert_at
+from policies.noise import P_SURE, PRIOR_TAIL, SEAT_TOL, NoiseModel, noise_model
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
+from vfi.belief import GridBelief, Reading
 from vfi.connectors import ConnectorSpec
-from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose
-from vfi.control.probe import SET_FORCE_N, ProbeReading, press_probe, probe_pose, run_probe
+from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
+from vfi.control.probe import PROBE_HOVER_DZ, SET_FORCE_N, ProbeReading, press_probe, probe_pose, run_probe
 from vfi.control.search import spiral_search
 from vfi.geometry import make_pose, rot_z
 from vfi.paths import CHECKPOINT_DIR, STEREO_FILE, model_file
 
-MAX_CORRECTION_MM = 3.0
-"""A correction larger than this (mm, lateral) is outside the network's training
-range: the reading is refused, not followed."""
 SPIRAL_PITCH = 0.5e-3
 """Spiral pitch (m): under twice the smallest capture range, so the plug passes
 within it of the opening's centre."""
@@ -76,6 +79,9 @@ def press_correction(net, rd: ProbeReading, spec: ConnectorSpec) -> tuple[np.nda
     return c, held
 
 
+DEEP_STALL = 0.5
+"""A press that stalled deeper than this share of the insertion depth is
+finished by the compliant insertion where it is, not corrected."""
 YAW_JAM_MZ = 4e-3
 """Moment about the socket axis (N m) above which a stall is a yaw jam in the
 chamfer, not a plug resting on the face: a jam presses two opposite corners
@@ -107,75 +113,224 @@ def stall_correction(arm, X_Ws: np.ndarray, off: np.ndarray, rd: ProbeReading, s
                    correction=[float(v) for v in c], peak_force=ps.peak_force, failure=ps.failure)
 
 
-def force_insert(ctx: EpisodeContext, X_Ws: np.ndarray, net, max_corrections: int, face_net=None,
-                 face_probe: str = FACE_PROBE) -> PolicyOutcome:
-    """Presses at the estimated socket, network corrections between them,
-    then the compliant insertion; every step recorded in ``extra``.
+def offset_pose(X_Ws: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The socket pose ``X_Ws`` moved by the offset g = (dx, dy, yaw) in its own frame."""
+    return X_Ws @ make_pose(rot_z(g[2]), np.array([g[0], g[1], 0.0]))
 
-    A straight press that stalled on the face (``on_face``) is followed, when
-    a ``face_net`` is given, by the tilted presses of ``face_probe`` at the
-    same offset and yaw, and that network gives the correction: the straight
-    press there tells the side of the offset, the tilted ones its size
-    (docs/force.md, "Probes"). A stall inside the opening is a yaw jam and
-    takes the straight network's correction (``press_correction``).
 
-    Where the last press still stalls, the compliant insertion is tried at
-    its offset (``extra["last_insertion"]``): the press stops at its first
-    stall, the insertion pushes on through a larger lag and re-seats
-    (docs/force.md, "The policies")."""
-    arm, spec = ctx.arm, ctx.spec
+def seated_depth(arm, X_Ws: np.ndarray, spec: ConnectorSpec) -> tuple[float, bool]:
+    """How deep the plug tip is below the estimated face (m, kinematics), and
+    whether that is the full insertion depth (the press's own test)."""
+    d = -float((np.linalg.inv(X_Ws) @ arm.tool_pose())[2, 3])
+    return d, d >= spec.insertion_depth - SEAT_TOL
+
+
+def insert_from_hover(ctx: EpisodeContext, X_target: np.ndarray, dz: float) -> tuple[PolicyOutcome, float]:
+    """Hover ``dz`` above ``X_target``, tare, the compliant insertion (as
+    every policy's); the outcome and the plug's depth after it."""
+    arm = ctx.arm
     t0 = arm.t
-    r = move_linear(arm, pre_insertion_pose(X_Ws, 0.03))
-    if not r.ok:
-        return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, failure=r.reason)
-    off = np.zeros(3)  # dx, dy (m), yaw (rad) about the estimate
-    steps, peak, failure, insert, last = [], 0.0, None, False, False
-    for attempt in range(max_corrections + 1):
-        rd = press_probe(arm, X_Ws, off[0], off[1], off[2], spec.insertion_depth, ctx.force_limit)
-        peak = max(peak, rd.peak_force)
-        step = dict(offset=[off[0] * 1e3, off[1] * 1e3, float(np.degrees(off[2]))], depth_mm=rd.depth * 1e3,
+    r = move_linear(arm, pre_insertion_pose(X_target, dz), speed=0.05)
+    if not r.ok and r.reason != "not_converged":
+        return PolicyOutcome(X_target, t_insert_s=arm.t - t0, failure=r.reason), 0.0
+    watch = ForceWatch(tare(arm), ctx.force_limit)
+    ri = insert_compliant(arm, X_target, dz, ctx.spec.insertion_depth, INSERT_SPEED, watch, max_repress=MAX_REPRESS)
+    return (PolicyOutcome(X_target, t_insert_s=arm.t - t0, attempts=ri.attempts, peak_force_n=watch.peak,
+                          failure=ri.reason), seated_depth(arm, X_target, ctx.spec)[0])
+
+
+@dataclass
+class ForceStage:
+    """What the probing needs of a type: its networks and noise model."""
+
+    spec: ConnectorSpec
+    net: object
+    """The straight press's force network."""
+    face_net: object | None
+    """The face probe's network, or None (the straight one corrects every stall)."""
+    face_probe: str
+    noise: NoiseModel
+    max_probes: int
+
+    @property
+    def half(self) -> tuple[float, float, float]:
+        """The capture box's half-widths (m, m, rad)."""
+        return (*self.noise.capture, self.noise.capture_yaw)
+
+
+@dataclass
+class Probing:
+    """Where the presses left the belief."""
+
+    g: np.ndarray
+    """The offset whose capture box holds the most (m, m, rad)."""
+    p_capture: float
+    went_in: ProbeReading | None = None
+    """The press that went in, if one did (the plug is then in the opening)."""
+    failure: str | None = None
+    """``force_limit``: the one failure that ends the stage."""
+    peak: float = 0.0
+    presses: int = 0
+
+
+def probe(arm, X_W0: np.ndarray, b: GridBelief, stage: ForceStage, force_limit: float, rec: dict,
+          on_press=None) -> Probing:
+    """Presses where the belief's best capture box lies until it holds
+    ``P_SURE`` or ``stage.max_probes`` presses are spent, each fused into
+    ``b`` (the stall, then the network's correction, gated); ``rec``'s
+    ``readings``, ``belief`` and ``force_steps`` lists get each press.
+    ``on_press(g)`` is called before each press (the evaluation's truth)."""
+    spec, half = stage.spec, stage.half
+    out = Probing(*b.best_target(half))
+    for _ in range(stage.max_probes):
+        g, pc = out.g, out.p_capture = b.best_target(half)
+        if pc >= P_SURE:
+            break
+        if on_press is not None:
+            on_press(g)
+        rd = press_probe(arm, X_W0, g[0], g[1], g[2], spec.insertion_depth, force_limit)
+        out.peak, out.presses = max(out.peak, rd.peak_force), out.presses + 1
+        step = dict(offset=[g[0] * 1e3, g[1] * 1e3, float(np.degrees(g[2]))], depth_mm=rd.depth * 1e3,
                     seated=rd.went_in, wrench_s=rd.wrench_s.tolist(), failure=rd.failure, t_contact_s=rd.t_contact,
-                    X_WT=probe_pose(X_Ws, *off, 0.0).tolist())
-        steps.append(step)
+                    p_capture=round(pc, 4), X_WT=probe_pose(X_W0, *g, 0.0).tolist())
+        rec["force_steps"].append(step)
+        if rd.failure == "force_limit" or rd.went_in:
+            out.failure, out.went_in = (rd.failure, None) if rd.failure else (None, rd)
+            return out
         if rd.failure is not None:
-            failure = rd.failure
+            rec["readings"].append(dict(kind="press", accepted=False, reason=rd.failure, z=None, d2=None))
+            continue
+        rec["readings"] += _stall_readings(b, g, rd.depth, spec, half, "press", rd)
+        if rd.depth > DEEP_STALL * spec.insertion_depth:
+            # Most of the way in: the soft insertion pushes on through a
+            # larger lag and re-seats; pulling out to correct would lose it.
+            rec["deep_stall_mm"] = rd.depth * 1e3
             break
-        if rd.went_in:
-            insert = True
-            break
-        if attempt == max_corrections:
-            insert = last = True
-            break
-        c, info = stall_correction(arm, X_Ws, off, rd, spec, ctx.force_limit, net, face_net, face_probe)
-        peak = max(peak, info.pop("peak_force"))
+        c, info = stall_correction(arm, X_W0, g, rd, spec, force_limit, stage.net, stage.face_net, stage.face_probe)
+        out.peak = max(out.peak, info.pop("peak_force"))
         step.update(info)
-        if info["failure"] is not None:
-            failure = info["failure"]
-            break
-        if not np.all(np.isfinite(c)) or np.hypot(c[0], c[1]) > MAX_CORRECTION_MM:
-            failure = "ft_implausible"
-            break
-        off = off + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
-    attempts = len(steps)
-    if insert:
-        X_target = X_Ws @ make_pose(rot_z(off[2]), np.array([off[0], off[1], 0.0]))
-        watch = ForceWatch(rd.tare, ctx.force_limit)
-        z_now = (np.linalg.inv(X_target) @ arm.tool_pose())[2, 3]
-        r = insert_compliant(arm, X_target, z_now, spec.insertion_depth, INSERT_SPEED, watch, max_repress=MAX_REPRESS)
-        peak = max(peak, watch.peak)
-        failure = "not_seated_after_corrections" if last and r.reason is None else r.reason
-        attempts += r.attempts - (0 if last else 1)
-    return PolicyOutcome(X_Ws, t_insert_s=arm.t - t0, attempts=attempts, peak_force_n=peak, failure=failure,
-                         extra=dict(force_steps=steps, last_insertion=last))
+        if info["failure"] == "force_limit":
+            out.failure = "force_limit"
+            return out
+        if info["failure"] is not None or not np.all(np.isfinite(c)):
+            rec["readings"].append(dict(kind="network", accepted=False, reason=info["failure"] or "non_finite",
+                                        z=None, d2=None))
+            continue
+        z = g + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
+        sig = stage.noise.face_net if info["probe"] != "straight" else stage.noise.net
+        idx = (2,) if info["lateral_held"] else (0, 1, 2)
+        rec["readings"].append(b.fuse_gaussian("network", idx, z[list(idx)], np.asarray(sig)[list(idx)],
+                                               stage.noise.net_outlier).to_record())
+        rec["belief"].append(dict(stage=f"press_{len(rec['force_steps'])}", **b.summary(half)))
+    out.g, out.p_capture = b.best_target(half)
+    return out
+
+
+def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
+    """The force stage as one belief over the socket (:mod:`vfi.belief`),
+    in the wrist pose's frame: its prior the wrist pose's measured error,
+    then the approach's look (gated: a look the wrist pose makes implausible
+    is rejected and the coarse pose kept), then what each contact says.
+
+    Where the belief's best capture box holds at least ``P_SURE`` (the
+    95 % region inside the capture range) the plug is inserted straight
+    away, as vision-approach inserts: the stage adds nothing where vision
+    already put the plug in range. An insertion that stalls, and every
+    press, is a measurement (:func:`probe`); then the compliant insertion at
+    the belief's best box. A probe that fails (no convergence, saturation,
+    a non-finite output) adds nothing and the episode goes on; only the
+    force limit ends it. ``extra`` records the belief after every stage and
+    each reading, accepted or rejected, with its reason (docs/belief.md)."""
+    arm, spec, noise, half = ctx.arm, ctx.spec, stage.noise, stage.half
+    t0 = arm.t
+    X_W0 = est.X_Ws_coarse if est.X_Ws_coarse is not None else est.X_Ws
+    b = GridBelief.gaussian(noise.wrist, noise.wrist_mean, tail=PRIOR_TAIL)
+    rec = dict(belief=[dict(stage="wrist", **b.summary(half))], readings=[], force_steps=[], last_insertion=False)
+    g_va = None
+    if est.X_Ws_look is not None:
+        # The last look as a reading of the offset, in the wrist pose's frame;
+        # the approach's own target (where vision-approach inserts) beside it.
+        D = np.linalg.inv(X_W0) @ est.X_Ws
+        X_W0 = X_W0 @ make_pose(p=np.array([0.0, 0.0, D[2, 3]]))
+        z = (np.linalg.inv(X_W0) @ est.X_Ws_look)[:2, 3] - np.asarray(noise.look_bias)
+        rd = b.fuse_gaussian("look", (0, 1), z, noise.look, noise.look_outlier)
+        rec["readings"].append(dict(rd.to_record(), at=[round(float(v) * 1e3, 4) for v in D[:2, 3]]))
+        rec["belief"].append(dict(stage="look", **b.summary(half)))
+        if rd.accepted:
+            g_va = np.array([D[0, 3], D[1, 3], 0.0])
+    elif est.source == "approach":
+        rec["readings"].append(dict(kind="look", accepted=False, reason="no_edge_at_last_look", z=None, d2=None))
+    peak, attempts = 0.0, 0
+    g, pc = b.best_target(half)
+
+    def done(out: PolicyOutcome) -> PolicyOutcome:
+        out.X_Ws_est = offset_pose(X_W0, g)
+        out.t_insert_s, out.attempts = arm.t - t0, attempts + out.attempts
+        out.peak_force_n = max(peak, out.peak_force_n)
+        out.extra = dict(rec, **out.extra)
+        return out
+
+    if g_va is not None and b.mass_at(g_va, half) >= P_SURE:
+        # Sure at the approach's own target: insert where vision-approach
+        # inserts, so that this stage seats every plug it seats.
+        g, pc = g_va, b.mass_at(g_va, half)
+    if pc >= P_SURE:
+        X_t = est.X_Ws if g is g_va else offset_pose(X_W0, g)
+        out = insert_at(ctx, X_t)
+        depth, seated = seated_depth(arm, X_t, spec)
+        rec["first_insertion"] = dict(p_capture=round(pc, 4), depth_mm=depth * 1e3, seated=seated)
+        if seated or out.failure == "force_limit":
+            return done(out)
+        attempts, peak = out.attempts, out.peak_force_n
+        rec["readings"] += _stall_readings(b, g, depth, spec, half, "insert_stall")
+        rec["belief"].append(dict(stage="insert_stall", **b.summary(half)))
+    r = move_linear(arm, pre_insertion_pose(offset_pose(X_W0, g), 0.03))
+    if not r.ok:
+        return done(PolicyOutcome(X_W0, failure=r.reason, attempts=0))
+    pr = probe(arm, X_W0, b, stage, ctx.force_limit, rec)
+    g, attempts, peak = pr.g, attempts + pr.presses, max(peak, pr.peak)
+    if pr.failure is not None:
+        return done(PolicyOutcome(X_W0, failure=pr.failure, attempts=0))
+    if pr.went_in is not None:
+        X_t = offset_pose(X_W0, g)
+        watch = ForceWatch(pr.went_in.tare, ctx.force_limit)
+        z_now = (np.linalg.inv(X_t) @ arm.tool_pose())[2, 3]
+        ri = insert_compliant(arm, X_t, z_now, spec.insertion_depth, INSERT_SPEED, watch, max_repress=MAX_REPRESS)
+        return done(PolicyOutcome(X_t, peak_force_n=watch.peak, failure=ri.reason, attempts=ri.attempts - 1))
+    rec["last_insertion"] = pr.p_capture < P_SURE
+    out, depth = insert_from_hover(ctx, offset_pose(X_W0, g), PROBE_HOVER_DZ)
+    if out.failure is None and depth < spec.insertion_depth - SEAT_TOL:
+        out.failure = "not_seated_after_probes"
+    rec["final_insertion"] = dict(p_capture=round(pr.p_capture, 4), depth_mm=depth * 1e3)
+    return done(out)
+
+
+def _stall_readings(b: GridBelief, g: np.ndarray, depth: float, spec: ConnectorSpec, half, kind: str,
+                    rd=None) -> list[dict]:
+    """What a press or insertion that stopped short of the seat at offset
+    ``g`` and ``depth`` says, fused into ``b``: past the chamfer, the truth
+    lies within the capture range of the tool laterally; and it is not inside the capture
+    box (what is left is the yaw, or for a type with a tongue or latch, a
+    lateral error the body's clearance passes and the feature does not). A
+    stall on the face whose moment about the axis says the corners are in
+    the chamfer (a yaw jam, ``YAW_JAM_MZ``) says nothing of the lateral."""
+    out = []
+    if depth > spec.chamfer:
+        # Within the capture range of where the tool was, not the clearance:
+        # the chamfer steers a compliant plug in from up to that far off.
+        out.append(b.fuse_inside(g, spec.capture_range).to_record())
+    elif rd is not None and abs(rd.wrench_s[5]) >= YAW_JAM_MZ:
+        return [Reading(kind, False, "yaw_jam", None).to_record()]
+    return out + [b.fuse_stall(g, half, kind).to_record()]
 
 
 class _ForcePolicy(Policy):
     uses_truth = False
     checkpoints = CHECKPOINTS
 
-    def __init__(self, max_corrections: int = 2, face_probe: str | None = FACE_PROBE):
+    def __init__(self, max_probes: int = 2, face_probe: str | None = FACE_PROBE):
         self.coarse = VisionOnlyPolicy()
-        self.max_corrections = max_corrections
+        self.max_probes = max_probes
         self.face_probe = face_probe
         self._nets: dict = {}
 
@@ -201,8 +356,10 @@ class _ForcePolicy(Policy):
         return (force_checkpoint(socket),) + face
 
     def force_stage(self, ctx: EpisodeContext, est: steps.Estimate) -> PolicyOutcome:
-        return steps.force_stage(ctx, est, self.net(ctx.spec.name), self.max_corrections, self.face_net(ctx.spec.name),
-                                 self.face_probe or "straight")
+        name = ctx.spec.name
+        stage = ForceStage(ctx.spec, self.net(name), self.face_net(name), self.face_probe or "straight",
+                           noise_model(name), self.max_probes)
+        return steps.force_stage(ctx, est, stage)
 
 
 class VisionForcePolicy(_ForcePolicy):

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from policies.base import EpisodeContext, PolicyOutcome
+from vfi.control.motion import pre_insertion_pose
+from vfi.paths import APPROACH_DZ
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,12 @@ class Estimate:
     """Why perception found no pose."""
     source: str = "coarse"
     """Which step measured ``X_Ws``: ``coarse`` or ``approach``."""
+    X_Ws_coarse: np.ndarray | None = None
+    """The wrist camera's pose: the frame the force stage's belief lives in."""
+    X_Ws_look: np.ndarray | None = None
+    """Where the approach's last look measured the socket (the hover moved by
+    its E, which the paper's rule leaves uncorrected inside the chamfer);
+    None without a look that measured."""
     extra: dict = field(default_factory=dict)
     """What the steps recorded."""
 
@@ -46,7 +54,7 @@ def coarse_pose(ctx: EpisodeContext, locator) -> Estimate:
     """The wrist camera's look: ``locator.locate(ctx)`` (a
     ``policies.vision.VisionOnlyPolicy``, which holds the loaded models)."""
     X_Ws, t_detect, failure, extra = locator.locate(ctx)
-    return Estimate(X_Ws, t_detect, failure, extra=extra)
+    return Estimate(X_Ws, t_detect, failure, extra=extra, X_Ws_coarse=X_Ws)
 
 
 def approach(ctx: EpisodeContext, est: Estimate, acquisitions: int = 3, max_iters: int = 3) -> Estimate:
@@ -56,7 +64,7 @@ def approach(ctx: EpisodeContext, est: Estimate, acquisitions: int = 3, max_iter
     taken where the calibration's zero for the type scattered more than the
     type's capture range (`TaughtZero.scatter_mm`): a correction cannot be
     surer than the zero it is measured from (USB-C: docs/approach.md, "What limits it")."""
-    from policies.approach import approach_step, fixed_cameras
+    from policies.approach import approach_step, corrected_target, fixed_cameras
 
     cams, G, zero = fixed_cameras(ctx)
     scatter = None if zero is None or G is None else zero.scatter_mm(G)
@@ -70,9 +78,14 @@ def approach(ctx: EpisodeContext, est: Estimate, acquisitions: int = 3, max_iter
                  approach_E_mm=[[float(v) * 1e3 for v in e] for e in E],
                  approach_X_WT=res.X_WT_final.tolist() if res.measured else None)
     if not res.measured:
+        if res.failure is None:
+            extra["approach_failure"] = "no_look_measured"
         return replace(est, t_detect_s=est.t_detect_s + res.wall_s, extra=extra)
+    last = res.estimates[-1]
+    X_look = None if last.E_W is None else corrected_target(
+        res.X_Ws_corrected, pre_insertion_pose(res.X_Ws_corrected, APPROACH_DZ), res.X_WT_final, last.E_W)
     return replace(est, X_Ws=res.X_Ws_corrected, t_detect_s=est.t_detect_s + res.wall_s, source="approach",
-                   extra=extra)
+                   extra=extra, X_Ws_look=X_look)
 
 
 def insert(ctx: EpisodeContext, est: Estimate) -> PolicyOutcome:
@@ -82,13 +95,13 @@ def insert(ctx: EpisodeContext, est: Estimate) -> PolicyOutcome:
     return insert_at(ctx, est.X_Ws)
 
 
-def force_stage(ctx: EpisodeContext, est: Estimate, net, max_corrections: int, face_net=None,
-                face_probe: str = "straight") -> PolicyOutcome:
-    """Presses at ``est``'s pose with the force networks' corrections between
-    them, then the insertion (``policies.force.force_insert``)."""
-    from policies.force import force_insert
+def force_stage(ctx: EpisodeContext, est: Estimate, stage) -> PolicyOutcome:
+    """The belief over the socket from the wrist pose and the approach's
+    look, then the insertion where it is sure, presses and probes where it
+    is not (``policies.force.belief_insert`` with a ``ForceStage``)."""
+    from policies.force import belief_insert
 
-    return force_insert(ctx, est.X_Ws, net, max_corrections, face_net, face_probe)
+    return belief_insert(ctx, est, stage)
 
 
 def spiral(ctx: EpisodeContext, est: Estimate) -> PolicyOutcome:

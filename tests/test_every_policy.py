@@ -40,6 +40,12 @@ def test_every_policy_runs_an_episode_on_every_connector_type(socket, tmp_path):
                 assert isinstance(f, str) and f.strip() and "\n" not in f and "Traceback" not in f, what
             if name == "oracle":
                 assert rec["success"] and rec["eps_pos_mm"] < 1e-6, what
+            if name in ("vision-force", "wrist-force") and rec["failure"] not in ("no_detection",):
+                # The belief's account: after every stage its estimate and
+                # spread; every reading accepted or rejected, with its reason.
+                pr = rec["policy_record"]
+                assert pr["belief"][0]["stage"] == "wrist" and len(pr["belief"][0]["sigma"]) == 3, what
+                assert all(r["accepted"] or r["reason"] for r in pr["readings"]), what
     finally:
         if env is not None:
             env.close()

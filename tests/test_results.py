@@ -272,3 +272,25 @@ def test_a_plug_seated_after_a_force_limit_stop_is_a_success_that_says_the_limit
     s = summarize([dict(_rec(0, dict(policy="vision-force", socket="hdmi")), force_limit_tripped=True),
                    _rec(1, dict(policy="vision-force", socket="hdmi"))])
     assert s["vision-force/hdmi"]["force_limit_tripped"] == 1
+
+
+def test_records_are_strict_json_with_non_finite_numbers_as_null(tmp_path):
+    """A reading that came out NaN or infinite (a failed probe's correction)
+    is written as null: every line parses with a parser that refuses NaN and
+    Infinity, and nothing else in the record changes."""
+    import json
+    import math
+
+    from vfi.eval.results import ResultsWriter, read_records
+
+    def refuse(name):
+        raise ValueError(f"not strict JSON: {name}")
+
+    path = str(tmp_path / "r.jsonl")
+    rec = dict(episode=0, success=False, correction=[math.nan, 0.5, math.inf], nested={"x": -math.inf, "y": 1.0})
+    with ResultsWriter(path, {"policy": "p"}) as w:
+        w.append(rec)
+    lines = open(path).read().splitlines()
+    got = [json.loads(line, parse_constant=refuse) for line in lines]
+    assert got[0]["correction"] == [None, 0.5, None] and got[0]["nested"] == {"x": None, "y": 1.0}
+    assert read_records(path)[0]["correction"] == [None, 0.5, None]

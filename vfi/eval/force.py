@@ -316,17 +316,18 @@ class EvalForce:
 
     checkpoint: str = "checkpoints/force_hdmi.pt"
     """Force-network checkpoint."""
-    data: list[str] = field(default_factory=lambda: ["out/force/hdmi_test.jsonl"])
-    """Held-out dataset files (not training seeds)."""
+    data: list[str] = field(default_factory=list)
+    """Held-out dataset files (not training seeds); none: the sequences only."""
     train_data: list[str] = field(default_factory=list)
     """The network's training files, to fit the baselines on (default: none, no baselines)."""
     trials: int = 0
-    """Also run this many press-and-correct sequences in the cell (episode
-    seeds seed, seed + 1, ...: a taught seat, a start uniform in
-    +-max_offset_mm and +-max_yaw_deg, up to max_corrections network
-    corrections) and report where each correction left the plug; 0 skips it."""
+    """Also run this many probing sequences in the cell (episode seeds seed,
+    seed + 1, ...: a taught seat, a start uniform in +-max_offset_mm and
+    +-max_yaw_deg, up to max_corrections presses fused into one belief, as
+    the force policies probe) and report the fused residual and the
+    belief's coverage after each; 0 skips it."""
     max_corrections: int = 4
-    """Corrections per sequence."""
+    """Presses per sequence."""
     max_offset_mm: float = 1.5
     """Start offsets of the sequences, uniform per axis (mm)."""
     max_yaw_deg: float = 3.0
@@ -347,12 +348,22 @@ def run_eval_force(a: EvalForce) -> dict:
 
     check_range("--trials", a.trials, 0, 10_000)
     check_range("--max-corrections", a.max_corrections, 1, 10)
+    if not a.data and not a.trials:
+        raise InputError("--data: give held-out presses, or --trials N for the sequences in the cell, or both")
     if a.trials:
         check_evaluation_seeds(a.seed, a.trials)
     check_output_path(os.path.join(a.out, "eval.json"))
     torch.set_num_threads(1)
     net, meta = load_force_net(a.checkpoint)
     probe = checkpoint_probe(meta)
+    spec = get_spec(meta["socket"])
+    if not a.data:
+        res = dict(command="eval force", checkpoint=a.checkpoint, labels=meta["labels"], probe=probe,
+                   sequences=_run_sequences(a, net, probe, spec))
+        os.makedirs(a.out, exist_ok=True)
+        with open(os.path.join(a.out, "eval.json"), "w") as f:
+            json.dump(res, f, indent=1, allow_nan=False)
+        return res
     d = load_force_data(a.data, meta["labels"], probe)
     _check_splits(d, ("development", "test"), "evaluate on development or test presses")
     if d.meta["socket"] != meta["socket"]:
@@ -368,7 +379,6 @@ def run_eval_force(a: EvalForce) -> dict:
     if a.train_data:
         tr = load_force_data(a.train_data, meta["labels"], probe)
         corr |= {k: m.predict(d.X) for k, m in fit_baselines(tr.X, tr.Y, np.ones(len(tr.X), bool)).items()}
-    spec = get_spec(meta["socket"])
     res = dict(command="eval force", checkpoint=a.checkpoint, labels=meta["labels"], probe=probe,
                split=d.meta["seeds"]["split"], n=len(d.X), probe_sim_s_median=d.probe_s_median,
                inference_ms_per_correction=round(single_ms, 3), batch_ms_per_press=round(per_ms, 4),
@@ -385,23 +395,31 @@ def run_eval_force(a: EvalForce) -> dict:
 
 
 def _run_sequences(a: EvalForce, net, probe: str, spec) -> dict:
-    """Press, correct, press again, in the cell from random starts about a
-    taught seat, as the force policies do (``policies.force.stall_correction``:
-    a tilted-probe network ``net`` corrects stalls on the face, the shipped
-    straight-press network those inside the opening); the truth's offset
-    before each press, and whether it went in."""
+    """The force stage's probing (``policies.force.probe``, the policy's own
+    loop) in the cell from random starts about a taught seat: the belief's
+    prior is the start distribution (uniform in +-max_offset_mm,
+    +-max_yaw_deg), each press and its network's correction fused into it.
+    After k = 0 ... max_corrections presses: where the belief's best target
+    lies against the truth (the fused residual), whether its 95 % region
+    holds the truth (coverage), whether a press went in or the belief was
+    sure (it stops probing then)."""
     from tqdm import tqdm
 
-    from policies.force import force_checkpoint, stall_correction
+    from policies.force import ForceStage, force_checkpoint
+    from policies.force import probe as run_probing
+    from policies.noise import noise_model
     from tasks import make_env
     from tasks.interface import CellArm
     from tasks.scripted import scripted_insert
+    from vfi.belief import GridBelief
     from vfi.control.motion import move_linear
-    from vfi.control.probe import PROBE_HOVER_DZ, press_probe, probe_pose
+    from vfi.control.probe import PROBE_HOVER_DZ, probe_pose
     from vfi.force.network import load_force_net
-    from vfi.geometry import make_pose
+    from vfi.geometry import make_pose, rot_z
 
     straight, face_net = (net, None) if probe == "straight" else (load_force_net(force_checkpoint(spec.name))[0], net)
+    stage = ForceStage(spec, straight, face_net, probe, noise_model(spec.name), 1)
+    lim = np.array([a.max_offset_mm * 1e-3, a.max_offset_mm * 1e-3, np.radians(a.max_yaw_deg)])
     env = make_env(spec.name)
     seqs = []
     for seed in tqdm(range(a.seed, a.seed + a.trials), desc="sequences"):
@@ -412,34 +430,44 @@ def _run_sequences(a: EvalForce, net, probe: str, spec) -> dict:
         X_Ws = arm.tool_pose() @ make_pose(p=np.array([0.0, 0.0, spec.insertion_depth]))
         move_linear(arm, probe_pose(X_Ws, 0, 0, 0, spec.insertion_depth + PROBE_HOVER_DZ), speed=0.01)
         rng = np.random.default_rng([seed, 12])
-        off = np.r_[rng.uniform(-a.max_offset_mm, a.max_offset_mm, 2) * 1e-3, np.radians(rng.uniform(-a.max_yaw_deg, a.max_yaw_deg))]
-        steps = []
-        for _ in range(a.max_corrections + 1):
-            move_linear(arm, probe_pose(X_Ws, *off, PROBE_HOVER_DZ), speed=0.05)
-            truth = _truth_offset(env)
-            rd = press_probe(arm, X_Ws, *off, spec.insertion_depth, DEFAULT_FORCE_LIMIT)
-            steps.append(dict(truth=truth, went_in=rd.went_in, failure=rd.failure))
-            if rd.went_in or rd.failure:
-                break
-            c, info = stall_correction(arm, X_Ws, off, rd, spec, DEFAULT_FORCE_LIMIT, straight, face_net, probe)
-            steps[-1].update(probe=info["probe"], correction=info["correction"], failure=info["failure"])
-            if info["failure"] is not None or not np.all(np.isfinite(c)):
-                break
-            off = off + np.array([c[0] * 1e-3, c[1] * 1e-3, np.radians(c[2])])
-        seqs.append(dict(seed=seed, steps=steps))
+        off = rng.uniform(-lim, lim)
+        # The estimate the probing starts from is the seat moved by the start
+        # offset; the truth is the offset that takes it back.
+        X_W0 = X_Ws @ make_pose(rot_z(off[2]), np.array([off[0], off[1], 0.0]))
+        D = np.linalg.inv(X_W0) @ X_Ws
+        truth = np.array([D[0, 3], D[1, 3], np.arctan2(D[1, 0], D[0, 0])])
+        b = GridBelief.uniform(lim)
+        move_linear(arm, probe_pose(X_W0, 0, 0, 0, PROBE_HOVER_DZ), speed=0.05)
+        rec = dict(readings=[], belief=[], force_steps=[])
+        steps, done = [], None
+        for k in range(a.max_corrections + 1):
+            g, pc = b.best_target(stage.half)
+            steps.append(dict(residual=[float((g[0] - truth[0]) * 1e3), float((g[1] - truth[1]) * 1e3),
+                                        float(np.degrees(g[2] - truth[2]))],
+                              covered=b.covers(truth), p_capture=round(pc, 4), done=done))
+            if done is not None or k == a.max_corrections:
+                continue
+            pr = run_probing(arm, X_W0, b, stage, DEFAULT_FORCE_LIMIT, rec)
+            if pr.went_in is not None:
+                done = "went_in"
+            elif pr.failure is not None:
+                done = pr.failure
+            elif pr.presses == 0:
+                done = "sure"
+        seqs.append(dict(seed=seed, truth=[float(truth[0] * 1e3), float(truth[1] * 1e3), float(np.degrees(truth[2]))],
+                         steps=steps, readings=rec["readings"]))
     env.close()
     write_records(os.path.join(a.out, "sequences.jsonl"), seqs)
-    cap = np.array(spec.capture_range) * 1e3
-
-    def in_zone(t):
-        return abs(t[0]) < cap[0] and abs(t[1]) < cap[1] and abs(t[2]) < YAW_SEATS_DEG
-
     out = dict(n=len(seqs))
     for k in range(a.max_corrections + 1):
-        # In after k corrections: a press among the first k + 1 went in, or
-        # the (k + 1)-th press started inside the capture range with a yaw that seats.
-        went = [any(st["went_in"] for st in s["steps"][:k + 1]) for s in seqs]
-        zone = [w or (len(s["steps"]) > k and in_zone(s["steps"][k]["truth"])) for w, s in zip(went, seqs)]
-        out[f"went_in_after_{k}"] = round(float(np.mean(went)), 4) if seqs else None
-        out[f"in_zone_after_{k}"] = round(float(np.mean(zone)), 4) if seqs else None
+        st = [s["steps"][k] for s in seqs]
+        if not st:
+            continue
+        lat = np.array([np.hypot(*x["residual"][:2]) for x in st])
+        yaw = np.abs([x["residual"][2] for x in st])
+        out[f"after_{k}"] = dict(lateral_median_mm=round(float(np.median(lat)), 3),
+                                 lateral_p95_mm=round(float(np.percentile(lat, 95)), 3),
+                                 yaw_p95_deg=round(float(np.percentile(yaw, 95)), 3),
+                                 coverage=round(float(np.mean([x["covered"] for x in st])), 4),
+                                 went_in=round(float(np.mean([x["done"] == "went_in" for x in st])), 4))
     return out

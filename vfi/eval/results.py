@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import math
 import os
 from collections.abc import Iterable
 
@@ -27,10 +28,28 @@ class ResultsError(InputError):
     written by another process, or cannot be written."""
 
 
+def finite(obj):
+    """``obj`` with every non-finite float (NaN, Infinity) as None: strict
+    JSON has no such numbers, and a reading that is not finite is no reading."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(v) for v in obj]
+    return obj
+
+
+def strict_dumps(obj) -> str:
+    """``obj`` as strict JSON (non-finite floats as null)."""
+    return json.dumps(finite(obj), allow_nan=False)
+
+
 def normalise(obj):
-    """``obj`` as a JSON round trip gives it back (tuples become lists), so a
-    configuration compares equal to what a file holds."""
-    return json.loads(json.dumps(obj))
+    """``obj`` as a strict JSON round trip gives it back (tuples become lists,
+    non-finite floats None), so a configuration compares equal to what a
+    file holds."""
+    return json.loads(strict_dumps(obj))
 
 
 def check_output_path(path: str, option: str = "--out") -> None:
@@ -154,7 +173,7 @@ class ResultsWriter:
 
     def append(self, rec: dict) -> dict:
         rec = normalise(dict(rec, config=self.config))
-        self._f.write((json.dumps(rec) + "\n").encode())
+        self._f.write((strict_dumps(rec) + "\n").encode())
         self._f.flush()
         os.fsync(self._f.fileno())
         self.done[rec[self.key]] = rec
@@ -173,7 +192,7 @@ def write_records(path: str, records: Iterable[dict]) -> str:
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
         for r in records:
-            f.write(json.dumps(normalise(r)) + "\n")
+            f.write(strict_dumps(r) + "\n")
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)

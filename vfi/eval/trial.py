@@ -269,6 +269,17 @@ def score_episode(env, outcome) -> dict:
     )
 
 
+POLICY_RECORD_OMITS = ("approach_X_WT", "force_steps")
+"""What of a policy's own account the record leaves out: tool poses the
+truth-side scores turn into residuals, and the force steps they carry."""
+
+
+def policy_record(outcome) -> dict:
+    """The policy's own account of its episode (``PolicyOutcome.extra``):
+    what each stage measured, accepted or rejected, and why."""
+    return {k: v for k, v in (outcome.extra or {}).items() if k not in POLICY_RECORD_OMITS}
+
+
 def _force_score(env, outcome) -> dict:
     """Where each force-stage press put the plug against the target opening
     (x, y in mm, yaw about the socket axis in deg), from the tool pose the
@@ -325,7 +336,7 @@ def run_episode(env, job: EpisodeJob, video: str | None = None) -> tuple[dict, l
     outcome = PolicyOutcome(**{f.name: getattr(done, f.name) for f in dataclasses.fields(done)})
     rec = dict(episode=job.episode, seed=job.seed, seed_split=job.seed_split, uses_truth=uses_truth,
                ports=list(env.layout.types), panel_offset=env.panel_offset, grasp_error=env.grasp_error,
-               **score_episode(env, outcome))
+               **score_episode(env, outcome), policy_record=policy_record(outcome))
     rec["wall_s"] = time.time() - t_wall
     return rec, frames
 
