@@ -12,16 +12,14 @@ import gymnasium as gym
 import mani_skill.envs  # noqa: F401
 import numpy as np
 import pytest
-import sapien.physx as physx
 import torch
 
 import tasks  # noqa: F401
 import tasks.maniskill as vms
+import tasks.maniskill_rigs as rigs
 from tasks import make_env
 from tasks.panel_insert import PanelInsertEnv
-from tasks.wrist_ft import contact_wrench_truth, gravity_wrench_truth
-from vfi.control.motion import interpolate_poses
-from vfi.geometry import make_pose, rot_x
+from tasks.wrist_ft import gravity_wrench_truth
 from vfi.sensors import filter_step, make_ft_filter
 
 pytestmark = pytest.mark.sim
@@ -125,154 +123,36 @@ def test_cell_observation_wrench_is_the_cells_reading():
 
 
 # ----------------------------------------------------------- stock tasks
-STOCK = {
-    # task: (its part, the part's half width across the fingers)
-    "PegInsertionSide-v1": (lambda b: b.peg, lambda b: float(b.peg_half_sizes[0, 1])),
-    "PickCube-v1": (lambda b: b.cube, lambda b: float(b.cube_half_size[0]) if torch.is_tensor(b.cube_half_size)
-                    else float(b.cube_half_size)),
-}
-
-
-def _stock(env_id: str, **sensor):
-    env = vms.WristFT(gym.make(env_id, obs_mode="state_dict", control_mode="impedance",
-                               sim_config=dict(sim_freq=vms.MIN_SIM_FREQ)), vms.WristFTConfig(**sensor))
-    env.reset(seed=5)
-    return env
-
-
-def _part(env, env_id):
-    part, half = STOCK[env_id]
-    actor = part(env.base)
-    vms.hand_over(env, actor, np.eye(4), half(env.base))
-    return actor._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent), half(env.base)
-
-
-def _move(arm, X, steps):
-    for Y in interpolate_poses(arm.tool_pose(), X, steps):
-        arm.step(Y)
-
-
-def _hold(arm, X, steps):
-    """Hold X for ``steps`` periods; the filtered readings' mean over the
-    last half, tared (the sensor's output averaged, as a static reading)."""
-    out = []
-    for _ in range(steps):
-        arm.step(X)
-        out.append(arm.env.period_filtered.mean(axis=0) - arm.env.tare_wrench)
-    return np.mean(out[steps // 2:], axis=0)
-
-
-@pytest.mark.parametrize("env_id", list(STOCK))
+@pytest.mark.parametrize("env_id", list(rigs.PARTS))
 def test_stock_task_static_reading_is_the_payloads_gravity(env_id):
     """Tared in one pose, tilted 0.4 rad: the reading's change is the change
-    of the gravity wrench of hand, fingers and held part (their masses and
-    centres of mass in the simulator)."""
-    env = _stock(env_id)
-    body, _ = _part(env, env_id)
-    arm = vms.ManiSkillArm(env)
-    arm.set_payload(body.mass, np.zeros(3))
-    arti = env.base.agent.robot._objs[0]
-    X_A = arm.tool_pose()
-    _hold(arm, X_A, 20)
-    env.tare()
-    truth_A = gravity_wrench_truth(arti, [body])
-    X_B = X_A @ make_pose(rot_x(0.4))
-    _move(arm, X_B, 20)
-    reading = _hold(arm, X_B, 30)
-    d_truth = gravity_wrench_truth(arti, [body]) - truth_A
-    assert np.linalg.norm(d_truth[:3]) > 1.0  # the payload weighs (the hand's gravity is on)
-    assert np.all(np.abs(reading[:3] - d_truth[:3]) <= 0.05), (reading, d_truth)
-    assert np.all(np.abs(reading[3:] - d_truth[3:]) <= 0.005), (reading, d_truth)
-    env.close()
+    of the gravity wrench of hand, fingers and held part."""
+    r = rigs.payload_reading(env_id)
+    assert np.linalg.norm(r["truth"][:3]) > 1.0  # the payload weighs (the hand's gravity is on)
+    assert np.all(np.abs(r["reading"][:3] - r["truth"][:3]) <= 0.05), r
+    assert np.all(np.abs(r["reading"][3:] - r["truth"][3:]) <= 0.005), r
 
 
-@pytest.mark.parametrize("env_id", list(STOCK))
+@pytest.mark.parametrize("env_id", list(rigs.PARTS))
 def test_stock_task_pressed_part_reads_the_contact_force(env_id):
     """The held part pressed on the table under a 10 N command: the tared
-    reading is the simulator's contact force on hand and part (F frame),
-    plus the change of their weight's share since the tare."""
-    env = _stock(env_id)
-    body, half = _part(env, env_id)
-    arm = vms.ManiSkillArm(env)
-    arm.set_payload(body.mass, np.zeros(3))
-    base = env.base
-    # PhysX reports contacts' normal impulses only: a frictionless part and
-    # table, so that the simulator's contact report is the whole contact force.
-    table = base.table_scene.table._objs[0].find_component_by_type(physx.PhysxRigidBaseComponent)
-    for shape in body.collision_shapes + table.collision_shapes:
-        shape.set_physical_material(physx.PhysxMaterial(0.0, 0.0, 0.0))
-    arti = base.agent.robot._objs[0]
-    X0 = arm.tool_pose()
-    X_hover = X0.copy()
-    X_hover[2, 3] = half + 0.003
-    _move(arm, X_hover, 40)
-    _hold(arm, X_hover, 20)
-    env.tare()
-    gravity_at_tare = gravity_wrench_truth(arti, [body])
-    kz = 1000.0
-    arm.set_stiffness([2000.0, 2000.0, kz, 60.0, 60.0, 60.0])
-    X_press = X_hover.copy()
-    X_press[2, 3] = half - 10.0 / kz
-    _move(arm, X_press, 20)
-    truths = []
-    after = base._after_simulation_step
-
-    def sample_contacts():
-        # Each simulation step, as the sensor samples: contact forces chatter
-        # within a control period.
-        after()
-        truths.append(contact_wrench_truth(base.scene.sub_scenes[0], arti, [body], 1.0 / vms.MIN_SIM_FREQ))
-
-    readings = []
-    for k in range(30):
-        if k == 10:
-            base._after_simulation_step = sample_contacts
-        arm.step(X_press)
-        if k >= 10:
-            readings.append(env.period_raw - env.tare_wrench)
-    reading, truth = np.mean(np.vstack(readings), axis=0), np.mean(truths, axis=0)
-    # The press turns hand and part a little in the compliant grasp and arm:
-    # their weight's share in F changes from the tare's, a truth too.
-    d_gravity = gravity_wrench_truth(arti, [body]) - gravity_at_tare
-    assert 8.0 < np.linalg.norm(truth[:3]) < 12.0, truth  # the 10 N press
-    truth = truth + d_gravity
-    assert np.all(np.abs(reading[:3] - truth[:3]) <= 0.1), (reading, truth)
-    env.close()
+    reading is the simulator's contact force (plus the weight's share the
+    press turned)."""
+    r = rigs.press_reading(env_id)
+    assert 8.0 < np.linalg.norm(r["contact"][:3]) < 12.0, r  # the 10 N press
+    assert np.all(np.abs(r["reading"][:3] - r["truth"][:3]) <= 0.1), r
 
 
 def test_stock_impedance_stiffness_within_5_percent():
     """10 N at the TCP along each world axis: the static displacement is
     F / K to 5 %."""
-    env = _stock("PickCube-v1")
-    arm = vms.ManiSkillArm(env, gripper=1.0)
-    base = env.base
-    hand = next(lk for lk in base.agent.robot._objs[0].get_links() if lk.name.endswith("panda_hand"))
-    push = {}
-    before = base._before_simulation_step
-
-    def with_push():
-        before()
-        if push:
-            hand.add_force_at_point(push["f"], arm.tool_pose()[:3, 3])
-
-    base._before_simulation_step = with_push
-    K = 2000.0
-    X0 = arm.tool_pose()
-    _hold(arm, X0, 10)
-    k = []
-    for axis in range(3):
-        push["f"] = 10.0 * np.eye(3)[axis]
-        _hold(arm, X0, 40)
-        k.append(10.0 / (arm.tool_pose()[axis, 3] - X0[axis, 3]))
-        push.clear()
-        _hold(arm, X0, 20)
-    assert np.all(np.abs(np.array(k) / K - 1) < 0.05), k
-    env.close()
+    k, K = rigs.impedance_stiffness()
+    assert np.all(np.abs(k / K - 1) < 0.05), k
 
 
 def test_stock_sensor_is_seeded_and_configurable():
     def one_period(**sensor):
-        env = _stock("PickCube-v1", **sensor)
+        env = rigs.stock_env("PickCube-v1", **sensor)
         arm = vms.ManiSkillArm(env)
         arm.step(arm.tool_pose())
         return env
