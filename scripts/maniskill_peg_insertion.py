@@ -41,8 +41,8 @@ START_DZ = 0.03
 """The peg head's start in front of the hole estimate (m)."""
 HOVER_TOL = (3e-4, np.radians(0.3))
 """How still a move must settle (m, rad): the arm's static error with the
-held peg is ~0.07-0.12 mm at the head, whatever the stiffness (measured;
-vfi's cell, its plug tip near the TCP, settles to 50 um / 0.05 deg)."""
+held peg is ~0.12 mm at the head (three times the stiffness: 0.07 mm,
+measured); vfi's cell, its plug tip near the TCP, settles to 50 um / 0.05 deg."""
 
 
 @dataclass

@@ -134,9 +134,10 @@ class WristFT(gym.Wrapper):
         super().__init__(env)
         self.config = config or WristFTConfig()
         base = self.base
+        if base.num_envs != 1 or base.gpu_sim_enabled:
+            raise ValueError("WristFT reads one CPU-simulated environment (num_envs=1, sim_backend='physx_cpu')")
         self._sim_dt = 1.0 / (base._sim_steps_per_control * base.control_freq)
-        self._bias_model = FTSensorModel.with_random_bias(np.random.default_rng([self.config.seed, 0]),
-                                                          self.config.noise_scale)
+        self._bias = FTSensorModel.with_random_bias(np.random.default_rng([self.config.seed, 0]), self.config.noise_scale).bias
         self._joint: SensorJoint | None = None
         self._begin_episode(None)
         after_sim, after_control, extra = base._after_simulation_step, base._after_control_step, base._get_obs_extra
@@ -184,7 +185,7 @@ class WristFT(gym.Wrapper):
             rng = np.random.default_rng([c.seed, 1] + ([] if seed is None else [int(np.ravel(seed)[0])]))
         else:
             rng = self.sensor.rng
-        self.sensor = FTSensorModel(rng=rng, bias=self._bias_model.bias.copy(), scale=c.noise_scale, **c.sheet)
+        self.sensor = FTSensorModel(rng=rng, bias=self._bias.copy(), scale=c.noise_scale, **c.sheet)
         self._fresh_reading()
 
     def _fresh_reading(self) -> None:
