@@ -31,7 +31,7 @@ from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import INSERT_SPEED, MAX_REPRESS, insert_at
 from policies.noise import P_SURE, PRIOR_TAIL, SEAT_TOL, NoiseModel, noise_model
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
-from vfi.belief import GridBelief, Reading
+from vfi.belief import GridBelief
 from vfi.connectors import ConnectorSpec
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
 from vfi.control.probe import PROBE_HOVER_DZ, SET_FORCE_N, ProbeReading, press_probe, probe_pose, run_probe
@@ -82,6 +82,11 @@ def press_correction(net, rd: ProbeReading, spec: ConnectorSpec) -> tuple[np.nda
 DEEP_STALL = 0.5
 """A press that stalled deeper than this share of the insertion depth is
 finished by the compliant insertion where it is, not corrected."""
+JAM_SIDE_P = 0.95
+"""Probability that a jam's moment about the socket axis has the sign of the
+yaw the plug must turn by: on development seeds 150000-151029 it had in
+77 of 77 presses with |M_z| >= ``YAW_JAM_MZ`` (USB-C 57, DisplayPort 12,
+HDMI 8); 0.95 leaves room for what those did not show."""
 YAW_JAM_MZ = 4e-3
 """Moment about the socket axis (N m) above which a stall is a yaw jam in the
 chamfer, not a plug resting on the face: a jam presses two opposite corners
@@ -174,20 +179,19 @@ class Probing:
 
 
 def probe(arm, X_W0: np.ndarray, b: GridBelief, stage: ForceStage, force_limit: float, rec: dict,
-          on_press=None) -> Probing:
+          at_least: int = 0) -> Probing:
     """Presses where the belief's best capture box lies until it holds
-    ``P_SURE`` or ``stage.max_probes`` presses are spent, each fused into
-    ``b`` (the stall, then the network's correction, gated); ``rec``'s
-    ``readings``, ``belief`` and ``force_steps`` lists get each press.
-    ``on_press(g)`` is called before each press (the evaluation's truth)."""
+    ``P_SURE`` (after ``at_least`` presses: an insertion that stalled
+    where the belief was sure is not repeated before a press has said
+    more) or ``stage.max_probes`` presses are spent, each fused into ``b``
+    (the stall, then the network's correction, gated); ``rec``'s
+    ``readings``, ``belief`` and ``force_steps`` lists get each press."""
     spec, half = stage.spec, stage.half
     out = Probing(*b.best_target(half))
-    for _ in range(stage.max_probes):
+    for k in range(stage.max_probes):
         g, pc = out.g, out.p_capture = b.best_target(half)
-        if pc >= P_SURE:
+        if pc >= P_SURE and k >= at_least:
             break
-        if on_press is not None:
-            on_press(g)
         rd = press_probe(arm, X_W0, g[0], g[1], g[2], spec.insertion_depth, force_limit)
         out.peak, out.presses = max(out.peak, rd.peak_force), out.presses + 1
         step = dict(offset=[g[0] * 1e3, g[1] * 1e3, float(np.degrees(g[2]))], depth_mm=rd.depth * 1e3,
@@ -287,7 +291,7 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
     r = move_linear(arm, pre_insertion_pose(offset_pose(X_W0, g), 0.03))
     if not r.ok:
         return done(PolicyOutcome(X_W0, failure=r.reason, attempts=0))
-    pr = probe(arm, X_W0, b, stage, ctx.force_limit, rec)
+    pr = probe(arm, X_W0, b, stage, ctx.force_limit, rec, at_least=int("first_insertion" in rec))
     g, attempts, peak = pr.g, attempts + pr.presses, max(peak, pr.peak)
     if pr.failure is not None:
         return done(PolicyOutcome(X_W0, failure=pr.failure, attempts=0))
@@ -309,18 +313,19 @@ def _stall_readings(b: GridBelief, g: np.ndarray, depth: float, spec: ConnectorS
                     rd=None) -> list[dict]:
     """What a press or insertion that stopped short of the seat at offset
     ``g`` and ``depth`` says, fused into ``b``: past the chamfer, the truth
-    lies within the capture range of the tool laterally; and it is not inside the capture
-    box (what is left is the yaw, or for a type with a tongue or latch, a
-    lateral error the body's clearance passes and the feature does not). A
-    stall on the face whose moment about the axis says the corners are in
-    the chamfer (a yaw jam, ``YAW_JAM_MZ``) says nothing of the lateral."""
+    lies within the capture range of the tool laterally; and it is not
+    inside the capture box (what is left is the yaw, or for a type with a
+    tongue or latch, a lateral error the body's clearance passes and the
+    feature does not). A press whose moment about the axis says a yaw jam
+    (``YAW_JAM_MZ``: two opposite corners in the chamfer) says which way
+    the plug is turned, and nothing of the lateral."""
     out = []
     if depth > spec.chamfer:
         # Within the capture range of where the tool was, not the clearance:
         # the chamfer steers a compliant plug in from up to that far off.
         out.append(b.fuse_inside(g, spec.capture_range).to_record())
-    elif rd is not None and abs(rd.wrench_s[5]) >= YAW_JAM_MZ:
-        return [Reading(kind, False, "yaw_jam", None).to_record()]
+    if rd is not None and abs(rd.wrench_s[5]) >= YAW_JAM_MZ:
+        return out + [b.fuse_side(2, g[2], float(np.sign(rd.wrench_s[5])), JAM_SIDE_P, "yaw_jam").to_record()]
     return out + [b.fuse_stall(g, half, kind).to_record()]
 
 

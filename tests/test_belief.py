@@ -150,3 +150,16 @@ def test_the_95_region_covers_draws_from_the_belief_95_times_in_100():
         hits.append(b.covers(truth))
     assert 0.92 <= np.mean(hits) <= 0.98
     assert not GridBelief.gaussian(tuple(sig)).covers(3.5 * sig)
+
+
+def test_a_jam_tells_the_side_of_the_yaw_not_its_size():
+    """A yaw jam's moment says the plug must turn positive: the belief's
+    yaw mass moves to the positive side, its lateral spread is untouched."""
+    b = prior()
+    lat = b.std()[:2]
+    r = b.fuse_side(2, 0.0, +1.0, 0.95, "yaw_jam")
+    assert r.accepted
+    yaw = b.axes[2]
+    p_yaw = b.p.sum(axis=(0, 1))
+    assert p_yaw[yaw > 0].sum() / p_yaw[yaw < 0].sum() == pytest.approx(0.95 / 0.05, rel=0.02)
+    np.testing.assert_allclose(b.std()[:2], lat, rtol=1e-6)

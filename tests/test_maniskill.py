@@ -52,7 +52,7 @@ def test_cell_makes_resets_and_steps_in_every_declared_mode(kwargs):
     assert u.obs_mode == kwargs.get("obs_mode", "state") and u.reward_mode == kwargs.get("reward_mode", "normalized_dense")
     assert u.control_mode == kwargs.get("control_mode", "impedance")
     obs, _ = env.reset(seed=1)
-    for _ in range(1 if u.obs_mode == "rgb" else 2):  # rgb renders seven cameras a step (~7 s)
+    for _ in range(1 if u.obs_mode == "rgb" else 2):  # rgb renders seven cameras an observation
         obs, reward, terminated, truncated, info = env.step(_action(env))
     if u.obs_mode == "state_dict":
         assert set(obs["extra"]) == {"tcp_pose", "ft", "plug_pose", "seat_pose"}

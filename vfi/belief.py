@@ -236,6 +236,15 @@ class GridBelief:
         level = q[min(int(np.searchsorted(np.cumsum(q), mass)), len(q) - 1)]
         return bool(self.p[i] >= level)
 
+    def fuse_side(self, axis: int, at: float, sign: float, p: float, kind: str) -> Reading:
+        """The truth's component ``axis`` lies on the ``sign`` side of
+        ``at`` with probability ``p`` (a jam's moment tells which way the
+        plug is turned, not how far)."""
+        edge = EDGE_M if axis < 2 else 1e-4
+        side = 1.0 / (1.0 + np.exp(np.clip(-sign * (self._grid(axis) - at) / edge, -50, 50)))
+        ok = self._update(np.broadcast_to((1.0 - p) + (2.0 * p - 1.0) * side, self.p.shape))
+        return Reading(kind, ok, None if ok else "no_support", _shown((axis,), [at]))
+
     def _halfwidths(self, half) -> list[int]:
         return [int(round(h / (a[1] - a[0]))) for h, a in zip(half, self.axes)]
 
