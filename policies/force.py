@@ -29,7 +29,7 @@ import numpy as np
 from policies import steps
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.bounds import INSERT_SPEED, MAX_REPRESS, insert_at
-from policies.noise import P_SURE, PRIOR_TAIL, SEAT_TOL, NoiseModel, noise_model
+from policies.noise import P_SURE, P_TRY, PRIOR_TAIL, SEAT_TOL, NoiseModel, noise_model
 from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
 from vfi.belief import GridBelief
 from vfi.connectors import ConnectorSpec
@@ -238,8 +238,10 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
 
     Where the belief's best capture box holds at least ``P_SURE`` (the
     95 % region inside the capture range) the plug is inserted straight
-    away, as vision-approach inserts: the stage adds nothing where vision
-    already put the plug in range. An insertion that stalls, and every
+    away; first at the simpler policies' own target (vision-approach's, or
+    the wrist pose where no look measured) when the belief is sure there, or
+    (without a look) is sure nowhere and gives it at least ``P_TRY``: the stage adds nothing
+    where vision already put the plug in range. An insertion that stalls, and every
     press, is a measurement (:func:`probe`); then the compliant insertion at
     the belief's best box. A probe that fails (no convergence, saturation,
     a non-finite output) adds nothing and the episode goes on; only the
@@ -264,6 +266,8 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
             g_va = np.array([D[0, 3], D[1, 3], 0.0])
     elif est.source == "approach":
         rec["readings"].append(dict(kind="look", accepted=False, reason="no_edge_at_last_look", z=None, d2=None))
+    else:
+        g_va = np.zeros(3)  # no look measured: the simpler policies insert at the wrist pose
     peak, attempts = 0.0, 0
     g, pc = b.best_target(half)
 
@@ -274,11 +278,16 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
         out.extra = dict(rec, **out.extra)
         return out
 
-    if g_va is not None and b.mass_at(g_va, half) >= P_SURE:
-        # Sure at the approach's own target: insert where vision-approach
-        # inserts, so that this stage seats every plug it seats.
-        g, pc = g_va, b.mass_at(g_va, half)
-    if pc >= P_SURE:
+    p_va = None if g_va is None else b.mass_at(g_va, half)
+    no_look = est.X_Ws_look is None
+    if p_va is not None and (p_va >= P_SURE or (no_look and p_va >= P_TRY and pc < P_SURE)):
+        # Insert first where the simpler policy inserts (vision-approach's
+        # target) when the belief is sure there; without a look, at the
+        # wrist pose (where vision-only inserts) also when the belief is
+        # sure nowhere and gives it a chance: this stage then seats every
+        # plug those seat, and a stall there is a reading.
+        g, pc = g_va, p_va
+    if pc >= P_SURE or g is g_va:
         X_t = est.X_Ws if g is g_va else offset_pose(X_W0, g)
         out = insert_at(ctx, X_t)
         depth, seated = seated_depth(arm, X_t, spec)

@@ -21,6 +21,16 @@ import numpy as np
 P_SURE = 0.95
 """The belief's capture probability at which the plug is inserted rather
 than probed: its 95 % region lies inside the capture range."""
+P_TRY = 0.2
+"""Where no look measured, the capture probability at the wrist pose at
+which the first insertion goes there (where vision-only and
+vision-approach insert) even though the belief is not sure: a stage that
+tries first what they do seats what they seat, and a stalled insertion is
+a reading like a press. On development seeds 152000-152029 USB-C's wrist
+pose held 0.4-0.5 (its yaw prior is broad) and probing first lost 3 plugs
+the plain insertion seated; with the rule, none. After an accepted look
+the rule cost USB-A 1.3 s a mean episode and gained nothing there, so a
+look's target is tried first only when the belief is sure of it."""
 PRIOR_TAIL = 0.1
 """Share of the prior in its broad tail (``vfi.belief.TAIL_SCALE`` x the
 wrist sigma): on development seeds 150000-150029 a few wrist poses per type
