@@ -13,6 +13,7 @@ from policies import steps
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.vision import CHECKPOINTS, WRIST_FILE
 from vfi.control.motion import move_linear, pre_insertion_pose
+from vfi.errors import InputError
 from vfi.hardware import mono_camera_poses, mono_K
 from vfi.paths import APPROACH_DZ, STEREO_FILE
 from vfi.perception.approach_measure import ApproachEstimate, TaughtZero, approach_estimate, find_opening
@@ -129,6 +130,24 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
     return res
 
 
+@dataclass(frozen=True)
+class ApproachOptions:
+    """``vision-approach``'s options (``--policy-option KEY=VALUE``)."""
+
+    acquisitions: int = 3
+    """Image acquisitions averaged per look (1 to 10; the two-camera paper's
+    position test takes 3)."""
+    max_iters: int = 3
+    """Looks at most, each correcting the hover by what the last measured
+    (1 to 10)."""
+
+    def __post_init__(self):
+        for key in ("acquisitions", "max_iters"):
+            v = getattr(self, key)
+            if not 1 <= v <= 10:
+                raise InputError(f"--policy-option {key}={v}: must be an integer in [1, 10]")
+
+
 class VisionApproachPolicy(Policy):
     """Zhang et al.'s coarse pose (wrist RGB-D), then the two-camera paper's approach
     correction from the two fixed cameras, then the same compliant insertion;
@@ -139,6 +158,7 @@ class VisionApproachPolicy(Policy):
     calib_files = (WRIST_FILE, STEREO_FILE)
     checkpoints = CHECKPOINTS
     needs_approach_cameras = True
+    Options = ApproachOptions
 
     def __init__(self, acquisitions: int = 3, max_iters: int = 3):
         from policies.vision import VisionOnlyPolicy

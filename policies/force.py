@@ -34,8 +34,9 @@ from policies.vision import CHECKPOINTS, WRIST_FILE, VisionOnlyPolicy
 from vfi.belief import GridBelief
 from vfi.connectors import ConnectorSpec
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
-from vfi.control.probe import PROBE_HOVER_DZ, SET_FORCE_N, ProbeReading, press_probe, probe_pose, run_probe
+from vfi.control.probe import PROBE_DESIGNS, PROBE_HOVER_DZ, SET_FORCE_N, ProbeReading, press_probe, probe_pose, run_probe
 from vfi.control.search import spiral_search
+from vfi.errors import InputError
 from vfi.geometry import make_pose, rot_z
 from vfi.paths import CHECKPOINT_DIR, STEREO_FILE, model_file
 
@@ -338,9 +339,30 @@ def _stall_readings(b: GridBelief, g: np.ndarray, depth: float, spec: ConnectorS
     return out + [b.fuse_stall(g, half, kind).to_record()]
 
 
+@dataclass(frozen=True)
+class ForceOptions:
+    """The force policies' options (``--policy-option KEY=VALUE``)."""
+
+    max_probes: int = 2
+    """Probing presses at most after the first insertion or press (0 to 8;
+    the two-camera paper corrects in two steps)."""
+    face_probe: str | None = FACE_PROBE
+    """The probe design a press that stalled on the face is followed by
+    (``vfi.control.probe.PROBE_DESIGNS``), or none: the straight press's
+    network reads every stall."""
+
+    def __post_init__(self):
+        if not 0 <= self.max_probes <= 8:
+            raise InputError(f"--policy-option max_probes={self.max_probes}: must be an integer in [0, 8]")
+        if self.face_probe is not None and self.face_probe not in PROBE_DESIGNS:
+            raise InputError(f"--policy-option face_probe={self.face_probe}: must be one of "
+                             f"{', '.join(PROBE_DESIGNS)} or none")
+
+
 class _ForcePolicy(Policy):
     uses_truth = False
     checkpoints = CHECKPOINTS
+    Options = ForceOptions
 
     def __init__(self, max_probes: int = 2, face_probe: str | None = FACE_PROBE):
         self.coarse = VisionOnlyPolicy()
@@ -361,19 +383,27 @@ class _ForcePolicy(Policy):
     def face_net(self, socket: str):
         """The face probe's network, or None for a type that ships none (the
         straight network then corrects every stall; the record says so)."""
-        if self.face_probe is None or not os.path.isfile(force_checkpoint(socket, self.face_probe)):
-            return None
-        return self._load(force_checkpoint(socket, self.face_probe))
+        path = _face_checkpoint(socket, self.face_probe)
+        return None if path is None else self._load(path)
 
-    def extra_checkpoints(self, socket: str) -> tuple[str, ...]:
-        face = () if self.face_net(socket) is None else (force_checkpoint(socket, self.face_probe),)
-        return (force_checkpoint(socket),) + face
+    @classmethod
+    def extra_checkpoints(cls, socket: str, options: ForceOptions) -> tuple[str, ...]:
+        face = _face_checkpoint(socket, options.face_probe)
+        return (force_checkpoint(socket),) + (() if face in (None, force_checkpoint(socket)) else (face,))
 
     def force_stage(self, ctx: EpisodeContext, est: steps.Estimate) -> PolicyOutcome:
         name = ctx.spec.name
         stage = ForceStage(ctx.spec, self.net(name), self.face_net(name), self.face_probe or "straight",
                            noise_model(name), self.max_probes)
         return steps.force_stage(ctx, est, stage)
+
+
+def _face_checkpoint(socket: str, face_probe: str | None) -> str | None:
+    """The face probe's network file for ``socket``, None where there is none."""
+    if face_probe is None:
+        return None
+    path = force_checkpoint(socket, face_probe)
+    return path if os.path.isfile(path) else None
 
 
 class VisionForcePolicy(_ForcePolicy):

@@ -20,6 +20,7 @@ section 2).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -127,6 +128,15 @@ def panel_yaw_deg(ctx: EpisodeContext, X_Ws: np.ndarray) -> float:
     return float(np.degrees(R_to_euler_xyz(inv(ctx.cell.X_W_panel_nominal())[:3, :3] @ X_Ws[:3, :3])[2]))
 
 
+@dataclass(frozen=True)
+class VisionOnlyOptions:
+    """``vision-only``'s options (``--policy-option KEY=VALUE``)."""
+
+    second_look: bool = True
+    """Re-image a yaw the pose step flags from a second view (false: Zhang
+    et al.'s single look; docs/socket_pose.md)."""
+
+
 class VisionOnlyPolicy(Policy):
     """Zhang et al.: detector -> 6-D pose -> pre-insertion pose -> compliant insertion."""
 
@@ -134,6 +144,7 @@ class VisionOnlyPolicy(Policy):
     uses_truth = False
     calib_files = (WRIST_FILE,)
     checkpoints = CHECKPOINTS
+    Options = VisionOnlyOptions
 
     def __init__(self, options: PoseOptions | None = None, detector=None, sr_model=None, second_look: bool = True):
         self.options = options or PoseOptions()

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import gc
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 
 from policies.base import EpisodeContext, PolicyOutcome
+from vfi.errors import InputError
 
 SIM_PACKAGES = ("mani_skill", "sapien", "gymnasium", "tasks")
 
@@ -142,6 +144,42 @@ class BadDeclarations:
     """Declares a calibration file no loader checks: refused when loaded."""
 
     calib_files = ("ft.json",)
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        return PolicyOutcome(None)
+
+
+@dataclass(frozen=True)
+class GainOptions:
+    gain: int = 1
+    """A number the policy reports."""
+    label: str | None = "a"
+    """A text the policy reports, or none."""
+
+    def __post_init__(self):
+        if not 0 < self.gain <= 10:
+            raise InputError(f"--policy-option gain={self.gain}: must be an integer in [1, 10]")
+
+
+class OptionsPolicy:
+    """Reports the options it was made with."""
+
+    name = "options"
+    Options = GainOptions
+
+    def __init__(self, gain: int = 1, label: str | None = "a"):
+        self.gain, self.label = gain, label
+
+    def run(self, ctx: EpisodeContext) -> PolicyOutcome:
+        return PolicyOutcome(None, failure="reported", extra=dict(gain=self.gain, label=self.label))
+
+
+class MutableOptions:
+    """Declares options that are not a frozen dataclass: refused when loaded."""
+
+    @dataclass
+    class Options:
+        gain: int = 1
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
         return PolicyOutcome(None)

@@ -188,7 +188,7 @@ def _served(env, policy: str, seed: int = 1000) -> dict:
 
     env.reset(seed=seed)
     arm = CellArm(env)
-    done, _ = policy_host().run(policy, arm, lambda truth: episode_start(env, arm, 0, CellCalibration.nominal(), 40.0, truth))
+    done, _ = policy_host().run(policy, {}, arm, lambda truth: episode_start(env, arm, 0, CellCalibration.nominal(), 40.0, truth))
     return done.extra
 
 

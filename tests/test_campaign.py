@@ -173,19 +173,21 @@ def test_policies_that_need_the_fixed_cameras_are_left_out_where_they_are_lost(t
 
 def test_a_campaign_hands_its_run_options_to_every_trial(tmp_path):
     """trial and campaign share RunOptions (one definition, one default); each
-    trial gets the campaign's, its condition's perturbations added."""
+    trial gets the campaign's, its condition's perturbations added (and of
+    the policy options, those its policy has: tests/test_policy_options.py)."""
     import dataclasses
 
     from vfi.eval.campaign import trials
     from vfi.eval.trial import RunOptions, TrialConfig
 
     shared = {f.name for f in dataclasses.fields(RunOptions)}
-    assert shared == {"seed", "perturb", "force_limit", "calib_dir", "allow_truth_labels"}
+    assert shared == {"seed", "perturb", "force_limit", "calib_dir", "allow_truth_labels", "policy_option"}
     assert issubclass(TrialConfig, RunOptions) and issubclass(Campaign, RunOptions)
     c = Campaign(policies=["blind"], seed=1234, perturb=["grasp_slip=0.0005"], force_limit=25.0, calib_dir="none",
                  allow_truth_labels=True, condition=["default", "arm_joint_offset_deg=0.05"], out=str(tmp_path / "c"))
     got = [t.run_options() for t in trials(c)]
     assert got == [dict(c.run_options(), perturb=c.perturb + extra) for extra in ([], ["arm_joint_offset_deg=0.05"])]
+    assert all(t.policy_option == [] for t in trials(c))
 
 
 def test_a_campaigns_episodes_are_frozen_jobs_carrying_the_calibration_read_once(tmp_path):

@@ -32,6 +32,9 @@ def test_help_of_every_command(key, capsys):
     assert e.value.code == 0
     out = capsys.readouterr().out
     assert "usage: vfi " + " ".join(key) in out and "--seed" in out
+    assert "--connectors DIR" in out and "--models DIR" in out
+    if key in (("trial",), ("campaign",)):
+        assert "--policy-option" in out
 
 
 def test_unknown_command(capsys):

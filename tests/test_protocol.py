@@ -145,7 +145,7 @@ def _frame(header: dict, tail: bytes = b"") -> bytes:
 @pytest.mark.parametrize("data,match", [
     (_frame({"version": 99, "message": {"__message__": "Ack"}}), f"version 99; this side speaks version {P.VERSION}"),
     (_frame({"version": P.VERSION, "message": {"__message__": "Pickle"}}), "unknown message type 'Pickle'"),
-    (_frame({"version": P.VERSION, "message": {"__message__": "Load"}}), r"Load: fields \[\], expected \['path', 'policy'\]"),
+    (_frame({"version": P.VERSION, "message": {"__message__": "Load"}}), r"Load: fields \[\], expected \['options', 'path', 'policy'\]"),
     (_frame({"version": P.VERSION, "message": {"__message__": "Load", "policy": "x", "env": 1}}), "expected"),
     (_frame({"version": P.VERSION, "message": {"policy": "x"}}), "holds no message"),
     (_frame({"version": P.VERSION, "message": {"__message__": "Ack"}}, b"\0"), "1 bytes beyond its arrays"),
@@ -208,7 +208,7 @@ def test_the_policy_host_carries_every_command_and_makes_a_fresh_policy_per_epis
     host = policy_host()
     for _ in range(2):
         arm = StubArm()
-        done, uses_truth = host.run("policy_spy:EchoPolicy", arm, _start(arm))
+        done, uses_truth = host.run("policy_spy:EchoPolicy", {}, arm, _start(arm))
         assert done.attempts == 1 and uses_truth is False  # a fresh object each episode
         (kind, X, gripper), (_, X1, g1), (_, X2, _), stiff, obs = arm.log
         assert kind == "step" and X[0, 3] == 0.001 and gripper == 0.003
@@ -227,9 +227,9 @@ def test_a_policy_that_raises_ends_the_run_with_its_traceback_and_the_host_goes_
 
     arm = StubArm()
     with pytest.raises(PolicyError, match=r"(?s)policy_spy:RaisingPolicy raised in its process.*ValueError: boom"):
-        policy_host().run("policy_spy:RaisingPolicy", arm, _start(arm))
+        policy_host().run("policy_spy:RaisingPolicy", {}, arm, _start(arm))
     arm = StubArm()
-    assert policy_host().run("policy_spy:EchoPolicy", arm, _start(arm))[0].attempts == 1
+    assert policy_host().run("policy_spy:EchoPolicy", {}, arm, _start(arm))[0].attempts == 1
 
 
 def test_a_host_that_dies_is_a_clear_error_and_the_next_episode_gets_a_new_one():
@@ -240,8 +240,8 @@ def test_a_host_that_dies_is_a_clear_error_and_the_next_episode_gets_a_new_one()
     host.proc.wait()
     arm = StubArm()
     with pytest.raises(RuntimeError, match=f"the policy process {host.proc.pid} ended"):
-        host.run("policy_spy:EchoPolicy", arm, _start(arm))
-    assert policy_host() is not host and policy_host().run("policy_spy:EchoPolicy", arm, _start(arm))[0].attempts == 1
+        host.run("policy_spy:EchoPolicy", {}, arm, _start(arm))
+    assert policy_host() is not host and policy_host().run("policy_spy:EchoPolicy", {}, arm, _start(arm))[0].attempts == 1
 
 
 def test_a_guarded_insertion_through_the_host_is_the_same_motion_in_few_round_trips():
@@ -277,7 +277,7 @@ def test_a_guarded_insertion_through_the_host_is_the_same_motion_in_few_round_tr
     recv = host._recv
     host._recv = lambda: asked.append(m := recv()) or m
     try:
-        done, _ = host.run("policy_spy:InsertPolicy", cell, _start(cell))
+        done, _ = host.run("policy_spy:InsertPolicy", {}, cell, _start(cell))
     finally:
         del host._recv
     assert (done.attempts, done.peak_force_n, done.extra["t"], done.failure) == (r.attempts, watch.peak, r.t, None)

@@ -52,6 +52,12 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str, str]] = {
 """Command words -> (module, config dataclass, runner)."""
 
 
+GLOBAL_OPTIONS = ("\n\nOn every command, anywhere on its line: --connectors DIR adds the connector types of "
+                  "DIR/*.toml; --models DIR reads model files of the shipped names from DIR first "
+                  "(docs/new_connector.md).")
+"""What every command's ``--help`` says of the options :func:`main` takes before tyro."""
+
+
 def resolve(key: tuple[str, ...]):
     """(config class, runner, defaults loader or None) of a command: a module
     with ``load_defaults(path)`` takes its options from a file named by
@@ -131,7 +137,8 @@ def main(argv: list[str] | None = None) -> None:
             try:
                 path = _config_file(args) if load_defaults else None
                 default = load_defaults(path) if path else None
-                cfg = tyro.cli(cls, args=args, prog="vfi " + " ".join(key), default=default)
+                cfg = tyro.cli(cls, args=args, prog="vfi " + " ".join(key), default=default,
+                               description=(cls.__doc__ or "").strip() + GLOBAL_OPTIONS)
                 if getattr(cfg, "seed", 0) < 0:
                     raise InputError(f"--seed {cfg.seed}: must be >= 0")
                 res = runner(cfg)

@@ -134,7 +134,7 @@ def serve(link: Link) -> None:
         sys.path.extend(p for p in msg.path if p not in sys.path)
         try:
             cls = policy_class(msg.policy)
-            policy = cls()
+            policy = cls.from_options(cls.Options(**msg.options))
         except Exception:
             link.send(Failed(traceback.format_exc()))
             continue

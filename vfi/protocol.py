@@ -32,7 +32,7 @@ from vfi.cell_calibration import CellCalibration, StereoCameras, WristCamera
 from vfi.control.motion import Guard, GuardRun
 from vfi.observation import CameraFrame, Observation
 
-VERSION = 2
+VERSION = 3
 """Protocol version: a message of another version is refused, not guessed at."""
 
 _HEADER = struct.Struct("<I")
@@ -142,6 +142,9 @@ class Load:
     """The runner's module search path now: entries the host lacks are
     appended before it imports the class (a user's module found by the
     runner is found by the host)."""
+    options: dict = field(default_factory=dict)
+    """The policy's options (the fields of its class's ``Options``), checked
+    by the runner: the host makes the policy with ``cls.from_options``."""
 
 
 @dataclass(frozen=True)

@@ -180,8 +180,16 @@ def condition_dir(name: str) -> str:
 
 
 def trials(c: Campaign) -> list[TrialConfig]:
-    """Every trial of the campaign, one results file each."""
-    return [TrialConfig(**dict(c.run_options(), perturb=c.perturb + extra), policy=pol, socket=sock, episodes=c.episodes,
+    """Every trial of the campaign, one results file each; each policy gets
+    the ``--policy-option`` keys its options have."""
+    from policies import policy_class
+
+    def options_of(pol: str) -> list[str]:
+        keys = {f.name for f in dataclasses.fields(policy_class(pol, "--policies").Options)}
+        return [kv for kv in c.policy_option if kv.partition("=")[0] in keys]
+
+    return [TrialConfig(**dict(c.run_options(), perturb=c.perturb + extra, policy_option=options_of(pol)), policy=pol,
+                        socket=sock, episodes=c.episodes,
                         out=os.path.join(c.out, condition_dir(name), f"{condition_dir(pol)}_{sock}.jsonl"))
             for name, extra in conditions(c) for sock in c.sockets for pol in c.policies]
 
@@ -206,7 +214,9 @@ def check(c: Campaign) -> tuple[list, list[str]]:
         if c.ray_address is not None:
             _probe_ray_head(c.ray_address)
     from policies import policy_class
+    from policies.base import parse_options
 
+    parse_options({p: policy_class(p, "--policies") for p in c.policies}, c.policy_option)
     plan, skipped = [], []
     for t in trials(c):
         if policy_class(t.policy, "--policies").needs_approach_cameras and not parse_perturb(t.perturb).approach_cameras:

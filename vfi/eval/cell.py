@@ -81,11 +81,12 @@ class PolicyHost:
         except (EOFError, ConnectionError):
             raise self._ended() from None
 
-    def run(self, policy: str, arm, start: Callable[[bool], EpisodeStart]) -> tuple[Done, bool]:
-        """One episode of ``policy`` on ``arm``: ``start(uses_truth)`` makes
-        the episode's first message once the host has loaded the class.
-        Returns the policy's :class:`Done` and whether the class uses truth."""
-        self._send(Load(policy, list(sys.path)))
+    def run(self, policy: str, options: dict, arm, start: Callable[[bool], EpisodeStart]) -> tuple[Done, bool]:
+        """One episode of ``policy`` made with ``options`` (its ``Options``'
+        fields, checked by the runner) on ``arm``: ``start(uses_truth)``
+        makes the episode's first message once the host has loaded the
+        class. Returns the policy's :class:`Done` and whether the class uses truth."""
+        self._send(Load(policy, list(sys.path), dict(options)))
         loaded = self._recv()
         if isinstance(loaded, Failed):
             raise PolicyError(f"the policy host could not make --policy {policy}:\n{loaded.error}")

@@ -62,6 +62,11 @@ class RunOptions:
     """Run a policy whose force network was trained on the simulator's truth
     labels (`vfi train force --labels truth`, the ablation); refused otherwise.
     The records then name those networks (config.truth_labelled)."""
+    policy_option: list[str] = field(default_factory=list)
+    """The policy's options as KEY=VALUE (its Options dataclass: docs/policies.md;
+    'none' for no value where allowed), each key once; written into every
+    record's config.policy_options. In a campaign each key goes to the
+    policies that have it."""
 
     def run_options(self) -> dict:
         """These options as keyword arguments (of another command's options)."""
@@ -119,6 +124,8 @@ class Prepared:
     ``config`` names the directory as given and the files by their hashes."""
     config: dict
     seed_split: str
+    options: object
+    """The policy's options (its class's ``Options``), checked."""
 
 
 @dataclass(frozen=True)
@@ -144,22 +151,26 @@ class EpisodeJob:
     """The calibration, read once when the trial was prepared."""
     force_limit: float
     """Wrench bound that stops a motion (N)."""
+    policy_options: tuple[tuple[str, object], ...] = ()
+    """The policy's options as (field, value) pairs, checked when the trial
+    was prepared; the policy host makes the policy with them."""
 
 
 def episode_job(cfg: TrialConfig, p: Prepared, episode: int) -> EpisodeJob:
     """Episode ``episode`` of the trial ``cfg`` prepared as ``p``."""
     return EpisodeJob(policy=cfg.policy, socket=cfg.socket, perturb=tuple(cfg.perturb), episode=episode,
                       seed=cfg.seed + episode, seed_split=p.seed_split, calibration=p.calibration,
-                      force_limit=cfg.force_limit)
+                      force_limit=cfg.force_limit, policy_options=tuple(dataclasses.asdict(p.options).items()))
 
 
 def prepare(cfg: TrialConfig) -> Prepared:
     """Validate every option of ``cfg`` and the files it names (an InputError
     naming the option if one is bad); the resume key."""
     from policies import policy_class
-    from policies.base import Policy
+    from policies.base import parse_options
 
     cls = policy_class(cfg.policy)
+    options = parse_options({cfg.policy: cls}, cfg.policy_option)[cfg.policy]
     get_spec(cfg.socket)
     check_range("--episodes", cfg.episodes, 1, 100_000)
     split = check_evaluation_seeds(cfg.seed, cfg.episodes)
@@ -177,11 +188,7 @@ def prepare(cfg: TrialConfig) -> Prepared:
     calib_dir = parse_calib_dir(cfg.calib_dir)
     # The records name the directory as given; the default reads the shipped files from any working directory.
     calibration = CellCalibration.read(calib_path(calib_dir), cls.calib_files, cell.hardware())
-    checkpoints = tuple(model_file(p) for p in cls.checkpoints)
-    if cls.extra_checkpoints is not Policy.extra_checkpoints:
-        # The policy runs in its own process (vfi.eval.cell): an instance is
-        # made here only to ask one that says which files it loads per socket type.
-        checkpoints += cls().extra_checkpoints(cfg.socket)
+    checkpoints = tuple(model_file(p) for p in cls.checkpoints) + cls.extra_checkpoints(cfg.socket, options)
     missing = [p for p in checkpoints if not os.path.isfile(p)]
     if missing:
         raise InputError(f"--policy {cfg.policy} --socket {cfg.socket} needs {missing[0]}, which does not exist "
@@ -193,11 +200,11 @@ def prepare(cfg: TrialConfig) -> Prepared:
     config = normalise(dict(
         policy=cfg.policy, socket=cfg.socket, campaign_seed=cfg.seed, perturb=sorted(cfg.perturb), cell=cell.to_dict(),
         force_limit=cfg.force_limit, calib_dir=calib_dir, calibration=calibration.files,
-        checkpoints=checkpoint_hashes(checkpoints), code_version=code_version()))
+        checkpoints=checkpoint_hashes(checkpoints), policy_options=dataclasses.asdict(options), code_version=code_version()))
     if truth:
         # Only when used: the resume key of every other run stays as it was.
         config["truth_labelled"] = [os.path.basename(p) for p in truth]
-    return Prepared(cls, cell, calibration, config, split)
+    return Prepared(cls, cell, calibration, config, split, options)
 
 
 def truth_labelled_checkpoints(paths) -> list[str]:
@@ -331,8 +338,11 @@ def run_episode(env, job: EpisodeJob, video: str | None = None) -> tuple[dict, l
     env.reset(seed=job.seed)
     arm = CellArm(env)
     frames = _attach_video(env, arm, on_arm_step, video) if video else None
-    done, uses_truth = host.run(job.policy, arm, lambda truth: episode_start(env, arm, job.episode, job.calibration,
-                                                                             job.force_limit, truth))
+
+    def start(truth: bool):
+        return episode_start(env, arm, job.episode, job.calibration, job.force_limit, truth)
+
+    done, uses_truth = host.run(job.policy, dict(job.policy_options), arm, start)
     outcome = PolicyOutcome(**{f.name: getattr(done, f.name) for f in dataclasses.fields(done)})
     rec = dict(episode=job.episode, seed=job.seed, seed_split=job.seed_split, uses_truth=uses_truth,
                ports=list(env.layout.types), panel_offset=env.panel_offset, grasp_error=env.grasp_error,
