@@ -570,7 +570,7 @@ class PanelInsertEnv(BaseEnv):
         self._still: dict[str, Any] = {}
         self._aim_insertion_view()
 
-    # ---------------------------------------------------------- truth (scoring)
+    # Truth (scoring).
     def socket_poses(self) -> list[np.ndarray]:
         """True X_Ws of every port's seat, left to right: the mating cavity the
         plug enters and is scored against (off its housing where the cell has

@@ -171,12 +171,8 @@ def test_observation_carries_sensor_data_only():
 # ---------------------------------------------------------------- the policy as a client of the cell
 
 @pytest.fixture(scope="module")
-def hdmi_env():
-    from tasks import make_env
-
-    env = make_env("hdmi")
-    yield env
-    env.close()
+def hdmi_env(cell_env):
+    return cell_env("hdmi")
 
 
 def _served(env, policy: str, seed: int = 1000) -> dict:

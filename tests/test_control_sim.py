@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import tasks  # noqa: F401
-from tasks import make_env
 from tasks.interface import CellArm
 from tasks.scripted import measure_stiffness, measure_tracking
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
@@ -23,10 +22,8 @@ pytestmark = pytest.mark.sim
 
 
 @pytest.fixture(scope="module")
-def env():
-    e = make_env("usb-a")
-    yield e
-    e.close()
+def env(cell_env):
+    return cell_env("usb-a")
 
 
 def test_impedance_stiffness_within_5_percent(env):

@@ -145,7 +145,8 @@ def _frame(header: dict, tail: bytes = b"") -> bytes:
 @pytest.mark.parametrize("data,match", [
     (_frame({"version": 99, "message": {"__message__": "Ack"}}), f"version 99; this side speaks version {P.VERSION}"),
     (_frame({"version": P.VERSION, "message": {"__message__": "Pickle"}}), "unknown message type 'Pickle'"),
-    (_frame({"version": P.VERSION, "message": {"__message__": "Load"}}), r"Load: fields \[\], expected \['options', 'path', 'policy'\]"),
+    (_frame({"version": P.VERSION, "message": {"__message__": "Load"}}),
+     r"Load: fields \[\], expected \['options', 'path', 'policy'\]"),
     (_frame({"version": P.VERSION, "message": {"__message__": "Load", "policy": "x", "env": 1}}), "expected"),
     (_frame({"version": P.VERSION, "message": {"policy": "x"}}), "holds no message"),
     (_frame({"version": P.VERSION, "message": {"__message__": "Ack"}}, b"\0"), "1 bytes beyond its arrays"),

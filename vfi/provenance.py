@@ -91,7 +91,7 @@ def provenance(cell_hardware: dict, command: str | None = None) -> dict:
     hardware = {k: v for k, v in cell_hardware.items() if k != "hardware_seed"}
     return dict(cell=cell_id(cell_hardware["hardware_seed"]), cell_hardware=hardware, code_version=code_version(),
                 command=command or command_line(),
-                date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
+                date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"))
 
 
 def taught_on(prov) -> str | None:
