@@ -34,7 +34,7 @@ class Args:
 
 
 def main(a: Args) -> None:
-    from vfi.eval.results import ResultsWriter
+    from vfi.results import ResultsWriter
 
     summary = {}
     config = dict(script="measure_cell", episodes=a.episodes, blocked_episodes=a.blocked_episodes, seed=a.seed)

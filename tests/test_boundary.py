@@ -253,7 +253,7 @@ def test_the_documented_user_policy_runs_by_import_path(tmp_path, monkeypatch):
     import re
 
     from vfi.eval.campaign import Campaign, run_campaign
-    from vfi.eval.results import read_records
+    from vfi.results import read_records
 
     code = re.search(r"```python\n(.*?)```", (ROOT / "docs" / "policies.md").read_text(), re.S).group(1)
     (tmp_path / "my_policy.py").write_text(code)

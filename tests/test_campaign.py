@@ -20,8 +20,8 @@ import tyro
 from vfi.cli import main
 from vfi.errors import InputError
 from vfi.eval.campaign import Campaign, check, conditions, load_defaults, run_campaign
-from vfi.eval.results import read_records
 from vfi.eval.trial import WALL_CLOCK_FIELDS
+from vfi.results import read_records
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -14,9 +14,9 @@ import tasks  # noqa: F401
 from tasks.interface import CellArm
 from tasks.scripted import measure_stiffness, measure_tracking
 from vfi.control.motion import ForceWatch, insert_compliant, move_linear, pre_insertion_pose, tare
-from vfi.eval.results import read_records as read_results
 from vfi.eval.trial import WALL_CLOCK_FIELDS, TrialConfig, run_trial
 from vfi.geometry import make_pose
+from vfi.results import read_records as read_results
 
 pytestmark = pytest.mark.sim
 

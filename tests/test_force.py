@@ -9,9 +9,9 @@ import torch
 
 from vfi.control.probe import ft_check
 from vfi.control.search import spiral_offsets
-from vfi.eval.results import ResultsError, ResultsWriter
 from vfi.force.dataset import SCHEMA, VERSION, load_force_data, split_by_episode
 from vfi.force.network import ForceNetError, fit_baselines, load_force_net, predict, save_force_net, train_force_net
+from vfi.results import ResultsError, ResultsWriter
 from vfi.sensors import FT_RANGE
 
 

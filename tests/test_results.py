@@ -5,9 +5,9 @@ import json
 import pytest
 
 from policies import POLICIES, make_policy
-from vfi.eval.results import ResultsError, ResultsWriter, read_records, write_records
 from vfi.eval.stats import wilson_interval
 from vfi.eval.trial import summarize
+from vfi.results import ResultsError, ResultsWriter, read_records, write_records
 
 
 def test_wilson_interval_known_values():
@@ -166,7 +166,7 @@ def test_report_draws_a_sweep_and_sets_the_papers_figures_beside_ours(tmp_path):
 
 _HOLD = """
 import sys
-from vfi.eval.results import ResultsWriter
+from vfi.results import ResultsWriter
 with ResultsWriter(sys.argv[1], dict(policy="oracle", socket="hdmi")) as w:
     w.append(dict(episode=0, success=True))
     print("holding", flush=True)
@@ -281,7 +281,7 @@ def test_records_are_strict_json_with_non_finite_numbers_as_null(tmp_path):
     import json
     import math
 
-    from vfi.eval.results import ResultsWriter, read_records
+    from vfi.results import ResultsWriter, read_records
 
     def refuse(name):
         raise ValueError(f"not strict JSON: {name}")

@@ -272,8 +272,8 @@ def test_vision_only_episode_estimates_and_inserts(tmp_path):
     ESPCN and calibration: the estimate is within 1 mm / 1 deg of the true
     socket (eq. 8) and the plug lands laterally within the capture range."""
     from vfi.connectors import get_spec
-    from vfi.eval.results import read_records
     from vfi.eval.trial import TrialConfig, run_trial
+    from vfi.results import read_records
 
     out = tmp_path / "v.jsonl"
     run_trial(TrialConfig(policy="vision-only", socket="rj45", episodes=1, seed=1003, out=str(out),

@@ -22,10 +22,10 @@ from vfi.cell_calibration import CellCalibration
 from vfi.config import check_range, parse_perturb
 from vfi.connectors import get_spec
 from vfi.errors import InputError
-from vfi.eval.results import ResultsWriter, write_records
 from vfi.eval.stats import wilson_interval
 from vfi.paths import APPROACH_DZ, DEFAULT_CALIB_DIR, calib_path
 from vfi.provenance import code_version, parse_calib_dir
+from vfi.results import ResultsWriter, write_records
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 

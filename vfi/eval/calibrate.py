@@ -15,8 +15,8 @@ from tasks import make_env
 from vfi.config import check_range, parse_perturb
 from vfi.connectors import CONNECTORS, get_spec
 from vfi.errors import InputError
-from vfi.eval.results import write_records
 from vfi.provenance import provenance
+from vfi.results import write_records
 from vfi.seeds import check_training_seeds
 
 

@@ -10,7 +10,7 @@ two policies can be compared episode by episode (`vfi report`).
 Only the driver writes: a worker (a pool process or a Ray task) builds its
 environments once, runs one episode per call and returns its record, which
 has no side effect but itself. The driver appends each record through
-:mod:`vfi.eval.results` as it arrives, so a killed driver loses only the
+:mod:`vfi.results` as it arrives, so a killed driver loses only the
 episodes in flight and a re-run of the same command runs exactly those. A
 worker that dies has its episodes re-run in a fresh pool (Ray retries its
 tasks itself); an episode is written once, when its record arrives. The
@@ -37,7 +37,6 @@ from typing import Literal
 
 from vfi.config import check_range, parse_perturb
 from vfi.errors import InputError
-from vfi.eval.results import ResultsWriter, read_records
 from vfi.eval.trial import (
     EpisodeJob,
     RunOptions,
@@ -49,6 +48,7 @@ from vfi.eval.trial import (
     summarize,
     summary_table,
 )
+from vfi.results import ResultsWriter, read_records
 
 DEFAULT_CONDITION = "default"
 """Name (and directory) of the condition that adds no perturbation."""

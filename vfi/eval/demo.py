@@ -130,8 +130,8 @@ def film_episode(socket: str, perturb: list[str], seed: int, out: str) -> dict:
     strip marking each press and correction, and its record (in ``out``)."""
     from tasks import make_env
     from tasks.interface import CellArm
-    from vfi.eval.results import write_records
     from vfi.eval.trial import TrialConfig, _write_video, episode_job, prepare, run_episode
+    from vfi.results import write_records
 
     cfg = TrialConfig(policy="vision-force", socket=socket, episodes=1, seed=seed, perturb=perturb,
                       out=os.path.join(out, "filmed_episode.jsonl"))

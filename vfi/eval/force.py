@@ -24,10 +24,10 @@ from vfi.config import check_range
 from vfi.connectors import get_spec
 from vfi.control.probe import check_design
 from vfi.errors import InputError
-from vfi.eval.results import ResultsWriter, check_output_path, write_records
 from vfi.force.dataset import SCHEMA, VERSION
 from vfi.paths import APPROACH_DZ, DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, STEREO_FILE, calib_path
 from vfi.provenance import ROOT, code_version, command_line, parse_calib_dir, without_hardware_seed
+from vfi.results import ResultsWriter, check_output_path, write_records
 from vfi.seeds import TRAIN, check_evaluation_seeds, check_training_seeds
 
 YAW_SEATS_DEG = 0.65

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from vfi.eval.results import read_records
+from vfi.results import read_records
 
 
 def robust_sigma(e: np.ndarray) -> np.ndarray:

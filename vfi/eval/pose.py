@@ -2,7 +2,7 @@
 position test, and the ablations on the same frames. Estimate only, no
 insertion: the arm is put at the detection pose directly.
 
-Records go through :mod:`vfi.eval.results` (one per frame, every variant's
+Records go through :mod:`vfi.results` (one per frame, every variant's
 errors in it, fsynced as they go); a re-run with the same configuration
 resumes.
 """
@@ -19,11 +19,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from vfi.errors import InputError
-from vfi.eval.results import ResultsWriter, read_records
 from vfi.geometry import inv, pose_error
 from vfi.paths import DEFAULT_CALIB_DIR, calib_path
 from vfi.perception.socket_pose import PoseOptions
 from vfi.provenance import ROOT, code_version, parse_calib_dir
+from vfi.results import ResultsWriter, read_records
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 

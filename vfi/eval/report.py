@@ -1,6 +1,6 @@
 """`vfi report`: one self-contained HTML page (plots embedded) and a markdown
 summary with its PNGs, from any set of results files or directories of them.
-It only reads its inputs (through :mod:`vfi.eval.results`, which never
+It only reads its inputs (through :mod:`vfi.results`, which never
 writes them); its outputs are new files in ``--out``.
 
 Every episode counts once (a file given twice, or a copy of one, adds
@@ -28,9 +28,9 @@ import numpy as np
 import tyro
 
 from vfi.errors import InputError
-from vfi.eval.results import read_records, unique_records
 from vfi.eval.stats import paired_comparisons, wilson_interval
 from vfi.eval.trial import row_labels, summarize, summary_table, variants
+from vfi.results import read_records, unique_records
 
 OUTPUTS = ("report.html", "report.md", "success.png", "distributions.png")
 METRICS = (("t_detect_s", "T_detect (s)"), ("t_insert_s", "T_insert (s)"), ("t_total_s", "T_total (s)"),

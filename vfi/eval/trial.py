@@ -1,7 +1,7 @@
 """`vfi trial`: the trial runner, its checked inputs, truth-side scoring and
 summary statistics.
 
-Records go through :mod:`vfi.eval.results` (one per episode, fsynced; a re-run
+Records go through :mod:`vfi.results` (one per episode, fsynced; a re-run
 of the same command resumes). Every record carries the configuration that
 produced it, the resume key: policy, socket, seeds, perturbations, the whole
 cell, the force limit, the calibration files and checkpoints with their
@@ -25,11 +25,11 @@ from vfi.cell_calibration import CellCalibration
 from vfi.config import CellConfig, check_range, parse_perturb
 from vfi.connectors import get_spec, spec_data
 from vfi.errors import InputError
-from vfi.eval.results import RUN_IDENTITY_IGNORES, ResultsWriter, check_output_path, normalise, read_records, run_identity
 from vfi.eval.stats import wilson_interval
 from vfi.geometry import inv, pose_error
 from vfi.paths import DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, calib_path, model_file
 from vfi.provenance import checkpoint_hashes, code_version, parse_calib_dir
+from vfi.results import RUN_IDENTITY_IGNORES, ResultsWriter, check_output_path, normalise, read_records, run_identity
 from vfi.seeds import DEVELOPMENT, check_evaluation_seeds
 
 RECORD_FIELDS = ("success", "eps_pos_mm", "eps_ori_deg", "t_detect_s", "t_insert_s", "t_total_s", "attempts",
@@ -445,7 +445,7 @@ def _shown(value) -> str:
 def variants(records: list[dict]) -> list[str]:
     """For each record, what tells its run apart from the other runs of its
     ``group_key`` (policy, socket type, condition) among ``records``: '' where
-    that key has one run (one :func:`~vfi.eval.results.run_identity`), else
+    that key has one run (one :func:`~vfi.results.run_identity`), else
     ``{FIELD=VALUE, ...}`` over the configuration fields those runs differ in
     (calibration, force limit, code version, checkpoints, ...). Records of
     different runs so never share a summary row, nor a side of a paired comparison."""

@@ -1,5 +1,5 @@
 """The force dataset: one record per probing press, JSON Lines through
-``vfi.eval.results`` (appendable, resumable; every record carries the
+``vfi.results`` (appendable, resumable; every record carries the
 collection's metadata under ``config``).
 
 A record holds the press's features (``ProbeReading.features``), whether it
@@ -20,7 +20,7 @@ import numpy as np
 
 from vfi.control.probe import PROBE_DESIGNS, check_design, feature_columns, n_features
 from vfi.errors import InputError
-from vfi.eval.results import ResultsError, read_records
+from vfi.results import ResultsError, read_records
 
 SCHEMA = "vfi.force_dataset"
 VERSION = 2
