@@ -200,6 +200,7 @@ def test_a_campaigns_episodes_are_frozen_jobs_carrying_the_calibration_read_once
 
     import numpy as np
 
+    from vfi.config import parse_perturb as _parse
     from vfi.eval.campaign import _units
 
     plan, _ = check(Campaign(policies=["vision-only", "blind"], episodes=3, seed=1000, condition=["default", "grasp_slip=0.0005"],
@@ -209,8 +210,9 @@ def test_a_campaigns_episodes_are_frozen_jobs_carrying_the_calibration_read_once
     assert sorted((k, j.episode) for k, j in units) == sorted((k, i) for k in range(4) for i in range(3) if (k, i) != (0, 1))
     for k, job in units:
         t, p = plan[k]
-        assert (job.policy, job.socket, list(job.perturb), job.seed, job.force_limit) == (
-            t.policy, t.socket, t.perturb, 1000 + job.episode, t.force_limit)
+        assert (job.policy, job.socket, job.cell, job.seed, job.force_limit) == (
+            t.policy, t.socket, _parse(t.perturb), 1000 + job.episode, t.force_limit)
+        assert job.cell is p.cell  # parsed once, when the trial was prepared
         assert job.calibration is p.calibration
     vision = next(j for k, j in units if j.policy == "vision-only")
     assert vision.calibration.wrist.method != "nominal" and set(vision.calibration.files) == {"wrist.json"}

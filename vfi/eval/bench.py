@@ -105,7 +105,7 @@ def _bench_oracle_rtf(u, a: Bench) -> list[float]:
     out = []
     for i in range(1 + max(1, a.repeats // 4)):
         t0 = time.perf_counter()
-        run_episode(u, EpisodeJob("oracle", u.connector.name, (), i, a.seed + i, "development", CellCalibration.nominal(),
+        run_episode(u, EpisodeJob("oracle", u.connector.name, u.cell, i, a.seed + i, "development", CellCalibration.nominal(),
                                   DEFAULT_FORCE_LIMIT))
         out.append(u._sim_time() / (time.perf_counter() - t0))
     return out[1:]

@@ -338,12 +338,11 @@ def episode_record(trial: int, job: EpisodeJob) -> tuple[int, dict]:
     from vfi.eval.cell import policy_host
 
     policy_host()
-    cell = parse_perturb(list(job.perturb))
-    key = (job.socket, repr(cell.to_dict()))
+    key = (job.socket, repr(job.cell.to_dict()))
     if key not in _ENVS:
         if len(_ENVS) >= MAX_ENVS:
             _ENVS.popitem(last=False)[1].close()
-        _ENVS[key] = make_env(job.socket, cell)
+        _ENVS[key] = make_env(job.socket, job.cell)
     _ENVS.move_to_end(key)
     rec, _ = run_episode(_ENVS[key], job)
     return trial, rec
@@ -378,7 +377,7 @@ def _units(plan, writers) -> list[tuple[int, EpisodeJob]]:
     # Blocks of BLOCK episodes per environment: a worker mostly reuses the
     # one it has built, and a campaign stopped early has every socket type and
     # condition about equally far along.
-    return sorted(units, key=lambda u: (u[1].episode // BLOCK, u[1].socket, u[1].perturb, u[1].episode))
+    return sorted(units, key=lambda u: (u[1].episode // BLOCK, u[1].socket, repr(u[1].cell.to_dict()), u[1].episode))
 
 
 def _run_local(units, record, workers: int) -> None:

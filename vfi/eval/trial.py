@@ -139,8 +139,9 @@ class EpisodeJob:
     """A registered policy name or ``package.module:Class``."""
     socket: str
     """Target connector type."""
-    perturb: tuple[str, ...]
-    """Cell settings as KEY=VALUE: the cell the episode's environment is built as."""
+    cell: CellConfig
+    """The cell the episode's environment is built as, parsed once from
+    ``--perturb`` when the trial was prepared."""
     episode: int
     """Index of the episode in its trial."""
     seed: int
@@ -158,7 +159,7 @@ class EpisodeJob:
 
 def episode_job(cfg: TrialConfig, p: Prepared, episode: int) -> EpisodeJob:
     """Episode ``episode`` of the trial ``cfg`` prepared as ``p``."""
-    return EpisodeJob(policy=cfg.policy, socket=cfg.socket, perturb=tuple(cfg.perturb), episode=episode,
+    return EpisodeJob(policy=cfg.policy, socket=cfg.socket, cell=p.cell, episode=episode,
                       seed=cfg.seed + episode, seed_split=p.seed_split, calibration=p.calibration,
                       force_limit=cfg.force_limit, policy_options=tuple(dataclasses.asdict(p.options).items()))
 
@@ -276,9 +277,11 @@ def score_episode(env, outcome) -> dict:
     )
 
 
-POLICY_RECORD_OMITS = ("approach_X_WT", "force_steps")
+POLICY_RECORD_OMITS = ("approach_X_WT", "force_steps", "stage_s")
 """What of a policy's own account the record leaves out: tool poses the
-truth-side scores turn into residuals, and the force steps they carry."""
+truth-side scores turn into residuals, the force steps they carry, and the
+perception stages' wall-clock times (``t_detect_s`` is their sum; a record
+differs between identical runs in its WALL_CLOCK_FIELDS only)."""
 
 
 def policy_record(outcome) -> dict:
