@@ -157,6 +157,16 @@ class ForceStage:
     face_probe: str
     noise: NoiseModel
     max_probes: int
+    prior_floor: float = 0.0
+    """Share of the prior spread evenly over ``floor_half`` (``ForceOptions``)."""
+    floor_half: tuple[float, float, float] | None = None
+    """Half-widths (m, m, rad) the prior's floor spans."""
+
+    @property
+    def gate(self) -> str:
+        """How a reading is found implausible (``GridBelief.fuse_gaussian``):
+        by the belief's mass about it where the prior has a floor."""
+        return "mass" if self.prior_floor > 0 else "moments"
 
     @property
     def half(self) -> tuple[float, float, float]:
@@ -225,7 +235,7 @@ def probe(arm, X_W0: np.ndarray, b: GridBelief, stage: ForceStage, force_limit: 
         sig = stage.noise.face_net if info["probe"] != "straight" else stage.noise.net
         idx = (2,) if info["lateral_held"] else (0, 1, 2)
         rec["readings"].append(b.fuse_gaussian("network", idx, z[list(idx)], np.asarray(sig)[list(idx)],
-                                               stage.noise.net_outlier).to_record())
+                                               stage.noise.net_outlier, gate=stage.gate).to_record())
         rec["belief"].append(dict(stage=f"press_{len(rec['force_steps'])}", **b.summary(half)))
     out.g, out.p_capture = b.best_target(half)
     return out
@@ -251,7 +261,8 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
     arm, spec, noise, half = ctx.arm, ctx.spec, stage.noise, stage.half
     t0 = arm.t
     X_W0 = est.X_Ws_coarse if est.X_Ws_coarse is not None else est.X_Ws
-    b = GridBelief.gaussian(noise.wrist, noise.wrist_mean, tail=PRIOR_TAIL)
+    b = GridBelief.gaussian(noise.wrist, noise.wrist_mean, tail=PRIOR_TAIL, floor=stage.prior_floor,
+                            floor_half=stage.floor_half)
     rec = dict(belief=[dict(stage="wrist", **b.summary(half))], readings=[], force_steps=[], last_insertion=False)
     g_va = None
     if est.X_Ws_look is not None:
@@ -260,7 +271,7 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
         D = np.linalg.inv(X_W0) @ est.X_Ws
         X_W0 = X_W0 @ make_pose(p=np.array([0.0, 0.0, D[2, 3]]))
         z = (np.linalg.inv(X_W0) @ est.X_Ws_look)[:2, 3] - np.asarray(noise.look_bias)
-        rd = b.fuse_gaussian("look", (0, 1), z, noise.look, noise.look_outlier)
+        rd = b.fuse_gaussian("look", (0, 1), z, noise.look, noise.look_outlier, gate=stage.gate)
         rec["readings"].append(dict(rd.to_record(), at=[round(float(v) * 1e3, 4) for v in D[:2, 3]]))
         rec["belief"].append(dict(stage="look", **b.summary(half)))
         if rd.accepted:
@@ -350,10 +361,27 @@ class ForceOptions:
     """The probe design a press that stalled on the face is followed by
     (``vfi.control.probe.PROBE_DESIGNS``), or none: the straight press's
     network reads every stall."""
+    prior_floor: float = 0.0
+    """Share (0 to 0.5) of the belief's prior spread evenly over
+    +-prior_floor_mm and +-prior_floor_deg: errors of the wrist pose the
+    default cell never showed (a knocked wrist camera, a plug off in the
+    hand), so that a look far from the wrist pose is weighed, not gated out.
+    0: the measured prior alone (docs/belief.md, "Limits")."""
+    prior_floor_mm: float = 3.5
+    """Lateral half-width of the prior's floor (mm, in (0, 5]): a wrist camera
+    knocked by 1 mm / 0.5 deg put the looks up to 3.1 mm off the wrist pose
+    (development seeds 156000-156009)."""
+    prior_floor_deg: float = 3.0
+    """Yaw half-width of the prior's floor (degrees, in (0, 10])."""
 
     def __post_init__(self):
         if not 0 <= self.max_probes <= 8:
             raise InputError(f"--policy-option max_probes={self.max_probes}: must be an integer in [0, 8]")
+        for key, lo, hi, closed in (("prior_floor", 0.0, 0.5, True), ("prior_floor_mm", 0.0, 5.0, False),
+                                    ("prior_floor_deg", 0.0, 10.0, False)):
+            v = getattr(self, key)
+            if not (lo <= v <= hi if closed else lo < v <= hi):
+                raise InputError(f"--policy-option {key}={v}: must be a number in {'[' if closed else '('}{lo:g}, {hi:g}]")
         if self.face_probe is not None and self.face_probe not in PROBE_DESIGNS:
             raise InputError(f"--policy-option face_probe={self.face_probe}: must be one of "
                              f"{', '.join(PROBE_DESIGNS)} or none")
@@ -364,10 +392,13 @@ class _ForcePolicy(Policy):
     checkpoints = CHECKPOINTS
     Options = ForceOptions
 
-    def __init__(self, max_probes: int = 2, face_probe: str | None = FACE_PROBE):
+    def __init__(self, max_probes: int = 2, face_probe: str | None = FACE_PROBE, prior_floor: float = 0.0,
+                 prior_floor_mm: float = 3.5, prior_floor_deg: float = 3.0):
         self.coarse = VisionOnlyPolicy()
         self.max_probes = max_probes
         self.face_probe = face_probe
+        self.prior_floor = prior_floor
+        self.floor_half = (prior_floor_mm * 1e-3, prior_floor_mm * 1e-3, float(np.radians(prior_floor_deg)))
         self._nets: dict = {}
 
     def _load(self, path: str):
@@ -394,7 +425,7 @@ class _ForcePolicy(Policy):
     def force_stage(self, ctx: EpisodeContext, est: steps.Estimate) -> PolicyOutcome:
         name = ctx.spec.name
         stage = ForceStage(ctx.spec, self.net(name), self.face_net(name), self.face_probe or "straight",
-                           noise_model(name), self.max_probes)
+                           noise_model(name), self.max_probes, self.prior_floor, self.floor_half)
         return steps.force_stage(ctx, est, stage)
 
 

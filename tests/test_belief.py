@@ -163,3 +163,32 @@ def test_a_jam_tells_the_side_of_the_yaw_not_its_size():
     p_yaw = b.p.sum(axis=(0, 1))
     assert p_yaw[yaw > 0].sum() / p_yaw[yaw < 0].sum() == pytest.approx(0.95 / 0.05, rel=0.02)
     np.testing.assert_allclose(b.std()[:2], lat, rtol=1e-6)
+
+
+def test_a_prior_floor_weighs_a_look_the_measured_prior_rules_out():
+    """HDMI's measured prior (0.15 mm, a tenth three times broader) and a
+    look 1.5 mm or 2.25 mm off (a plug off in the hand, a knocked wrist
+    camera): without a floor the look is gated out and the belief stays at
+    the wrist pose; with a tenth of the prior spread over +-2.5 mm and the
+    mass gate the look is accepted and the best target follows it; the
+    floor's grid reaches 2.5 mm, the plain one 1.8 mm."""
+    half = (0.4 * MM, 0.4 * MM, 2.5 * DEG)
+    plain = GridBelief.gaussian((0.15 * MM, 0.15 * MM, 0.35 * DEG), tail=0.1)
+    assert not plain.fuse_gaussian("look", (0, 1), [1.5 * MM, 0.0], [0.15 * MM, 0.1 * MM], 0.07).accepted
+    assert abs(plain.best_target(half)[0][0]) < 0.05 * MM and plain.axes[0][-1] == pytest.approx(1.8 * MM)
+    floored = GridBelief.gaussian((0.15 * MM, 0.15 * MM, 0.35 * DEG), tail=0.1, floor=0.1,
+                                  floor_half=(2.5 * MM, 2.5 * MM, 3 * DEG))
+    assert floored.axes[0][-1] == pytest.approx(2.5 * MM) and floored.axes[2][-1] == pytest.approx(4.2 * DEG)
+    # Its moments put 2.25 mm (a knocked camera) past the chi-square gate;
+    # the mass about the look is the floor's, which is enough.
+    far = GridBelief.gaussian((0.15 * MM, 0.15 * MM, 0.35 * DEG), tail=0.1, floor=0.1,
+                              floor_half=(2.5 * MM, 2.5 * MM, 3 * DEG))
+    assert not far.fuse_gaussian("look", (0, 1), [2.25 * MM, 0.0], [0.15 * MM, 0.1 * MM], 0.07).accepted
+    assert far.fuse_gaussian("look", (0, 1), [2.25 * MM, 0.0], [0.15 * MM, 0.1 * MM], 0.07, gate="mass").accepted
+    assert far.best_target(half)[0][0] == pytest.approx(2.25 * MM, abs=0.2 * MM)  # its box holds the look
+    # Outside the grid there is no mass: rejected by either gate.
+    assert not floored.fuse_gaussian("look", (0, 1), [4.0 * MM, 0.0], [0.15 * MM, 0.1 * MM], 0.07, gate="mass").accepted
+    assert floored.fuse_gaussian("look", (0, 1), [1.5 * MM, 0.0], [0.15 * MM, 0.1 * MM], 0.07, gate="mass").accepted
+    assert floored.best_target(half)[0][0] == pytest.approx(1.5 * MM, abs=0.1 * MM)
+    with pytest.raises(ValueError, match="floor"):
+        GridBelief.gaussian((MM, MM, DEG), floor=1.0)

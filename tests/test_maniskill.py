@@ -4,6 +4,7 @@ VfiPanelInsert-v1 as a ManiSkill task; vfi's wrist F/T sensor (WristFT) and
 impedance mode on stock Panda tasks against the simulator's truths; a stock
 task's physics untouched by vfi."""
 
+import json
 import os
 import subprocess
 import sys
@@ -123,11 +124,26 @@ def test_cell_observation_wrench_is_the_cells_reading():
 
 
 # ----------------------------------------------------------- stock tasks
+def _rig(name: str, *args):
+    """``tasks.maniskill_rigs.<name>(*args)`` in a process of its own: PhysX
+    has one engine per process, and a vfi cell that another test module
+    left alive would lend the stock task its settings (docs/maniskill.md,
+    "Limit"). Its arrays come back as arrays."""
+    code = ("import json, sys, numpy as np, tasks.maniskill_rigs as R\n"
+            f"r = R.{name}(*json.loads(sys.argv[1]))\n"
+            "print(json.dumps(r, default=lambda a: np.asarray(a).tolist()))")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code, json.dumps(list(args))], capture_output=True, text=True,
+                         cwd=root, check=True, timeout=300).stdout
+    r = json.loads(out.strip().splitlines()[-1])
+    return {k: np.asarray(v) for k, v in r.items()} if isinstance(r, dict) else tuple(np.asarray(v) for v in r)
+
+
 @pytest.mark.parametrize("env_id", list(rigs.PARTS))
 def test_stock_task_static_reading_is_the_payloads_gravity(env_id):
     """Tared in one pose, tilted 0.4 rad: the reading's change is the change
     of the gravity wrench of hand, fingers and held part."""
-    r = rigs.payload_reading(env_id)
+    r = _rig("payload_reading", env_id)
     assert np.linalg.norm(r["truth"][:3]) > 1.0  # the payload weighs (the hand's gravity is on)
     assert np.all(np.abs(r["reading"][:3] - r["truth"][:3]) <= 0.05), r
     assert np.all(np.abs(r["reading"][3:] - r["truth"][3:]) <= 0.005), r
@@ -138,7 +154,7 @@ def test_stock_task_pressed_part_reads_the_contact_force(env_id):
     """The held part pressed on the table under a 10 N command: the tared
     reading is the simulator's contact force (plus the weight's share the
     press turned)."""
-    r = rigs.press_reading(env_id)
+    r = _rig("press_reading", env_id)
     assert 8.0 < np.linalg.norm(r["contact"][:3]) < 12.0, r  # the 10 N press
     assert np.all(np.abs(r["reading"][:3] - r["truth"][:3]) <= 0.1), r
 
@@ -146,7 +162,7 @@ def test_stock_task_pressed_part_reads_the_contact_force(env_id):
 def test_stock_impedance_stiffness_within_5_percent():
     """10 N at the TCP along each world axis: the static displacement is
     F / K to 5 %."""
-    k, K = rigs.impedance_stiffness()
+    k, K = _rig("impedance_stiffness")
     assert np.all(np.abs(k / K - 1) < 0.05), k
 
 

@@ -20,7 +20,8 @@ def test_every_shipped_policy_declares_options_with_defaults():
     for name, cls in POLICIES.items():
         opts = cls.Options()
         assert dataclasses.is_dataclass(opts) and cls.from_options(opts) is not None, name
-    assert dataclasses.asdict(POLICIES["vision-force"].Options()) == {"max_probes": 2, "face_probe": "corner"}
+    assert dataclasses.asdict(POLICIES["vision-force"].Options()) == {
+        "max_probes": 2, "face_probe": "corner", "prior_floor": 0.0, "prior_floor_mm": 3.5, "prior_floor_deg": 3.0}
     assert dataclasses.asdict(POLICIES["vision-approach"].Options()) == {"acquisitions": 3, "max_iters": 3}
 
 
@@ -35,10 +36,12 @@ def test_values_are_read_as_their_fields_types_and_go_to_the_policies_that_have_
 @pytest.mark.parametrize("items, match", [
     (["max_probes"], r"--policy-option 'max_probes': give KEY=VALUE"),
     (["max_probes=1", "max_probes=2"], r"--policy-option max_probes: given more than once"),
-    (["probes=1"], r"--policy-option probes: no policy here has that option \(options: vision-force: face_probe, max_probes\)"),
+    (["probes=1"], r"--policy-option probes: no policy here has that option \(options: vision-force: face_probe, max_probes"),
     (["max_probes=two"], r"--policy-option max_probes=two: _?\w*'s max_probes is an int"),
     (["max_probes=9"], r"--policy-option max_probes=9: must be an integer in \[0, 8\]"),
     (["face_probe=sideways"], r"face_probe=sideways: must be one of straight, tilted, corner"),
+    (["prior_floor=0.7"], r"prior_floor=0.7: must be a number in \[0, 0.5\]"),
+    (["prior_floor_mm=0"], r"prior_floor_mm=0.0: must be a number in \(0, 5\]"),
 ])
 def test_bad_options_are_refused_naming_the_option_and_what_it_allows(items, match):
     with pytest.raises(InputError, match=match):
@@ -62,7 +65,7 @@ def test_a_trial_records_its_options_and_knows_its_files_without_making_the_poli
     monkeypatch.setattr(POLICIES["vision-force"], "__init__", lambda self, *a, **k: made.append(1))
     p = prepare(TrialConfig(policy="vision-force", socket="hdmi", episodes=1, seed=1000, out=str(tmp_path / "r.jsonl"),
                             policy_option=["max_probes=1"]))
-    assert p.config["policy_options"] == {"max_probes": 1, "face_probe": "corner"}
+    assert p.config["policy_options"] == dict(dataclasses.asdict(POLICIES["vision-force"].Options()), max_probes=1)
     assert any(k.endswith("force_hdmi_corner.pt") for k in p.config["checkpoints"])
     q = prepare(TrialConfig(policy="vision-force", socket="hdmi", episodes=1, seed=1000, out=str(tmp_path / "r.jsonl"),
                             policy_option=["face_probe=none"]))
@@ -80,7 +83,8 @@ def test_a_campaign_gives_each_policy_its_own_keys_and_refuses_a_key_none_has(tm
     assert by_policy == {"vision-approach": ["acquisitions=2"], "vision-force": ["max_probes=3"]}
     plan, _ = check(c)
     assert {t.policy: p.config["policy_options"] for t, p in plan} == {
-        "vision-approach": {"acquisitions": 2, "max_iters": 3}, "vision-force": {"max_probes": 3, "face_probe": "corner"}}
+        "vision-approach": {"acquisitions": 2, "max_iters": 3},
+        "vision-force": dict(dataclasses.asdict(POLICIES["vision-force"].Options()), max_probes=3)}
     bad = dataclasses.replace(c, policy_option=["second_look=false"])
     with pytest.raises(InputError, match="second_look: no policy here has that option"):
         check(bad)

@@ -118,19 +118,33 @@ class GridBelief:
 
     @classmethod
     def gaussian(cls, sigma: tuple[float, float, float], mean=(0.0, 0.0, 0.0), n: tuple[int, int, int] = GRID_N,
-                 extent: float = EXTENT_SIGMAS, tail: float = 0.0) -> GridBelief:
+                 extent: float = EXTENT_SIGMAS, tail: float = 0.0, floor: float = 0.0,
+                 floor_half: tuple[float, float, float] | None = None) -> GridBelief:
         """The prior: independent per axis, each a Gaussian of ``sigma`` (m,
         m, rad) about ``mean`` with a share ``tail`` of its mass in a
         component ``TAIL_SCALE`` times broader (the few wrist poses that are
         far off: a prior that rules them out can never be corrected to
-        them), on a grid of ``extent`` sigmas of the broadest component each way."""
+        them), on a grid of ``extent`` sigmas of the broadest component each
+        way. A share ``floor`` of the mass spread evenly over the grid, which
+        then reaches at least ``floor_half`` (m, m, rad) about ``mean``
+        each way: errors beyond the measured ones that the cell may have (a
+        knocked wrist camera, a plug off in the hand), so that a reading of
+        one is weighed rather than ruled out."""
         sigma = np.asarray(sigma, float)
         if sigma.shape != (3,) or not np.all(sigma > 0):
             raise ValueError(f"prior sigma must be three positive numbers, not {sigma.tolist()}")
         if not 0.0 <= tail < 1.0:
             raise ValueError(f"prior tail share must lie in [0, 1), not {tail}")
+        if not 0.0 <= floor < 1.0:
+            raise ValueError(f"prior floor share must lie in [0, 1), not {floor}")
         wide = TAIL_SCALE if tail > 0 else 1.0
-        axes = tuple(m + np.linspace(-extent * wide * s, extent * wide * s, k) for m, s, k in zip(mean, sigma, n))
+        half = extent * wide * sigma
+        if floor > 0:
+            fh = np.asarray(floor_half, float) if floor_half is not None else half
+            if fh.shape != (3,) or not np.all(fh > 0):
+                raise ValueError(f"prior floor half-widths must be three positive numbers, not {fh.tolist()}")
+            half = np.maximum(half, fh)
+        axes = tuple(m + np.linspace(-h, h, k) for m, h, k in zip(mean, half, n))
         b = cls(axes, np.ones(tuple(n)), sigma)
 
         def gauss(i, scale):
@@ -141,7 +155,8 @@ class GridBelief:
         p = 1.0
         for i in range(3):
             p = p * ((1.0 - tail) * gauss(i, 1.0) + (tail * gauss(i, TAIL_SCALE) if tail > 0 else 0.0))
-        b.p = p / p.sum()
+        p = p / p.sum()
+        b.p = (1.0 - floor) * p + floor / p.size if floor > 0 else p
         return b
 
     @classmethod
@@ -179,12 +194,15 @@ class GridBelief:
         return True
 
     def fuse_gaussian(self, kind: str, idx: tuple[int, ...], z, sigma, outlier: float = 0.0,
-                      gate_p: float = GATE_P) -> Reading:
+                      gate_p: float = GATE_P, gate: str = "moments") -> Reading:
         """Fuse a reading ``z`` of components ``idx`` of g with independent
-        Gaussian noise ``sigma``, unless it is implausible: its squared
-        Mahalanobis distance to the belief's prediction (the belief's
-        covariance of those components plus the noise's) beyond the
-        chi-square quantile of ``gate_p``. ``outlier`` is the measured share
+        Gaussian noise ``sigma``, unless it is implausible. ``gate``
+        ``moments``: its squared Mahalanobis distance to the belief's
+        prediction (the belief's covariance of those components plus the
+        noise's) beyond the chi-square quantile of ``gate_p``; ``mass``: the
+        belief holds less than ``gate_p`` within that quantile's ellipse of
+        the noise about ``z`` (for a belief that is a mixture, a prior with a
+        floor, whose moments say little of where its mass lies). ``outlier`` is the measured share
         of readings that are wrong without being implausible (a look that
         saw no error where there was one): the reading's density is then
         ``(1 - outlier) N(z; g, sigma) + outlier N(z; g, sigma_prior)``, so
@@ -198,7 +216,15 @@ class GridBelief:
         S = self.cov()[np.ix_(idx, idx)] + np.diag(sigma ** 2)
         r = z - self.mean()[idx]
         d2 = float(r @ np.linalg.solve(S, r))
-        if d2 > chi2.ppf(1.0 - gate_p, len(idx)):
+        q = chi2.ppf(1.0 - gate_p, len(idx))
+        if gate == "moments":
+            implausible = d2 > q
+        elif gate == "mass":
+            d2_cells = sum(((z[k] - self._grid(i)) / sigma[k]) ** 2 for k, i in enumerate(idx))
+            implausible = float(self.p[np.broadcast_to(d2_cells, self.p.shape) <= q].sum()) < gate_p
+        else:
+            raise ValueError(f"gate must be 'moments' or 'mass', not {gate!r}")
+        if implausible:
             return Reading(kind, False, "implausible", shown, d2)
         lik = _density(self, idx, z, sigma)
         if outlier > 0:
