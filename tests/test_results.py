@@ -162,6 +162,11 @@ def test_report_draws_a_sweep_and_sets_the_papers_figures_beside_ours(tmp_path):
     assert "| hdmi | default | vision-force | vision-only | 10 | 3 | 0 | 0.25 |" in md
     # The two-step figure: seated within 2 corrections (attempts <= 3) is episodes 0-4.
     assert "| 77 % | vision-only/hdmi: 7/10 (70 %) |" in md and "vision-force/hdmi: 5/10 (50 %)" in md
+    # It opens with the policy x type grid per condition, then the paired table, then the detail.
+    grid = md.index("## Success: policy × socket type")
+    assert grid < md.index("## Paired comparisons") < md.index("## Success per policy, socket type and condition")
+    assert md.index("**default**") < md.index("**grasp_slip=0.25**") < md.index("**grasp_slip=0.5**")
+    assert "| vision-force | 10 / 10 (72.2–100.0 %) |" in md and "| vision-only | 1 / 10 (1.8–40.4 %) |" in md
 
 
 _HOLD = """

@@ -203,13 +203,46 @@ def _failures(summary: dict) -> list[str]:
     return lines
 
 
-def _markdown(summary, pairs, papers, sources, images, duplicates: int) -> str:
+def success_grid(recs: list[dict], series: list[str]) -> list[str]:
+    """Success at a glance: per condition a table, a row per policy (its
+    ``series``: the policy and what tells its runs apart) and a column per
+    socket type, each cell seated / episodes with the 95 % Wilson interval."""
+    cells: dict[str, dict[str, dict[str, list[int]]]] = {}
+    sockets: list[str] = []
+    for r, row in zip(recs, series):
+        cond = " ".join(r["config"].get("perturb", [])) or "default"
+        sock = r["config"]["socket"]
+        if sock not in sockets:
+            sockets.append(sock)
+        k_n = cells.setdefault(cond, {}).setdefault(row, {}).setdefault(sock, [0, 0])
+        k_n[0] += bool(r["success"])
+        k_n[1] += 1
+    lines: list[str] = []
+    for cond in sorted(cells, key=lambda c: (c != "default", c)):
+        if len(cells) > 1:
+            lines += [f"**{cond}**", ""]
+        lines += ["| policy | " + " | ".join(sockets) + " |", "|---" * (len(sockets) + 1) + "|"]
+        for row in sorted(cells[cond]):
+            out = []
+            for sock in sockets:
+                k, n = cells[cond][row].get(sock, (0, 0))
+                if n:
+                    lo, hi = wilson_interval(k, n)
+                    out.append(f"{k} / {n} ({100 * lo:.1f}–{100 * hi:.1f} %)")
+                else:
+                    out.append("-")
+            lines.append(f"| {row} | " + " | ".join(out) + " |")
+        lines.append("")
+    return lines
+
+
+def _markdown(summary, grid, pairs, papers, sources, images, duplicates: int) -> str:
     counted = f"{sum(s['n'] for s in summary.values())} episodes"
     if duplicates:
         counted += f"; {duplicates} records of an episode already counted, from a file given twice or a copy, left out"
-    lines = ["# vfi results", "", f"From {len(sources)} results files ({counted}).",
-             "", "## Success per policy, socket type and condition", "", summary_table(summary), "",
-             "![success](success.png)", "", "## Paired comparisons (same episodes; exact McNemar)", ""]
+    lines = ["# vfi results", "", f"From {len(sources)} results files ({counted}).", "",
+             "## Success: policy × socket type (seated / episodes, 95 % Wilson interval)", "", *grid,
+             "## Paired comparisons (same episodes; exact McNemar)", ""]
     if pairs:
         lines += ["| socket | condition | A | B | paired episodes | only A seated | only B seated | p |",
                   "|---|---|---|---|---|---|---|---|"]
@@ -217,6 +250,8 @@ def _markdown(summary, pairs, papers, sources, images, duplicates: int) -> str:
                   f"{q['a_only']} | {q['b_only']} | {q['p']} |" for q in pairs]
     else:
         lines.append("No two policies ran on the same episodes.")
+    lines += ["", "## Success per policy, socket type and condition", "", summary_table(summary), "",
+              "![success](success.png)"]
     sweeps = [n for n in images if n.startswith("sweep_")]
     if sweeps:
         lines += ["", "## Success against magnitude", ""] + [f"![{n}]({n})" for n in sweeps]
@@ -298,7 +333,7 @@ def write_report(files: list[str], out: str) -> dict:
     images = _plots(recs, summary, labels, series)
     if any(os.path.realpath(os.path.join(out, n)) in inputs for n in images):
         raise InputError(f"--out {out!r} would overwrite an input")
-    md = _markdown(summary, pairs, _paper_rows(recs, labels), paths, images, duplicates)
+    md = _markdown(summary, success_grid(recs, series), pairs, _paper_rows(recs, labels), paths, images, duplicates)
     os.makedirs(out, exist_ok=True)
     for name, data in images.items():
         with open(os.path.join(out, name), "wb") as f:
