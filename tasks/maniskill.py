@@ -27,7 +27,7 @@ from tasks.robot import IMPEDANCE_MODE, ROBOT_COLLISION_BIT
 from tasks.wrist_ft import FLANGE_LINK, FT_LINK, SensorJoint, pose_mat, sensor_joint, wrench_on_sensor
 from vfi.control.robot_model import ARM_DOF, PandaModel
 from vfi.geometry import R_to_quat_wxyz
-from vfi.sensors import FTSensorModel, filter_step, make_ft_filter
+from vfi.sensors import FTSensorModel, TaredWrench
 
 MIN_SIM_FREQ = 500
 """Hz. The impedance law closes its loop at the simulation rate: stable at
@@ -191,32 +191,35 @@ class WristFT(gym.Wrapper):
     def _fresh_reading(self) -> None:
         """Filter, tare and last period from scratch (the noise stream goes on)."""
         c = self.config
-        self._filter = make_ft_filter(self._sim_dt, c.process_sigma, c.meas_sigma)
         self._pending: list[np.ndarray] = []
-        self._tare = None if c.tare_first_period else np.zeros(6)
-        self.ft = np.zeros(6)
-        self.period_raw = np.zeros((0, 6))
-        self.period_filtered = np.zeros((0, 6))
+        self._reading = TaredWrench(self._sim_dt, c.process_sigma, c.meas_sigma, c.tare_first_period)
 
     def _read_period(self) -> None:
-        if not self._pending:
-            return
-        self.period_raw = self.sensor.measure_batch(np.array(self._pending), self._sim_dt)
-        self._pending = []
-        self.period_filtered = np.array([filter_step(self._filter, z) for z in self.period_raw])
-        if self._tare is None:
-            self._tare = self.period_filtered.mean(axis=0)
-        self.ft = self.period_filtered[-1] - self._tare
+        if self._pending:
+            self._reading.read(self.sensor.measure_batch(np.array(self._pending), self._sim_dt))
+            self._pending = []
+
+    @property
+    def ft(self) -> np.ndarray:
+        """The tared, filtered wrench at the end of the last control period (6)."""
+        return self._reading.ft
+
+    @property
+    def period_raw(self) -> np.ndarray:
+        return self._reading.period_raw
+
+    @property
+    def period_filtered(self) -> np.ndarray:
+        return self._reading.period_filtered
 
     def tare(self) -> None:
         """Tare on the last period's filtered mean (hold still in free space)."""
-        self._tare = self.period_filtered.mean(axis=0)
-        self.ft = self.period_filtered[-1] - self._tare
+        self._reading.tare()
 
     @property
     def tare_wrench(self) -> np.ndarray:
         """The wrench subtracted from the filtered readings (6)."""
-        return np.zeros(6) if self._tare is None else self._tare.copy()
+        return self._reading.tare_wrench
 
     def reset(self, *, seed=None, options=None):
         self._begin_episode(seed)

@@ -61,7 +61,7 @@ from vfi.hardware import (
     plug_com_from_tip,
 )
 from vfi.observation import CameraFrame, Observation
-from vfi.sensors import DepthNoiseModel, FTSensorModel, ImageNoiseModel, filter_step, make_ft_filter, to_mono
+from vfi.sensors import DepthNoiseModel, FTSensorModel, ImageNoiseModel, TaredWrench, to_mono
 
 PHYSX_TOLERANCE_LENGTH = 1e-4
 """PhysX's tolerance length (m) in the cell. It scales contact margins: the
@@ -633,14 +633,10 @@ class PanelInsertEnv(BaseEnv):
         self._measure_pending_ft()
         if self.ft_buffer:
             # The period's readings are the cell's (drain_ft), read once here.
-            self.ft_period = np.array(self.ft_buffer)
+            self._ft_obs.read(self.ft_buffer)
             self.ft_buffer = []
-            filtered = np.array([filter_step(self._ft_filter, z) for z in self.ft_period])
-            if self._ft_tare is None:
-                self._ft_tare = filtered.mean(axis=0)
-            self._ft_obs = filtered[-1] - self._ft_tare
         out = dict(tcp_pose=self.agent.tcp.pose.raw_pose,
-                   ft=torch.as_tensor(self._ft_obs, dtype=torch.float32)[None])
+                   ft=torch.as_tensor(self._ft_obs.ft, dtype=torch.float32)[None])
         if self.obs_mode_struct.use_state:
             out.update(plug_pose=torch.as_tensor(_raw_pose(self.plug_pose()))[None],
                        seat_pose=torch.as_tensor(_raw_pose(self._nearest_seat()))[None])
@@ -650,10 +646,12 @@ class PanelInsertEnv(BaseEnv):
         """The observation's F/T state from scratch: filter, tare, last
         period (what only _get_obs_extra reads; the sensor's noise streams go
         on)."""
-        self._ft_filter = make_ft_filter(1.0 / SIM_FREQ)
-        self._ft_tare: np.ndarray | None = None
-        self._ft_obs = np.zeros(6)
-        self.ft_period = np.zeros((0, 6))
+        self._ft_obs = TaredWrench(1.0 / SIM_FREQ)
+
+    @property
+    def ft_period(self) -> np.ndarray:
+        """The last control period's raw F/T readings the observation read (n, 6)."""
+        return self._ft_obs.period_raw
 
     def set_state_dict(self, state: dict, env_idx: torch.Tensor = None):
         """The simulator's state, as in stock tasks. The scene changed under

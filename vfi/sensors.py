@@ -147,3 +147,37 @@ def filter_step(kf: KalmanFilter, z: np.ndarray) -> np.ndarray:
     kf.predict()
     kf.update(np.asarray(z, float).reshape(6, 1))
     return kf.x[:, 0].copy()
+
+
+class TaredWrench:
+    """A wrist wrench as an observation gives it, period by period: each
+    control period's raw readings through the Kalman filter
+    (:func:`make_ft_filter`), tared on the filtered mean of the first period
+    read (``tare_first``; else zero until :meth:`tare`). ``ft`` is the last
+    filtered reading minus the tare, zero before any period; ``period_raw``
+    and ``period_filtered`` the last period's samples (n, 6)."""
+
+    def __init__(self, dt: float, process_sigma: float = 50.0, meas_sigma: float = 0.1, tare_first: bool = True):
+        self._filter = make_ft_filter(dt, process_sigma, meas_sigma)
+        self._tare: np.ndarray | None = None if tare_first else np.zeros(6)
+        self.ft = np.zeros(6)
+        self.period_raw = np.zeros((0, 6))
+        self.period_filtered = np.zeros((0, 6))
+
+    def read(self, period_raw) -> None:
+        """One control period's raw readings (n, 6), n >= 1."""
+        self.period_raw = np.array(period_raw, float)
+        self.period_filtered = np.array([filter_step(self._filter, z) for z in self.period_raw])
+        if self._tare is None:
+            self._tare = self.period_filtered.mean(axis=0)
+        self.ft = self.period_filtered[-1] - self._tare
+
+    def tare(self) -> None:
+        """Tare on the last period's filtered mean (held still in free space)."""
+        self._tare = self.period_filtered.mean(axis=0)
+        self.ft = self.period_filtered[-1] - self._tare
+
+    @property
+    def tare_wrench(self) -> np.ndarray:
+        """The wrench subtracted from the filtered readings (6)."""
+        return np.zeros(6) if self._tare is None else self._tare.copy()
