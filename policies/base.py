@@ -173,6 +173,11 @@ def _convert(cls: type, key: str, text: str, kind: type, optional: bool):
                          + (" or none" if optional else "")) from None
 
 
+def option_names(cls: type) -> set[str]:
+    """The keys ``--policy-option`` may set for the policy class ``cls``."""
+    return {f.name for f in dataclasses.fields(cls.Options)}
+
+
 def parse_options(policies: dict[str, type], items: list[str], option: str = "--policy-option") -> dict:
     """Each policy's :attr:`Policy.Options` from ``KEY=VALUE`` items: a key
     goes to every policy of ``policies`` (name -> class) whose options have
@@ -187,7 +192,7 @@ def parse_options(policies: dict[str, type], items: list[str], option: str = "--
         if key in kv:
             raise InputError(f"{option} {key}: given more than once")
         kv[key] = value
-    known = {name: {f.name for f in dataclasses.fields(c.Options)} for name, c in policies.items()}
+    known = {name: option_names(c) for name, c in policies.items()}
     for key in kv:
         if not any(key in k for k in known.values()):
             offered = "; ".join(f"{n}: {', '.join(sorted(k)) or 'none'}" for n, k in known.items())

@@ -183,9 +183,10 @@ def trials(c: Campaign) -> list[TrialConfig]:
     """Every trial of the campaign, one results file each; each policy gets
     the ``--policy-option`` keys its options have."""
     from policies import policy_class
+    from policies.base import option_names
 
     def options_of(pol: str) -> list[str]:
-        keys = {f.name for f in dataclasses.fields(policy_class(pol, "--policies").Options)}
+        keys = option_names(policy_class(pol, "--policies"))
         return [kv for kv in c.policy_option if kv.partition("=")[0] in keys]
 
     return [TrialConfig(**dict(c.run_options(), perturb=c.perturb + extra, policy_option=options_of(pol)), policy=pol,

@@ -18,7 +18,6 @@ z - (g - r):
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 
@@ -97,13 +96,11 @@ def measure(paths: list[str]) -> dict:
 
 
 def main(paths: list[str], out: str | None = None) -> dict:
-    files = []
-    for p in paths:
-        if os.path.isdir(p):
-            files += [os.path.join(d, f) for d, _, fs in os.walk(p) for f in sorted(fs) if f.endswith(".jsonl")]
-        else:
-            files.append(p)
-    table = measure(files)
+    """The table of :func:`measure` over results files or directories of them
+    (as ``vfi report`` reads them), written to ``out`` too if given."""
+    from vfi.eval.report import results_paths
+
+    table = measure(results_paths(paths))
     if out:
         with open(out, "x") as f:
             json.dump(table, f, indent=1, allow_nan=False)
