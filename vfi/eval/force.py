@@ -27,7 +27,7 @@ from vfi.errors import InputError
 from vfi.force.dataset import SCHEMA, VERSION
 from vfi.paths import APPROACH_DZ, DEFAULT_CALIB_DIR, DEFAULT_FORCE_LIMIT, STEREO_FILE, calib_path
 from vfi.provenance import ROOT, code_version, command_line, parse_calib_dir, without_hardware_seed
-from vfi.results import ResultsWriter, check_output_path, write_records
+from vfi.results import ResultsWriter, check_output_path, finite, write_records
 from vfi.seeds import TRAIN, check_evaluation_seeds, check_training_seeds
 
 YAW_SEATS_DEG = 0.65
@@ -343,8 +343,7 @@ def run_eval_force(a: EvalForce) -> dict:
 
     import torch
 
-    from vfi.force.dataset import load_force_data
-    from vfi.force.network import checkpoint_probe, fit_baselines, load_force_net, predict
+    from vfi.force.network import checkpoint_probe, load_force_net
 
     check_range("--trials", a.trials, 0, 10_000)
     check_range("--max-corrections", a.max_corrections, 1, 10)
@@ -357,13 +356,28 @@ def run_eval_force(a: EvalForce) -> dict:
     net, meta = load_force_net(a.checkpoint)
     probe = checkpoint_probe(meta)
     spec = get_spec(meta["socket"])
-    if not a.data:
-        res = dict(command="eval force", checkpoint=a.checkpoint, labels=meta["labels"], probe=probe,
-                   sequences=_run_sequences(a, net, probe, spec))
-        os.makedirs(a.out, exist_ok=True)
-        with open(os.path.join(a.out, "eval.json"), "w") as f:
-            json.dump(res, f, indent=1, allow_nan=False)
-        return res
+    res = dict(command="eval force", checkpoint=a.checkpoint, labels=meta["labels"], probe=probe)
+    rows = None
+    if a.data:
+        fields, rows = _held_out(a, net, meta, probe, spec)
+        res.update(fields)
+    if a.trials:
+        res["sequences"] = _run_sequences(a, net, probe, spec)
+    os.makedirs(a.out, exist_ok=True)
+    if rows is not None:
+        write_records(os.path.join(a.out, "residuals.jsonl"), rows)
+    with open(os.path.join(a.out, "eval.json"), "w") as f:
+        json.dump(finite(res), f, indent=1, allow_nan=False)
+    return res
+
+
+def _held_out(a: EvalForce, net, meta: dict, probe: str, spec) -> tuple[dict, list[dict]]:
+    """One correction of the network (and the baselines, given their
+    training data) on the held-out presses of ``a.data``: the figures for
+    eval.json and a residual row per press."""
+    from vfi.force.dataset import load_force_data
+    from vfi.force.network import fit_baselines, predict
+
     d = load_force_data(a.data, meta["labels"], probe)
     _check_splits(d, ("development", "test"), "evaluate on development or test presses")
     if d.meta["socket"] != meta["socket"]:
@@ -379,19 +393,12 @@ def run_eval_force(a: EvalForce) -> dict:
     if a.train_data:
         tr = load_force_data(a.train_data, meta["labels"], probe)
         corr |= {k: m.predict(d.X) for k, m in fit_baselines(tr.X, tr.Y, np.ones(len(tr.X), bool)).items()}
-    res = dict(command="eval force", checkpoint=a.checkpoint, labels=meta["labels"], probe=probe,
-               split=d.meta["seeds"]["split"], n=len(d.X), probe_sim_s_median=d.probe_s_median,
-               inference_ms_per_correction=round(single_ms, 3), batch_ms_per_press=round(per_ms, 4),
-               figures={k: correction_figures(d.Y_truth, c, spec.capture_range) for k, c in corr.items()})
-    if a.trials:
-        res["sequences"] = _run_sequences(a, net, probe, spec)
-    os.makedirs(a.out, exist_ok=True)
-    write_records(os.path.join(a.out, "residuals.jsonl"),
-                  [dict(truth=list(map(float, y)), **{k: list(map(float, y + c[i])) for k, c in corr.items()})
-                   for i, y in enumerate(d.Y_truth)])
-    with open(os.path.join(a.out, "eval.json"), "w") as f:
-        json.dump(res, f, indent=1)
-    return res
+    fields = dict(split=d.meta["seeds"]["split"], n=len(d.X), probe_sim_s_median=d.probe_s_median,
+                  inference_ms_per_correction=round(single_ms, 3), batch_ms_per_press=round(per_ms, 4),
+                  figures={k: correction_figures(d.Y_truth, c, spec.capture_range) for k, c in corr.items()})
+    rows = [dict(truth=list(map(float, y)), **{k: list(map(float, y + c[i])) for k, c in corr.items()})
+            for i, y in enumerate(d.Y_truth)]
+    return fields, rows
 
 
 def _run_sequences(a: EvalForce, net, probe: str, spec) -> dict:
@@ -405,7 +412,7 @@ def _run_sequences(a: EvalForce, net, probe: str, spec) -> dict:
     sure (it stops probing then)."""
     from tqdm import tqdm
 
-    from policies.force import ForceStage, force_checkpoint
+    from policies.force import ForceStage, force_checkpoint, offset_pose
     from policies.force import probe as run_probing
     from policies.noise import noise_model
     from tasks import make_env
@@ -415,7 +422,7 @@ def _run_sequences(a: EvalForce, net, probe: str, spec) -> dict:
     from vfi.control.motion import move_linear
     from vfi.control.probe import PROBE_HOVER_DZ, probe_pose
     from vfi.force.network import load_force_net
-    from vfi.geometry import make_pose, rot_z
+    from vfi.geometry import make_pose
 
     straight, face_net = (net, None) if probe == "straight" else (load_force_net(force_checkpoint(spec.name))[0], net)
     stage = ForceStage(spec, straight, face_net, probe, noise_model(spec.name), 1)
@@ -433,7 +440,7 @@ def _run_sequences(a: EvalForce, net, probe: str, spec) -> dict:
         off = rng.uniform(-lim, lim)
         # The estimate the probing starts from is the seat moved by the start
         # offset; the truth is the offset that takes it back.
-        X_W0 = X_Ws @ make_pose(rot_z(off[2]), np.array([off[0], off[1], 0.0]))
+        X_W0 = offset_pose(X_Ws, off)
         D = np.linalg.inv(X_W0) @ X_Ws
         truth = np.array([D[0, 3], D[1, 3], np.arctan2(D[1, 0], D[0, 0])])
         b = GridBelief.uniform(lim)
