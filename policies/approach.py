@@ -160,15 +160,19 @@ class VisionApproachPolicy(Policy):
     needs_approach_cameras = True
     Options = ApproachOptions
 
-    def __init__(self, acquisitions: int = 3, max_iters: int = 3):
+    def __init__(self, options: ApproachOptions | None = None):
         from policies.vision import VisionOnlyPolicy
 
+        self.options = options or ApproachOptions()
         self.coarse = VisionOnlyPolicy()
-        self.acquisitions, self.max_iters = acquisitions, max_iters
+
+    @classmethod
+    def from_options(cls, options: ApproachOptions) -> VisionApproachPolicy:
+        return cls(options)
 
     def run(self, ctx: EpisodeContext) -> PolicyOutcome:
         est = steps.coarse_pose(ctx, self.coarse)
         if est.X_Ws is None:
             return steps.stopped(est)
-        est = steps.approach(ctx, est, self.acquisitions, self.max_iters)
+        est = steps.approach(ctx, est, self.options.acquisitions, self.options.max_iters)
         return steps.finish(steps.insert(ctx, est), est)

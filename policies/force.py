@@ -374,6 +374,11 @@ class ForceOptions:
     prior_floor_deg: float = 3.0
     """Yaw half-width of the prior's floor (degrees, in (0, 10])."""
 
+    @property
+    def floor_half(self) -> tuple[float, float, float]:
+        """The prior floor's half-widths (m, m, rad)."""
+        return (self.prior_floor_mm * 1e-3, self.prior_floor_mm * 1e-3, float(np.radians(self.prior_floor_deg)))
+
     def __post_init__(self):
         if not 0 <= self.max_probes <= 8:
             raise InputError(f"--policy-option max_probes={self.max_probes}: must be an integer in [0, 8]")
@@ -392,14 +397,14 @@ class _ForcePolicy(Policy):
     checkpoints = CHECKPOINTS
     Options = ForceOptions
 
-    def __init__(self, max_probes: int = 2, face_probe: str | None = FACE_PROBE, prior_floor: float = 0.0,
-                 prior_floor_mm: float = 3.5, prior_floor_deg: float = 3.0):
+    def __init__(self, options: ForceOptions | None = None):
+        self.options = options or ForceOptions()
         self.coarse = VisionOnlyPolicy()
-        self.max_probes = max_probes
-        self.face_probe = face_probe
-        self.prior_floor = prior_floor
-        self.floor_half = (prior_floor_mm * 1e-3, prior_floor_mm * 1e-3, float(np.radians(prior_floor_deg)))
         self._nets: dict = {}
+
+    @classmethod
+    def from_options(cls, options: ForceOptions) -> _ForcePolicy:
+        return cls(options)
 
     def _load(self, path: str):
         from vfi.force.network import load_force_net
@@ -414,7 +419,7 @@ class _ForcePolicy(Policy):
     def face_net(self, socket: str):
         """The face probe's network, or None for a type that ships none (the
         straight network then corrects every stall; the record says so)."""
-        path = _face_checkpoint(socket, self.face_probe)
+        path = _face_checkpoint(socket, self.options.face_probe)
         return None if path is None else self._load(path)
 
     @classmethod
@@ -424,8 +429,9 @@ class _ForcePolicy(Policy):
 
     def force_stage(self, ctx: EpisodeContext, est: steps.Estimate) -> PolicyOutcome:
         name = ctx.spec.name
-        stage = ForceStage(ctx.spec, self.net(name), self.face_net(name), self.face_probe or "straight",
-                           noise_model(name), self.max_probes, self.prior_floor, self.floor_half)
+        o = self.options
+        stage = ForceStage(ctx.spec, self.net(name), self.face_net(name), o.face_probe or "straight",
+                           noise_model(name), o.max_probes, o.prior_floor, o.floor_half)
         return steps.force_stage(ctx, est, stage)
 
 
