@@ -243,12 +243,15 @@ def teach_image_shift(img: np.ndarray, cam, X_WT: np.ndarray, X_Ws: np.ndarray, 
     so a mount off the drawing by more than a millimetre or a tenth of a
     degree puts the plug and the opening outside them. With the plug at the
     taught hover (on the socket's axis) the windows are moved over a 6 px grid
-    within ``search_px``, then a 1 px grid about the best: the best is where
+    within ``search_px`` (pixels at the reference framing,
+    `REFERENCE_MM_PER_PX`; as many millimetres at any other), then finer
+    grids about the best: the best is where
     the most edge points are found, the windows lying along the edges (a
     shift along the near-vertical edges still finds some of them, fewer). The
     opening's remaining shift across the image then refines du. Raises
     CalibrationError if nothing is found."""
     from vfi.perception.approach_measure import measure_view, most_edge_points
+    from vfi.perception.approach_model import REFERENCE_MM_PER_PX
 
     def around(centre):
         def measure(node):
@@ -256,10 +259,15 @@ def teach_image_shift(img: np.ndarray, cam, X_WT: np.ndarray, X_Ws: np.ndarray, 
             return m.n_points, m
         return measure
 
-    d, _ = most_edge_points(search_px, 6.0, around(np.zeros(2)), near_frac=SHIFT_NEAR_FRAC)
+    # The grids are lengths on the part: at a finer pixel they span more pixels.
+    k = max(1.0, REFERENCE_MM_PER_PX / cam.mm_per_px)
+    d, _ = most_edge_points(search_px * k, 6.0 * k, around(np.zeros(2)), near_frac=SHIFT_NEAR_FRAC)
     if d is None:
-        raise CalibrationError(f"stereo calibration: the plug and the opening are not within +-{search_px:.0f} px "
-                               "of where the drawing puts them (a camera mounted too far off)")
+        raise CalibrationError(f"stereo calibration: the plug and the opening are not within "
+                               f"+-{search_px * k:.0f} px of where the drawing puts them (a camera mounted too far off)")
+    if k > 1.5:
+        node, _ = most_edge_points(5.0 * k, round(k), around(d))
+        d = d + node
     node, m = most_edge_points(5.0, 1.0, around(d))
     return d + node + (m.opening_shift_px, 0.0)
 
@@ -295,6 +303,7 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
     the reasons of the displacements that could not be measured."""
     from vfi.control.motion import move_linear
     from vfi.perception.approach_measure import measure_view, pooled_dx, rim_dx
+    from vfi.perception.approach_model import fixed_views
     from vfi.perception.edges import EdgeError
 
     d_out, dx_out, rim_out, ang_out, failures = [], [], [], [], []
@@ -307,10 +316,9 @@ def collect_stereo(arm, cams, spec, X_Ws: np.ndarray, X0: np.ndarray, displaceme
         X_WT = arm.tool_pose()
         vals, why = [], None
         for _ in range(acquisitions):
-            obs = arm.observe(("mono1", "mono2"))
+            imgs, cams_w = fixed_views(arm.observe(("mono1", "mono2")).cameras, cams)
             try:
-                m = [measure_view(obs.cameras[n].image, cam, X_WT, X_Ws, spec, vis)
-                     for n, cam, vis in zip(("mono1", "mono2"), cams, _visible())]
+                m = [measure_view(img, cam, X_WT, X_Ws, spec, vis) for img, cam, vis in zip(imgs, cams_w, _visible())]
                 vals.append(m)
             except EdgeError as e:
                 why = f"displacement {np.round(np.asarray(d) * 1e3, 3)} mm: {e}"

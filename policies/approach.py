@@ -12,17 +12,21 @@ import numpy as np
 from policies import steps
 from policies.base import EpisodeContext, Policy, PolicyOutcome
 from policies.vision import CHECKPOINTS, WRIST_FILE
+from vfi.cameras import active_set
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.errors import InputError
-from vfi.hardware import mono_camera_poses, mono_K
 from vfi.paths import APPROACH_DZ, STEREO_FILE
 from vfi.perception.approach_measure import ApproachEstimate, TaughtZero, approach_estimate, find_opening
-from vfi.perception.approach_model import MonoCamera
+from vfi.perception.approach_model import MonoCamera, fixed_views, nominal_mono_cameras
 
 
 def nominal_cameras(ctx: EpisodeContext) -> list[MonoCamera]:
-    """The fixed cameras as drawn (poses) with their data-sheet lenses."""
-    return [MonoCamera(mono_K(), X) for X in mono_camera_poses(ctx.cell.panel_xyz)]
+    """The fixed cameras as drawn (poses) with their data-sheet lenses; the
+    cell's set must be the one this process reads (``--cameras``)."""
+    if ctx.cell.cameras and ctx.cell.cameras != active_set().identity:
+        raise ValueError(f"the cell's fixed cameras are {ctx.cell.cameras!r}, this process's data sheets "
+                         f"{active_set().identity!r} (--cameras)")
+    return nominal_mono_cameras(ctx.cell.panel_xyz)
 
 
 def fixed_cameras(ctx: EpisodeContext) -> tuple[list[MonoCamera], np.ndarray | None, TaughtZero | None]:
@@ -95,21 +99,22 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
             res.failure = f"approach: {r.reason}"
             break
         X_WT = arm.tool_pose()
-        shots = [[obs.cameras["mono1"].image, obs.cameras["mono2"].image]
-                 for obs in (arm.observe(("mono1", "mono2")) for _ in range(acquisitions))]
+        # The tool stands still: every acquisition reads the same window.
+        views = [fixed_views(arm.observe(("mono1", "mono2")).cameras, cams) for _ in range(acquisitions)]
+        shots, cams_w = [v[0] for v in views], views[0][1]
         # The opening is looked for where the coarse pose puts it; the plug where the robot holds it.
-        est = approach_estimate(shots, cams, X_WT, X_look, spec, G, zero)
+        est = approach_estimate(shots, cams_w, X_WT, X_look, spec, G, zero)
         if est.failure is not None and it == 0:
             # No edge where the coarse pose puts the opening (a wrist camera
             # knocked since its calibration): look for it around there, on
             # the same images; later looks draw it where it was found.
             t0 = time.perf_counter()
-            X_found = find_opening(shots[0], cams, X_WT, X_Ws, spec)
+            X_found = find_opening(shots[0], cams_w, X_WT, X_Ws, spec)
             res.wall_s += time.perf_counter() - t0
             if X_found is not None:
                 X_look = X_found
                 res.opening_searched = True
-                est = approach_estimate(shots, cams, X_WT, X_look, spec, G, zero)
+                est = approach_estimate(shots, cams_w, X_WT, X_look, spec, G, zero)
         res.estimates.append(est)
         res.wall_s += est.time_s
         res.X_WT_final = X_WT
@@ -140,6 +145,10 @@ class ApproachOptions:
     max_iters: int = 3
     """Looks at most, each correcting the hover by what the last measured
     (1 to 10)."""
+    fixed_yaw: bool = True
+    """Turn the target by the fixed cameras' yaw reading, fused with the
+    wrist pose's (`policies.steps.fused_yaw`); false: the two-camera paper's
+    offset only."""
 
     def __post_init__(self):
         for key in ("acquisitions", "max_iters"):
@@ -174,5 +183,5 @@ class VisionApproachPolicy(Policy):
         est = steps.coarse_pose(ctx, self.coarse)
         if est.X_Ws is None:
             return steps.stopped(est)
-        est = steps.approach(ctx, est, self.options.acquisitions, self.options.max_iters)
+        est = steps.approach(ctx, est, self.options.acquisitions, self.options.max_iters, self.options.fixed_yaw)
         return steps.finish(steps.insert(ctx, est), est)

@@ -275,11 +275,18 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
         rec["readings"].append(dict(rd.to_record(), at=[round(float(v) * 1e3, 4) for v in D[:2, 3]]))
         rec["belief"].append(dict(stage="look", **b.summary(half)))
         if rd.accepted:
-            g_va = np.array([D[0, 3], D[1, 3], 0.0])
+            g_va = np.array([D[0, 3], D[1, 3], np.arctan2(D[1, 0], D[0, 0])])
     elif est.source == "approach":
         rec["readings"].append(dict(kind="look", accepted=False, reason="no_edge_at_last_look", z=None, d2=None))
     else:
-        g_va = np.zeros(3)  # no look measured: the simpler policies insert at the wrist pose
+        # No offset measured: the simpler policies insert at the wrist pose
+        # (turned by the fixed cameras' yaw where they read it).
+        D = np.linalg.inv(X_W0) @ est.X_Ws
+        g_va = np.array([0.0, 0.0, np.arctan2(D[1, 0], D[0, 0])])
+    if est.yaw_look is not None:
+        rd = b.fuse_gaussian("look_yaw", (2,), [est.yaw_look[0]], [est.yaw_look[1]], gate=stage.gate)
+        rec["readings"].append(rd.to_record())
+        rec["belief"].append(dict(stage="look_yaw", **b.summary(half)))
     peak, attempts = 0.0, 0
     g, pc = b.best_target(half)
 
@@ -357,6 +364,9 @@ class ForceOptions:
     max_probes: int = 2
     """Probing presses at most after the first insertion or press (0 to 8;
     the two-camera paper corrects in two steps)."""
+    fixed_yaw: bool = True
+    """Fuse the fixed cameras' yaw reading into the belief (and start from
+    vision-approach's turned target); false: their offset only."""
     face_probe: str | None = FACE_PROBE
     """The probe design a press that stalled on the face is followed by
     (``vfi.control.probe.PROBE_DESIGNS``), or none: the straight press's
@@ -454,7 +464,7 @@ class VisionForcePolicy(_ForcePolicy):
         est = steps.coarse_pose(ctx, self.coarse)
         if est.X_Ws is None:
             return steps.stopped(est)
-        est = steps.approach(ctx, est)
+        est = steps.approach(ctx, est, yaw=self.options.fixed_yaw)
         return steps.finish(self.force_stage(ctx, est), est)
 
 

@@ -13,7 +13,7 @@ from tasks.interface import CellArm
 from tasks.panel_insert import PanelInsertEnv
 from vfi.control.motion import move_linear, pre_insertion_pose
 from vfi.perception.approach_measure import TaughtZero, approach_estimate, estimate_from_views
-from vfi.perception.approach_model import MonoCamera
+from vfi.perception.approach_model import MonoCamera, fixed_views
 
 
 def work_area_offsets(n: int, half_range: float, rng: np.random.Generator) -> np.ndarray:
@@ -55,10 +55,9 @@ def measure_at_offsets(env: PanelInsertEnv, cams: list[MonoCamera], offsets: np.
                    angle_deg=[], E_mm=[], incl_deg=[], pair_ms=[], failure=None)
         meas = []
         for _ in range(acquisitions):
-            fr = env.render_cameras(("mono1", "mono2"))
-            imgs = [fr["mono1"].image, fr["mono2"].image]
+            imgs, cams_w = fixed_views(env.render_cameras(("mono1", "mono2")), cams)
             t0 = time.perf_counter()
-            est = approach_estimate([imgs], cams, X_WT, X_Ws, env.connector, G, zero)
+            est = approach_estimate([imgs], cams_w, X_WT, X_Ws, env.connector, G, zero)
             rec["pair_ms"].append((time.perf_counter() - t0) * 1e3)
             if est.failure:
                 rec["failure"] = est.failure

@@ -29,6 +29,7 @@ from tasks.builders import (
 )
 from tasks.robot import HOME_QPOS, IMPEDANCE_MODE, ROBOT_COLLISION_BIT, PandaVfi  # noqa: F401  (registers the agent)
 from tasks.wrist_ft import FLANGE_LINK, FT_LINK, SensorJoint, sensor_joint, wrench_on_sensor
+from vfi.cameras import active_set
 from vfi.config import CellConfig
 from vfi.connectors import CONNECTORS, MM, get_spec
 from vfi.geometry import (
@@ -46,17 +47,12 @@ from vfi.geometry import (
 )
 from vfi.hardware import (
     CALIB_BOARD,
-    MONO_F_NOMINAL,
-    MONO_H,
-    MONO_VIEW_AZIMUTHS_DEG,
-    MONO_W,
     WRIST_H,
     WRIST_K_NOMINAL,
     WRIST_W,
     X_HC_CAD,
     calib_board_pose_nominal,
     mono_camera_poses,
-    mono_K,
     nominal_grasp,
     plug_com_from_tip,
 )
@@ -113,29 +109,20 @@ CONTACT_OFFSET = 1e-4
 """Per-shape contact offset (m): 10 mm brought lead-in jams back, 0.02 mm
 detected contacts too late (docs/cell.md)."""
 
-MONO_SUPERSAMPLE = 8
-"""Samples per pixel side in the mono cameras' tool window: a CCD pixel
-integrates light over its area; SAPIEN's rasteriser samples pixel centres, so
-an edge would move in whole-pixel steps (0.32 mm) without this."""
 OPENCV_TO_RENDERER_K = np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
 """Renderer K minus OpenCV K: SAPIEN's pixel i spans [i, i + 1] (its principal
 point is in pixel-edge coordinates; tests/test_sim.py), OpenCV's is centred on i."""
-MONO_WINDOW_PX = 112
-"""Side of the mono cameras' readout window around the tool (px, ~35 mm),
-rendered supersampled: the approach measurement's edge windows, the opening
-search (+-4.5 mm) and the plug's visible length lie inside it."""
 MONO_CAMERAS = ("mono1", "mono2", "mono1_full", "mono2_full")
 """The fixed cameras' readouts: ``monoN`` reads the window around the tool
-(`MONO_WINDOW_PX`, what the approach measurement reads); ``monoN_full`` the
-whole frame (illustrations)."""
-MONO_PSF_SIGMA_PX = 0.6
-"""Lens blur of the mono cameras (Gaussian sigma, px)."""
-MONO_STROBE_RGB = (1.2, 1.2, 1.15)
-"""Intensity of each mono camera's lamp (a point source beside the lens, fired
-only during that camera's exposure, as strobed machine-vision lights are)."""
-MONO_ROOM_LIGHT = 0.2
-"""Share of the room light a mono exposure collects: its shutter is open for
-the strobe pulse only, so the lamp dominates (the two-camera paper, section 7)."""
+(`vfi.cameras.FixedCameraSpec.window_px`, supersampled: a CCD pixel
+integrates light over its area, SAPIEN's rasteriser samples pixel centres,
+so an edge would move in whole-pixel steps without it), the frame's
+``origin`` its top-left pixel on the sensor; ``monoN_full`` the whole sensor,
+binned to at most `PREVIEW_MAX_PX` across (illustrations)."""
+PREVIEW_MAX_PX = 1100
+"""Widest whole-sensor readout (px): a larger sensor is read binned."""
+MONO_STROBE_TINT = (1.0, 1.0, 1.15 / 1.2)
+"""Colour of the fixed cameras' lamps (times each camera's ``strobe``)."""
 DENSE_REWARD_SCALE = 0.1
 """Distance (m) of the dense reward's tanh: its shaping term is 1 - tanh(d /
 scale), d the plug tip's distance to the nearest target seat."""
@@ -179,7 +166,7 @@ def _hardware(cell: CellConfig) -> dict:
     Kw[1, 1] *= 1 + rng.uniform(-e, e)
     Kw[0, 2] += rng.uniform(-2, 2)
     Kw[1, 2] += rng.uniform(-2, 2)
-    Km = [mono_K(MONO_F_NOMINAL * (1 + rng.uniform(-e, e))) + OPENCV_TO_RENDERER_K for _ in MONO_VIEW_AZIMUTHS_DEG]
+    Km = [c.K(c.focal_px * (1 + rng.uniform(-e, e))) + OPENCV_TO_RENDERER_K for c in active_set().cameras]
     # The errors added later each draw from a stream of their own, so a cell
     # without them is drawn exactly as before.
     X_mono = [X @ _mount_error(np.random.default_rng([cell.hardware_seed, 98, i]), cell.mono_mount_err,
@@ -190,6 +177,11 @@ def _hardware(cell: CellConfig) -> dict:
     q_offset = np.random.default_rng([cell.hardware_seed, 96]).uniform(-a, a, 7)
     return dict(X_HC=X_HC_drifted, X_HC_at_calibration=X_HC, K_wrist=Kw, K_mono=Km, X_mono=X_mono,
                 q_offset=q_offset, ft_seed=int(rng.integers(2**31)))
+
+
+def _binning(c) -> int:
+    """Pixels binned per side in camera ``c``'s whole-sensor readout."""
+    return max(1, -(-c.width_px // PREVIEW_MAX_PX))
 
 
 def _mount_error(rng: np.random.Generator, dist: float, deg: float) -> np.ndarray:
@@ -252,6 +244,7 @@ class PanelInsertEnv(BaseEnv):
                 raise NotImplementedError(f"{name}={kwargs[name]!r}: {self.__class__.__name__} supports {', '.join(modes)}")
         self.connector = get_spec(socket_type)
         self.cell = (cell or CellConfig()).validate()
+        self.cameras = active_set()
         self.hw = _hardware(self.cell)
         self._X_W_panel = np.eye(4)
         # A cell dropped without close() lets the engine go when collected.
@@ -290,18 +283,17 @@ class PanelInsertEnv(BaseEnv):
             "wrist", pose=_pose(cv_cam_to_sapien(self.hw["X_HC"])), width=WRIST_W, height=WRIST_H,
             intrinsic=self.hw["K_wrist"], near=0.05, far=3.0, mount=hand, shader_pack="default",
         )
-        monos = [
-            CameraConfig(f"mono{i + 1}", pose=_pose(cv_cam_to_sapien(X)), width=MONO_W, height=MONO_H,
-                         intrinsic=K, near=0.3, far=3.0, shader_pack="default")
-            for i, (X, K) in enumerate(zip(self.hw["X_mono"], self.hw["K_mono"]))
-        ]
-        # Same pose as each mono camera; its intrinsics are moved onto the tool
-        # window before each exposure (render_cameras).
-        windows = [
-            CameraConfig(f"mono{i + 1}_window", pose=_pose(cv_cam_to_sapien(X)), width=MONO_WINDOW_PX * MONO_SUPERSAMPLE,
-                         height=MONO_WINDOW_PX * MONO_SUPERSAMPLE, intrinsic=K, near=0.3, far=3.0, shader_pack="default")
-            for i, (X, K) in enumerate(zip(self.hw["X_mono"], self.hw["K_mono"]))
-        ]
+        monos, windows = [], []
+        for i, (X, K, c) in enumerate(zip(self.hw["X_mono"], self.hw["K_mono"], self.cameras.cameras)):
+            b = _binning(c)
+            Kb = np.diag([1 / b, 1 / b, 1.0]) @ K
+            monos.append(CameraConfig(f"mono{i + 1}", pose=_pose(cv_cam_to_sapien(X)), width=c.width_px // b,
+                                      height=c.height_px // b, intrinsic=Kb, near=0.3, far=3.0, shader_pack="default"))
+            # Same pose; its intrinsics are moved onto the tool window before
+            # each exposure (_render_mono).
+            n = c.window_px * c.supersample
+            windows.append(CameraConfig(f"mono{i + 1}_window", pose=_pose(cv_cam_to_sapien(X)), width=n, height=n,
+                                        intrinsic=K, near=0.3, far=3.0, shader_pack="default"))
         return [wrist, *monos, *windows]
 
     @property
@@ -805,15 +797,22 @@ class PanelInsertEnv(BaseEnv):
                     raise ValueError(f"camera {name!r}: this cell has no fixed cameras (approach_cameras=False)")
                 if name not in self._still:
                     self._still[name] = self._render_mono(name.removesuffix("_full"), full=name.endswith("_full"))
-                img = self.image_model.apply(self._still[name], self.noise_rng, self.cell.image_noise_scale)
-                frames[name] = CameraFrame(img, mono_K(MONO_F_NOMINAL))
+                still, origin = self._still[name]
+                c = self.cameras.cameras[int(name[4]) - 1]
+                img = self.image_model.apply(still, self.noise_rng, self.cell.image_noise_scale * c.noise_scale)
+                K = c.K()
+                if name.endswith("_full"):
+                    # Binned pixels: scale the renderer's edge coordinates.
+                    K = np.diag([1 / _binning(c), 1 / _binning(c), 1.0]) @ (K + OPENCV_TO_RENDERER_K) - OPENCV_TO_RENDERER_K
+                frames[name] = CameraFrame(img, K, origin=origin)
             else:
                 raise ValueError(f"unknown camera {name!r}; cameras: wrist, {', '.join(MONO_CAMERAS)}")
         return frames
 
-    def _mono_exposure(self, strobe, on: bool) -> None:
-        k = MONO_ROOM_LIGHT if on else 1.0
-        strobe.color = list(MONO_STROBE_RGB) if on else [0.0, 0.0, 0.0]
+    def _mono_exposure(self, i: int, on: bool) -> None:
+        c, strobe = self.cameras.cameras[i], self.mono_strobes[i]
+        k = c.room_light if on else 1.0
+        strobe.color = [c.strobe * t for t in MONO_STROBE_TINT] if on else [0.0, 0.0, 0.0]
         for light, colour in self.room_lights:
             light.color = list(colour * k)
         self.scene.set_ambient_light([a * k for a in self.ambient])
@@ -828,27 +827,24 @@ class PanelInsertEnv(BaseEnv):
         X_WH = ctrl.model.frame_pose(ctrl.joint_positions(), "panda_hand")
         p_Wt = (X_WH @ self.X_HP_nominal)[:3, 3] - np.array([0.0, 0.0, 0.006])
         p_Ct = transform_points(inv(mono_camera_poses(self.cell.panel_xyz)[i]), p_Wt[None])[0]
-        K, n = mono_K(MONO_F_NOMINAL), MONO_WINDOW_PX
+        c = self.cameras.cameras[i]
+        K, n = c.K(), c.window_px
         uv = K[:2, :2] @ (p_Ct[:2] / p_Ct[2]) + K[:2, 2]
-        return (int(np.clip(round(uv[0]) - n // 2, 0, MONO_W - n)),
-                int(np.clip(round(uv[1]) - n // 2, 0, MONO_H - n)))
+        return (int(np.clip(round(uv[0]) - n // 2, 0, c.width_px - n)),
+                int(np.clip(round(uv[1]) - n // 2, 0, c.height_px - n)))
 
-    def _render_mono(self, name: str, full: bool) -> np.ndarray:
-        """The irradiance of one strobed exposure, before the sensor's noise:
-        the readout window around the tool supersampled and area-integrated,
-        and with ``full`` the rest of the frame (else dark: a machine-vision
-        camera's region-of-interest readout), lens blur, monochrome."""
+    def _render_mono(self, name: str, full: bool) -> tuple[np.ndarray, tuple[int, int]]:
+        """The irradiance of one strobed exposure, before the sensor's noise,
+        and the image's top-left pixel on the sensor: the readout window
+        around the tool, supersampled and area-integrated (a machine-vision
+        camera's region-of-interest readout); with ``full`` the whole sensor
+        (binned where it is large), the window's integration pasted in. Lens
+        blur, monochrome."""
         i = int(name[-1]) - 1
-        strobe = self.mono_strobes[i]
-        self._mono_exposure(strobe, True)
-        if full:
-            cam = self.scene.sensors[name].camera._render_cameras[0]
-            cam.take_picture()
-            rgb = _rgb8(cam).astype(np.float32)
-        else:
-            rgb = np.zeros((MONO_H, MONO_W, 3), np.float32)
+        c = self.cameras.cameras[i]
+        self._mono_exposure(i, True)
         K = self.hw["K_mono"][i]
-        s, n = MONO_SUPERSAMPLE, MONO_WINDOW_PX
+        s, n = c.supersample, c.window_px
         u0, v0 = self._readout_window(i)
         win = self.scene.sensors[f"{name}_window"].camera._render_cameras[0]
         win.set_focal_lengths(s * K[0, 0], s * K[1, 1])
@@ -856,12 +852,20 @@ class PanelInsertEnv(BaseEnv):
         # [i, i + 1]): the window's edge u0 maps to 0, s x s hi-res pixels per pixel.
         win.set_principal_point(s * (K[0, 2] - u0), s * (K[1, 2] - v0))
         win.take_picture()
-        hi = _rgb8(win).astype(np.float32)
-        rgb[v0:v0 + n, u0:u0 + n] = cv2.resize(hi, (n, n), interpolation=cv2.INTER_AREA)
-        self._mono_exposure(strobe, False)
+        rgb = cv2.resize(_rgb8(win).astype(np.float32), (n, n), interpolation=cv2.INTER_AREA)
+        origin = (u0, v0)
+        if full:
+            cam = self.scene.sensors[name].camera._render_cameras[0]
+            cam.take_picture()
+            b = _binning(c)
+            frame = _rgb8(cam).astype(np.float32)
+            w = n // b
+            frame[v0 // b:v0 // b + w, u0 // b:u0 // b + w] = cv2.resize(rgb, (w, w), interpolation=cv2.INTER_AREA)
+            rgb, origin = frame, (0, 0)
+        self._mono_exposure(i, False)
         mono = cv2.GaussianBlur(to_mono(np.clip(np.round(rgb), 0, 255).astype(np.uint8)).astype(np.float32), (0, 0),
-                                MONO_PSF_SIGMA_PX)
-        return np.clip(np.round(mono), 0, 255).astype(np.uint8)
+                                c.blur_px)
+        return np.clip(np.round(mono), 0, 255).astype(np.uint8), origin
 
     def observe(self, cameras=()) -> Observation:
         arti = self.agent.robot._objs[0]

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from tasks import make_env
+from vfi.cameras import active_set
 from vfi.config import CellConfig
 from vfi.connectors import get_spec
 from vfi.geometry import make_pose, rot_z
-from vfi.hardware import MONO_H, MONO_W, mono_camera_poses, mono_K
 from vfi.perception.approach_measure import (
     approach_estimate,
     check_one_plug,
@@ -18,10 +18,10 @@ from vfi.perception.approach_measure import (
     residual_inliers,
     rim_offset,
 )
-from vfi.perception.approach_model import MonoCamera, Outline, nominal_G, tilt_from_angles, view_yaw_deg
+from vfi.perception.approach_model import Outline, nominal_G, nominal_mono_cameras, tilt_from_angles, view_yaw_deg
 from vfi.perception.edges import EdgeError
 
-CAMS = [MonoCamera(mono_K(), X) for X in mono_camera_poses(CellConfig().panel_xyz)]
+CAMS = nominal_mono_cameras(CellConfig().panel_xyz)
 X_WS = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.08]))
 X_WT = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.09]))
 
@@ -44,12 +44,15 @@ def test_tilt_from_image_angles_round_trip():
 
 def test_nominal_calibration_is_two_perpendicular_axes():
     G = nominal_G(CAMS, X_WT)
-    # ~0.31 mm/px; each camera sees one world axis (azimuths 90 and 180 deg).
-    assert 1 / np.linalg.norm(G[0]) == pytest.approx(3.1e-4, rel=0.05)
+    # The data sheet's pixel at 1 m; each camera sees one world axis (azimuths 90 and 180 deg).
+    assert 1 / np.linalg.norm(G[0]) == pytest.approx(active_set().cameras[0].mm_per_px * 1e-3, rel=0.05)
     assert abs(G[0, 1]) < 0.05 * abs(G[0, 0]) and abs(G[1, 0]) < 0.05 * abs(G[1, 1])
 
 
-@pytest.mark.parametrize("img", [np.full((MONO_H, MONO_W), 128, np.uint8), np.full((MONO_H, MONO_W), 255, np.uint8)])
+SENSOR = (active_set().cameras[0].height_px, active_set().cameras[0].width_px)
+
+
+@pytest.mark.parametrize("img", [np.full(SENSOR, 128, np.uint8), np.full(SENSOR, 255, np.uint8)])
 def test_blank_or_saturated_frames_give_a_reason_and_no_correction(img):
     est = approach_estimate([[img, img]], CAMS, X_WT, X_WS, get_spec("hdmi"))
     assert est.E_W is None and not est.correct and est.confidence == 0.0
@@ -297,7 +300,7 @@ class _HoverArm:
     def observe(self, names):
         from types import SimpleNamespace
 
-        return SimpleNamespace(cameras={n: SimpleNamespace(image=None) for n in names})
+        return SimpleNamespace(cameras={n: SimpleNamespace(image=None, origin=(0, 0)) for n in names})
 
 
 def test_approach_step_corrects_to_the_mean_of_its_looks(monkeypatch):
@@ -411,9 +414,11 @@ def test_no_look_is_taken_where_the_taught_zero_scatters_beyond_the_capture_rang
         return EpisodeContext(arm=arm, spec=spec, cell=CellConfig(), X_panel_s_cad=[], port_types=[], calibration=cal)
 
     est = Estimate(np.eye(4), 0.5, extra=dict(search_stops=0))
-    out = approach(ctx_with([[2.3, 2.3], [1.0, 0.5]], NoArm()), est)  # 0.7 mm against a 0.245 mm capture range
+    out = approach(ctx_with([[2.3, 2.3], [1.0, 0.5]], NoArm()), est, yaw=False)  # 0.7 mm against 0.245 mm
     assert out.X_Ws is est.X_Ws and out.source == "coarse" and out.t_detect_s == 0.5
     assert out.extra["approach_failure"] == "zero_scatter_0.70mm" and out.extra["approach_looks"] == 0
     assert out.extra["search_stops"] == 0
     with pytest.raises(AssertionError, match="the arm was used"):
-        approach(ctx_with([[0.3, 0.3], [0.2, 0.2]], NoArm()), est)  # 0.09 mm: it looks
+        approach(ctx_with([[0.3, 0.3], [0.2, 0.2]], NoArm()), est, yaw=False)  # 0.09 mm: it looks
+    with pytest.raises(AssertionError, match="the arm was used"):
+        approach(ctx_with([[2.3, 2.3], [1.0, 0.5]], NoArm()), est)  # one look for the yaw alone

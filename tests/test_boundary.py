@@ -165,7 +165,7 @@ def test_nothing_reachable_from_an_episode_context_is_simulator_or_truth():
 
 def test_observation_carries_sensor_data_only():
     assert {f.name for f in dataclasses.fields(Observation)} == {"t", "q", "dq", "ft", "cameras"}
-    assert {f.name for f in dataclasses.fields(CameraFrame)} == {"image", "K", "depth"}
+    assert {f.name for f in dataclasses.fields(CameraFrame)} == {"image", "K", "depth", "origin"}
 
 
 # ---------------------------------------------------------------- the policy as a client of the cell

@@ -104,8 +104,8 @@ def test_file_round_trip_and_bad_files(tmp_path):
 def test_the_image_shift_round_trips_moves_the_cameras_and_bad_values_are_refused(tmp_path):
     import dataclasses
 
-    from vfi.hardware import mono_camera_poses, mono_K
-    from vfi.perception.approach_model import MonoCamera
+    from vfi.perception.approach_model import nominal_mono_cameras
+
 
     G, d, dx = synthetic()
     cal = dataclasses.replace(fit_stereo(d, dx, "hdmi", np.full(dx.shape, 1.5)),
@@ -113,7 +113,7 @@ def test_the_image_shift_round_trips_moves_the_cameras_and_bad_values_are_refuse
     path = cal.save(str(tmp_path / "stereo.json"))
     back = StereoCalibration.load(path)
     assert np.array_equal(back.image_shift_px, cal.image_shift_px)
-    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses((0.55, 0.0, 0.08))]
+    cams = nominal_mono_cameras((0.55, 0.0, 0.08))
     p = np.array([[0.55, 0.01, 0.1]])
     for c0, c1, s in zip(cams, back.cameras(cams), cal.image_shift_px):
         assert c1.project(p)[0] - c0.project(p)[0] == pytest.approx(s)
@@ -130,27 +130,28 @@ def test_the_image_shift_round_trips_moves_the_cameras_and_bad_values_are_refuse
 
 @pytest.mark.sim
 def test_a_camera_mounted_off_the_drawing_is_found_where_it_sees_the_taught_hover():
-    """2 mm and 0.25 deg off the drawing move the image by 6-18 px, more than
-    the edge windows' slack; the taught shift is the true one (the tool point
-    projected by the true and the drawn camera) within 2 px, and near zero in
-    the drawing's cell."""
+    """2 mm and 0.25 deg off the drawing move the image by 2-6 mm at the
+    tool, more than the edge windows' slack; the taught shift is the true one
+    (the tool point projected by the true and the drawn camera) within
+    0.6 mm, and near zero in the drawing's cell."""
     from calibration.stereo import teach_image_shift
     from vfi.config import parse_perturb
     from vfi.eval.calibrate import _taught_hover
-    from vfi.hardware import mono_camera_poses, mono_K
     from vfi.perception.approach_measure import PLUG_VISIBLE_MM
-    from vfi.perception.approach_model import MonoCamera
+    from vfi.perception.approach_model import MonoCamera, fixed_views, nominal_mono_cameras
 
-    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
+    cams = nominal_mono_cameras(parse_perturb([]).panel_xyz)
+    px = 1 / cams[0].mm_per_px  # pixels per mm
     for perturb in (("mono_mount_err=0.002", "mono_mount_rot_err_deg=0.25"), ()):
         env, arm, X_Ws, _ = _taught_hover("rj45", 0, perturb=perturb)
-        obs, X_WT = arm.observe(("mono1", "mono2")), arm.tool_pose()
+        X_WT = arm.tool_pose()
+        imgs, cams_w = fixed_views(arm.observe(("mono1", "mono2")).cameras, cams)
         for i, (name, cam) in enumerate(zip(("mono1", "mono2"), cams)):
             true_cam = MonoCamera(env.hw["K_mono"][i], env.true_camera_pose(name))
             truth = true_cam.project(X_WT[:3, 3])[0] - cam.project(X_WT[:3, 3])[0]
-            taught = teach_image_shift(obs.cameras[name].image, cam, X_WT, X_Ws, env.connector, PLUG_VISIBLE_MM[i])
-            assert np.abs(taught - truth).max() < 2.0, (perturb, name, taught, truth)
-            assert (np.abs(truth).max() > 4.0) == bool(perturb), truth
+            taught = teach_image_shift(imgs[i], cams_w[i], X_WT, X_Ws, env.connector, PLUG_VISIBLE_MM[i])
+            assert np.abs(taught - truth).max() < 0.6 * px, (perturb, name, taught, truth)
+            assert (np.abs(truth).max() > 1.3 * px) == bool(perturb), truth
         env.close()
 
 

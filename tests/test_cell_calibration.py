@@ -12,9 +12,9 @@ from calibration.stereo import StereoCalibration
 from calibration.wrist import load_wrist_calibration
 from vfi.cell_calibration import CellCalibration, StereoCameras
 from vfi.config import CellConfig
-from vfi.hardware import WRIST_K_NOMINAL, X_HC_CAD, mono_camera_poses, mono_K
+from vfi.hardware import WRIST_K_NOMINAL, X_HC_CAD
 from vfi.paths import SHIPPED_CALIBRATION, STEREO_FILE, WRIST_FILE
-from vfi.perception.approach_model import MonoCamera
+from vfi.perception.approach_model import nominal_mono_cameras
 from vfi.protocol import decode, encode
 from vfi.provenance import ProvenanceError, check_calibration
 
@@ -35,7 +35,7 @@ def test_what_crosses_is_what_the_loaders_read():
         for f in ("offset_px", "slope_px_per_deg", "angle_deg", "scatter_px"):
             assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), (t, f)
     assert cal.stereo.zero("no-such-type") is None
-    drawn = [MonoCamera(mono_K(), X) for X in mono_camera_poses(CellConfig().nominal().panel_xyz)]
+    drawn = nominal_mono_cameras(CellConfig().nominal().panel_xyz)
     for c, d in zip(cal.stereo.cameras(drawn), s.cameras(drawn)):
         assert np.array_equal(c.K, d.K) and np.array_equal(c.X_WC, d.X_WC)
     moved = StereoCameras(s.G, np.array([[1.0, 2.0], [3.0, 4.0]])).cameras(drawn)

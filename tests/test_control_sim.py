@@ -114,7 +114,7 @@ def test_bench_reports_sane_orders_of_magnitude(tmp_path):
     r = run_bench(Bench(repeats=2, out=str(tmp_path)))
     # Loose bounds (an order of magnitude around this machine's medians).
     assert 0.01 < r["reset_s_median"] < 2.0
-    assert 0.001 < r["step_s_median"] < 0.2
+    assert 0 < r["step_s_median"] < 0.2  # ~1 ms, rounded to the millisecond
     for cam in ("wrist", "mono1", "mono2", "mono1_full"):
         assert 0.01 < r[f"render_{cam}_s_median"] < 5.0  # mono ~0.1-0.3 s (supersampled tool window)
     # A still scene's second exposure renders nothing: the noise only.

@@ -21,8 +21,10 @@ def test_every_shipped_policy_declares_options_with_defaults():
         opts = cls.Options()
         assert dataclasses.is_dataclass(opts) and cls.from_options(opts) is not None, name
     assert dataclasses.asdict(POLICIES["vision-force"].Options()) == {
-        "max_probes": 2, "face_probe": "corner", "prior_floor": 0.0, "prior_floor_mm": 3.5, "prior_floor_deg": 3.0}
-    assert dataclasses.asdict(POLICIES["vision-approach"].Options()) == {"acquisitions": 3, "max_iters": 3}
+        "max_probes": 2, "fixed_yaw": True, "face_probe": "corner", "prior_floor": 0.0, "prior_floor_mm": 3.5,
+        "prior_floor_deg": 3.0}
+    assert dataclasses.asdict(POLICIES["vision-approach"].Options()) == {"acquisitions": 3, "max_iters": 3,
+                                                                         "fixed_yaw": True}
 
 
 def test_values_are_read_as_their_fields_types_and_go_to_the_policies_that_have_them():
@@ -36,7 +38,8 @@ def test_values_are_read_as_their_fields_types_and_go_to_the_policies_that_have_
 @pytest.mark.parametrize("items, match", [
     (["max_probes"], r"--policy-option 'max_probes': give KEY=VALUE"),
     (["max_probes=1", "max_probes=2"], r"--policy-option max_probes: given more than once"),
-    (["probes=1"], r"--policy-option probes: no policy here has that option \(options: vision-force: face_probe, max_probes"),
+    (["probes=1"], r"--policy-option probes: no policy here has that option "
+                   r"\(options: vision-force: face_probe, fixed_yaw, max_probes"),
     (["max_probes=two"], r"--policy-option max_probes=two: _?\w*'s max_probes is an int"),
     (["max_probes=9"], r"--policy-option max_probes=9: must be an integer in \[0, 8\]"),
     (["face_probe=sideways"], r"face_probe=sideways: must be one of straight, tilted, corner"),
@@ -83,7 +86,7 @@ def test_a_campaign_gives_each_policy_its_own_keys_and_refuses_a_key_none_has(tm
     assert by_policy == {"vision-approach": ["acquisitions=2"], "vision-force": ["max_probes=3"]}
     plan, _ = check(c)
     assert {t.policy: p.config["policy_options"] for t, p in plan} == {
-        "vision-approach": {"acquisitions": 2, "max_iters": 3},
+        "vision-approach": {"acquisitions": 2, "max_iters": 3, "fixed_yaw": True},
         "vision-force": dict(dataclasses.asdict(POLICIES["vision-force"].Options()), max_probes=3)}
     bad = dataclasses.replace(c, policy_option=["second_look=false"])
     with pytest.raises(InputError, match="second_look: no policy here has that option"):

@@ -103,22 +103,27 @@ def test_wrist_pixels_reproject_with_K_and_extrinsics(hdmi_env):
 
 
 def test_a_fixed_camera_reads_out_the_window_around_the_tool(hdmi_env):
-    """`mono1` is the region-of-interest readout: inside the window around
-    the tool the whole frame's pixels (up to the sensor's noise), outside
-    it dark; `mono1_full` renders the rest of the frame too."""
-    from tasks.panel_insert import MONO_WINDOW_PX
+    """`mono1` is the region-of-interest readout: the window around the
+    tool, its top-left pixel on the sensor as the frame's origin, which is
+    where the whole-sensor readout `mono1_full` (binned where the sensor is
+    large) shows the same scene; the rest of the sensor is rendered there."""
+    import cv2
 
     u = hdmi_env.unwrapped
     hdmi_env.reset(seed=2)
     fr = u.render_cameras(("mono1", "mono1_full"))
-    roi, full = fr["mono1"].image.astype(float), fr["mono1_full"].image.astype(float)
-    u0, v0 = u._readout_window(0)
-    inside = np.zeros(roi.shape, bool)
-    inside[v0 + 3:v0 + MONO_WINDOW_PX - 3, u0 + 3:u0 + MONO_WINDOW_PX - 3] = True  # off the blur at its edge
-    outside = np.ones(roi.shape, bool)
-    outside[max(v0 - 3, 0):v0 + MONO_WINDOW_PX + 3, max(u0 - 3, 0):u0 + MONO_WINDOW_PX + 3] = False
-    assert np.abs(roi - full)[inside].mean() < 4.0 and full[inside].mean() > 20.0  # two draws of noise: ~2.4
-    assert roi[outside].mean() < 3.0 and full[outside].mean() > 20.0
+    roi, full = fr["mono1"].image.astype(np.float32), fr["mono1_full"].image.astype(np.float32)
+    c = u.cameras.cameras[0]
+    assert roi.shape == (c.window_px, c.window_px) and tuple(fr["mono1"].origin) == u._readout_window(0)
+    b = c.width_px // full.shape[1]
+    assert full.shape == (c.height_px // b, c.width_px // b) and fr["mono1_full"].origin == (0, 0)
+    (u0, v0), w = fr["mono1"].origin, c.window_px // b
+    seen = full[v0 // b:v0 // b + w, u0 // b:u0 // b + w]
+    roi_b = cv2.resize(roi, (w, w), interpolation=cv2.INTER_AREA)
+    assert np.abs(roi_b - seen)[3:-3, 3:-3].mean() < 4.0 and seen.mean() > 20.0  # two draws of noise: ~2.4
+    rest = np.ones(full.shape, bool)
+    rest[v0 // b:v0 // b + w, u0 // b:u0 // b + w] = False
+    assert full[rest].mean() > 20.0
 
 
 def test_mono_pixels_reproject_with_the_nominal_K_convention(hdmi_env):
@@ -128,15 +133,21 @@ def test_mono_pixels_reproject_with_the_nominal_K_convention(hdmi_env):
     is the nominal one (a half-pixel slip here shifts every drawn outline)."""
     u = hdmi_env.unwrapped
     hdmi_env.reset(seed=2)
-    u.render_cameras(("mono2_full",))
+    fr = u.render_cameras(("mono2_full",))["mono2_full"]
     cam = u.scene.sensors["mono2"].camera._render_cameras[0]
     pos, model = cam.get_picture("Position"), cam.get_model_matrix()
-    vs, us = np.mgrid[250:330:20, 300:460:40]
+    h, w = fr.image.shape
+    vs, us = np.mgrid[h // 2 - 40:h // 2 + 40:20, w // 2 - 80:w // 2 + 80:40]
     p_W = pos[vs, us, :3].reshape(-1, 3) @ model[:3, :3].T + model[:3, 3]
     K = u.true_intrinsics_opencv("mono2")
+    # The whole-sensor readout's pixels are binned: its frame's K says so.
     uv = project(K, inv(u.true_camera_pose("mono2")), p_W)
-    assert np.allclose(uv, np.column_stack([us.ravel(), vs.ravel()]), atol=0.05)
-    assert np.allclose(K[:2, 2], mono_K()[:2, 2])
+    b = u.cameras.cameras[1].width_px // w
+    assert np.allclose((uv + 0.5) / b - 0.5, np.column_stack([us.ravel(), vs.ravel()]), atol=0.05)
+    assert np.allclose(K[:2, 2], mono_K(1)[:2, 2])
+    # The frame's K is the nominal one binned the same way.
+    R = np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
+    assert np.allclose(fr.K, np.diag([1 / b, 1 / b, 1.0]) @ (mono_K(1) + R) - R)
 
 
 @pytest.mark.parametrize("name", list(CONNECTORS))

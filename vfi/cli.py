@@ -14,6 +14,9 @@ campaign's workers) inherit; the policy host is sent its spec.
 ``--models DIR`` does the same for model files (``VFI_MODELS``): a file in
 DIR stands in for the shipped ``checkpoints/`` file of the same name
 (docs/new_connector.md).
+``--cameras DIR`` (or a shipped set's name: default, paper, ccir) chooses the
+fixed cameras (``DIR/mono1.toml``, ``DIR/mono2.toml``; docs/cell.md) for the
+command and the processes it starts (``VFI_CAMERAS``).
 """
 
 from __future__ import annotations
@@ -54,7 +57,8 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str, str]] = {
 
 GLOBAL_OPTIONS = ("\n\nOn every command, anywhere on its line: --connectors DIR adds the connector types of "
                   "DIR/*.toml; --models DIR reads model files of the shipped names from DIR first "
-                  "(docs/new_connector.md).")
+                  "(docs/new_connector.md); --cameras DIR chooses the fixed cameras (DIR/mono1.toml and "
+                  "mono2.toml, or a shipped set: default, paper, ccir; docs/cell.md).")
 """What every command's ``--help`` says of the options :func:`main` takes before tyro."""
 
 
@@ -117,6 +121,18 @@ def _use_models(dirs: list[str]) -> None:
         _append_env(MODELS_ENV, d)
 
 
+def _use_cameras(dirs: list[str]) -> None:
+    """Check the camera set ``dirs`` names (one at most) and name it in
+    ``VFI_CAMERAS`` for this process and those it starts."""
+    from vfi import cameras
+
+    if len(dirs) > 1:
+        raise InputError(f"--cameras given {len(dirs)} times: a cell has one set of fixed cameras")
+    if dirs:
+        s = cameras.load_camera_set(dirs[0])
+        os.environ[cameras.ENV_VAR] = s.name if s.directory == str(cameras.SPEC_DIR / s.name) else s.directory
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     command = argv
@@ -125,6 +141,8 @@ def main(argv: list[str] | None = None) -> None:
         _use_connectors(dirs)
         argv, dirs = _dir_options(argv, "--models", "model files")
         _use_models(dirs)
+        argv, dirs = _dir_options(argv, "--cameras", "camera files (mono1.toml, mono2.toml)")
+        _use_cameras(dirs)
     except InputError as e:
         print(f"vfi: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.cameras import active_set
 from vfi.errors import InputError
 from vfi.geometry import make_pose, rot_z
 
@@ -41,6 +42,9 @@ class NominalCell:
     """Ports on the panel (the board drawing)."""
     approach_cameras: bool = True
     """Whether the cell has the two fixed monochrome cameras."""
+    cameras: str = ""
+    """Their set's identity (`vfi.cameras.CameraSet.identity`): the policy's
+    data sheets of them must be the same set."""
 
     def X_W_panel_nominal(self) -> np.ndarray:
         """Nominal pose of the panel frame in the world (the fixture drawing)."""
@@ -92,6 +96,10 @@ class CellConfig:
     """Angle of each fixed camera's true-vs-drawing mount rotation error (degrees; fixed per cell)."""
     approach_cameras: bool = True
     """Whether the cell has the two fixed monochrome cameras (False: wrist camera only)."""
+    cameras: str = field(default_factory=lambda: active_set().identity)
+    """The fixed cameras' set (`vfi.cameras.CameraSet.identity`: name and
+    digest of its files), chosen with ``--cameras DIR``, not ``--perturb``;
+    part of the stereo calibration's identity."""
     hand_eye_drift: float = 0.0
     """Norm of a wrist-camera mount shift after calibration, a knock (m; fixed per
     cell, not in the calibration's identity: the calibration no longer sees it)."""
@@ -129,6 +137,11 @@ class CellConfig:
             for v in val if isinstance(val, tuple) else (val,):
                 if isinstance(v, float) and not math.isfinite(v):
                     raise InputError(f"--perturb {f.name}={val}: must be a finite number")
+            if f.name == "cameras":
+                if val != active_set().identity:
+                    raise InputError(f"cell cameras {val!r}: this process uses the camera set "
+                                     f"{active_set().identity!r}; choose the set with --cameras DIR")
+                continue
             if f.name == "panel_xyz":
                 for axis, v, a, b in zip("xyz", val, lo, hi):
                     if not a <= v <= b:
@@ -146,16 +159,16 @@ class CellConfig:
         """What the cell's drawings say: the part a policy may know."""
         return NominalCell(panel_xyz=self.panel_xyz, panel_pos_range=self.panel_pos_range,
                            panel_z_range=self.panel_z_range, panel_rot_range_deg=self.panel_rot_range_deg,
-                           n_ports=self.n_ports, approach_cameras=self.approach_cameras)
+                           n_ports=self.n_ports, approach_cameras=self.approach_cameras, cameras=self.cameras)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
 CALIBRATION_IDENTITY = ("hardware_seed", "camera_mount_err", "camera_mount_rot_err_deg", "intrinsics_err",
-                        "mono_mount_err", "mono_mount_rot_err_deg", "approach_cameras")
+                        "mono_mount_err", "mono_mount_rot_err_deg", "approach_cameras", "cameras")
 """CellConfig fields a calibration file records and is checked against."""
-FIXED_CAMERA_IDENTITY = ("mono_mount_err", "mono_mount_rot_err_deg", "approach_cameras")
+FIXED_CAMERA_IDENTITY = ("mono_mount_err", "mono_mount_rot_err_deg", "approach_cameras", "cameras")
 """Those of them only the fixed cameras' calibration (stereo.json) depends on:
 a wrist or F/T calibration holds in a cell whose fixed cameras differ or are gone."""
 
@@ -179,6 +192,7 @@ LIMITS: dict[str, tuple] = {
     "mono_mount_err": (0.0, 0.02, "m"),
     "mono_mount_rot_err_deg": (0.0, 3.0, "degrees"),
     "approach_cameras": (False, True, ""),
+    "cameras": (None, None, "(--cameras DIR)"),
     "hand_eye_drift": (0.0, 0.005, "m"),
     "hand_eye_drift_deg": (0.0, 3.0, "degrees"),
     "arm_joint_offset_deg": (0.0, 0.5, "degrees"),
@@ -207,6 +221,8 @@ def parse_perturb(items: list[str], base: CellConfig | None = None) -> CellConfi
         key = key.strip()
         if key not in fields:
             raise InputError(f"--perturb {key!r}: unknown key; known: {', '.join(sorted(fields))}")
+        if key == "cameras":
+            raise InputError("--perturb cameras: the fixed cameras are chosen with --cameras DIR (docs/cell.md)")
         if key in changes:
             raise InputError(f"--perturb {key}: given more than once")
         default = getattr(CellConfig(), key)

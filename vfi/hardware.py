@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vfi.cameras import active_set
 from vfi.connectors import MM, ConnectorSpec
-from vfi.geometry import look_at, make_pose, rot_x
+from vfi.geometry import make_pose, rot_x
 
 WRIST_W, WRIST_H = 640, 480
 WRIST_K_NOMINAL = np.array([[605.0, 0, 320.0], [0, 605.0, 240.0], [0, 0, 1]])
@@ -23,19 +24,6 @@ where Zhang et al.'s detector looks and its training images are taken."""
 X_HC_CAD = make_pose(np.eye(3), np.array([-0.065, 0.0, 0.045]))
 """CAD mount of the wrist camera in the hand frame H (OpenCV axes: x_C = x_H,
 y_C = y_H, optical axis along the approach axis z_H)."""
-
-MONO_W, MONO_H = 756, 567
-MONO_F_NOMINAL = 3150.0
-"""CCIR 756x567 with a ~13.7 deg lens at 1 m: about 0.32 mm per pixel."""
-MONO_DISTANCE = 1.0
-MONO_VIEW_AZIMUTHS_DEG = (90.0, 180.0)
-"""Viewing directions in the horizontal plane: camera 1 looks along +y from the
-robot's right, camera 2 along -x from the far side of the panel; perpendicular
-axes, both outside the arm's workspace."""
-MONO_TILTS_DEG = (30.0, 20.0)
-"""Depression of each optical axis below the horizontal. Camera 2 looks along
-the hand's long axis; at 30 deg the near end of the hand hides the plug, at
-20 deg the plug and the opening are both in view (the two-camera paper, section 3)."""
 
 
 @dataclass(frozen=True)
@@ -85,23 +73,16 @@ HAND_TCP_Z = 0.1034
 """Panda hand flange-to-fingertip-centre distance along z_H (m)."""
 
 
-def mono_K(f: float = MONO_F_NOMINAL) -> np.ndarray:
-    """Nominal intrinsics of a monochrome camera in OpenCV's pixel convention
-    (pixel centres at integers, as the edge positions measured in its images
-    are): the optical axis meets the sensor's centre, ((W - 1) / 2, (H - 1) / 2)."""
-    return np.array([[f, 0, (MONO_W - 1) / 2], [0, f, (MONO_H - 1) / 2], [0, 0, 1]])
+def mono_K(i: int) -> np.ndarray:
+    """Nominal intrinsics of fixed camera ``i`` (0, 1) of the camera set in use
+    (`vfi.cameras`), in OpenCV's pixel convention."""
+    return active_set().cameras[i].K()
 
 
 def mono_camera_poses(panel_xyz) -> list[np.ndarray]:
-    """World poses (OpenCV axes) of the two fixed monochrome cameras, aimed
-    12 mm above the nominal panel face centre (the fixture drawing)."""
-    target = np.asarray(panel_xyz, float) + np.array([0.0, 0.0, 0.012])
-    poses = []
-    for az, tilt in zip(MONO_VIEW_AZIMUTHS_DEG, MONO_TILTS_DEG):
-        a, t = np.radians(az), np.radians(tilt)
-        back = np.array([-np.cos(a) * np.cos(t), -np.sin(a) * np.cos(t), np.sin(t)])
-        poses.append(look_at(target + MONO_DISTANCE * back, target))
-    return poses
+    """World poses (OpenCV axes) of the two fixed monochrome cameras on the
+    fixture drawing (`vfi.cameras.FixedCameraSpec.X_WC`)."""
+    return active_set().poses(panel_xyz)
 
 
 def plug_length_mm(spec: ConnectorSpec) -> float:

@@ -21,6 +21,9 @@ class CameraFrame:
     """Nominal 3x3 intrinsics (OpenCV convention)."""
     depth: np.ndarray | None = None
     """Depth in metres aligned with ``image`` (0 = invalid), wrist camera only."""
+    origin: tuple[int, int] = (0, 0)
+    """The image's top-left pixel (u, v) on the sensor, whose intrinsics
+    ``K`` are: a fixed camera's region-of-interest readout is a window."""
 
 
 @dataclass(frozen=True)

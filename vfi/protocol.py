@@ -32,7 +32,7 @@ from vfi.cell_calibration import CellCalibration, StereoCameras, WristCamera
 from vfi.control.motion import Guard, GuardRun
 from vfi.observation import CameraFrame, Observation
 
-VERSION = 3
+VERSION = 4
 """Protocol version: a message of another version is refused, not guessed at."""
 
 _HEADER = struct.Struct("<I")

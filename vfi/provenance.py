@@ -124,6 +124,7 @@ def check_calibration(calib_dir: str | None, files: tuple[str, ...], cell_hardwa
     hardware (``CellConfig.hardware()``: the error magnitudes; the fixed
     cameras' fields count for stereo.json only); returns {file: sha256}. With
     ``calib_dir`` None (the data-sheet ablation) nothing is read."""
+    from vfi.cameras import load_camera_set
     from vfi.config import FIXED_CAMERA_IDENTITY, CellConfig
 
     if calib_dir is None:
@@ -153,7 +154,8 @@ def check_calibration(calib_dir: str | None, files: tuple[str, ...], cell_hardwa
             raise ProvenanceError(f"calibration file {path!r} was taught on another cell ({taught_cell}, this cell "
                                   f"{this_cell}); re-teach it on this cell")
         # A field the file does not name had its default then (it did not exist yet).
-        taught = dict(default_hardware, **prov.get("cell_hardware", {}))
+        # Files taught before the cameras were data were taught with the first set.
+        taught = {**default_hardware, "cameras": load_camera_set("ccir").identity, **prov.get("cell_hardware", {})}
         # The seed is the cell's name, checked above; the other fields here.
         relevant = {k: v for k, v in cell_hardware.items() if k != "hardware_seed"
                     and (name == STEREO_FILE or k not in FIXED_CAMERA_IDENTITY)}

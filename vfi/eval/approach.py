@@ -199,14 +199,13 @@ def _run_rig(a: EvalApproach, calibration: CellCalibration, n: int, grasp_error:
     from tqdm import tqdm
 
     from tasks.approach_rig import measure_at_offsets, work_area_offsets
-    from vfi.hardware import mono_camera_poses, mono_K
-    from vfi.perception.approach_model import MonoCamera
+    from vfi.perception.approach_model import nominal_mono_cameras
 
     cal = calibration.stereo
     env = make_env(a.socket, parse_perturb(["panel_rot_range_deg=0"]))
     env.reset(seed=a.seed, options=dict(panel_pose=dict(dxyz=(0.0, 0.0, 0.0), abg_deg=(0.0, 0.0, 0.0)),
                                         grasp_error=grasp_error))
-    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(env.cell.panel_xyz)]
+    cams = nominal_mono_cameras(env.cell.panel_xyz)
     offsets = work_area_offsets(n, a.half_range_mm * 1e-3, np.random.default_rng([a.seed, len(name)]))
     with tqdm(total=n, desc=name) as bar:
         recs = measure_at_offsets(env, cams, offsets, a.acquisitions, APPROACH_DZ, None if cal is None else cal.G,
@@ -259,7 +258,10 @@ def _run_capture(a: EvalApproach, calib_dir: str | None, calibration: CellCalibr
 
 def capture_summary(rs: list[dict], capture_range) -> dict:
     """Captured count with its Wilson interval, the residual's 95th
-    percentile, how often the coarse pose alone was in range, failures."""
+    percentile, how often the coarse pose alone was in range, failures, and
+    the fixed cameras' yaw reading (`vfi.perception.approach_yaw`) against
+    the truth: its error's median and 95th percentile, the coarse pose's
+    own yaw error's, the share within two of its sigmas."""
     k = sum(r["captured"] for r in rs)
     lo, hi = wilson_interval(k, len(rs))
     res = np.abs([r["residual_mm"] for r in rs if r["residual_mm"] is not None])
@@ -268,7 +270,14 @@ def capture_summary(rs: list[dict], capture_range) -> dict:
     for r in rs:
         if r["failure"]:
             fails[r["failure"][:60]] = fails.get(r["failure"][:60], 0) + 1
-    return dict(n=len(rs), captured=k, rate=k / len(rs), ci95=[round(lo, 4), round(hi, 4)],
+    yaw = [(r["yaw_deg"] - r["true_yaw_deg"], r["yaw_sigma_deg"]) for r in rs if r.get("yaw_deg") is not None]
+    yaw_err = np.abs([e for e, _ in yaw])
+    yaw_fig = None if not yaw else dict(
+        n=len(yaw), err_p50_deg=round(float(np.median(yaw_err)), 3), err_p95_deg=round(float(np.percentile(yaw_err, 95)), 3),
+        coarse_err_p95_deg=round(float(np.percentile(np.abs([r["true_yaw_deg"] for r in rs
+                                                             if r.get("yaw_deg") is not None]), 95)), 3),
+        within_2_sigma=round(float(np.mean([abs(e) <= 2 * s for e, s in yaw])), 3))
+    return dict(n=len(rs), captured=k, rate=k / len(rs), ci95=[round(lo, 4), round(hi, 4)], yaw=yaw_fig,
                 residual_p95_mm=[round(float(v), 3) for v in np.percentile(res, 95, axis=0)] if len(res) else None,
                 coarse_in_range=int(np.sum(np.all(coarse < np.array(capture_range) * 1e3, axis=1))) if len(coarse) else 0,
                 looks_mean=round(float(np.mean([r["looks"] for r in rs])), 2), failures=fails)
@@ -330,4 +339,11 @@ def capture_trial(env, seed: int, grasp_mm: float, acquisitions: int, max_iters:
     rec["residual_mm"] = [float(v * 1e3) for v in rr]
     rec["captured"] = bool(np.all(np.abs(rr) < cap))
     rec["approach_ms"] = float(res.wall_s * 1e3)
+    # The fixed cameras' reading of the socket's yaw against the coarse pose
+    # (the rims' slopes), against the truth's.
+    y = res.estimates[-1].yaw
+    R = (np.linalg.inv(X_Ws) @ X_true)[:3, :3]
+    rec["true_yaw_deg"] = float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
+    rec["yaw_deg"] = None if y is None or y.yaw_deg is None else float(y.yaw_deg)
+    rec["yaw_sigma_deg"] = None if rec["yaw_deg"] is None else float(y.sigma_deg)
     return rec

@@ -32,17 +32,16 @@ def _bench_approach(u, repeats: int) -> list[float]:
     one core, the plug hovering above the target socket."""
     from tasks.interface import CellArm
     from vfi.control.motion import move_linear, pre_insertion_pose
-    from vfi.hardware import mono_camera_poses, mono_K
     from vfi.paths import APPROACH_DZ
     from vfi.perception.approach_measure import approach_estimate
-    from vfi.perception.approach_model import MonoCamera
+    from vfi.perception.approach_model import fixed_views, nominal_mono_cameras
 
     arm = CellArm(u)
     X_Ws = u.target_socket_pose
     move_linear(arm, pre_insertion_pose(X_Ws, APPROACH_DZ))
-    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(u.cell.panel_xyz)]
-    fr = u.render_cameras(("mono1", "mono2"))
-    pair = [[fr["mono1"].image, fr["mono2"].image]]
+    cams = nominal_mono_cameras(u.cell.panel_xyz)
+    imgs, cams = fixed_views(u.render_cameras(("mono1", "mono2")), cams)
+    pair = [imgs]
     X_WT = arm.tool_pose()
     out = []
     for _ in range(repeats):

@@ -288,9 +288,8 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     )
     from vfi.calib_io import CalibrationError
     from vfi.config import parse_perturb
-    from vfi.hardware import mono_camera_poses, mono_K
     from vfi.perception.approach_measure import PLUG_VISIBLE_MM
-    from vfi.perception.approach_model import MonoCamera, view_yaw_deg
+    from vfi.perception.approach_model import fixed_views, nominal_mono_cameras, view_yaw_deg
 
     _check(a.socket, a.seed, a.offset_episodes, a.out, {"--offset-episodes": (a.offset_episodes, 1, 500),
                                                         "--grid": (a.grid, 2, 21), "--acquisitions": (a.acquisitions, 1, 20)})
@@ -305,14 +304,14 @@ def run_calibrate_stereo(a: CalibrateStereo) -> dict:
     parse_perturb(a.perturb)
     perturb = tuple(a.perturb)
     # The drawing's cameras: what the calibration is fitted against, whatever the mounts.
-    cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(parse_perturb([]).panel_xyz)]
+    cams = nominal_mono_cameras(parse_perturb([]).panel_xyz)
     env, arm, X_Ws, X0 = _taught_hover(a.socket, a.seed, perturb=perturb)
     u = env
     # First where each camera sees the taught hover against the drawing (its
     # mount's error); every window after is moved by it.
-    obs = arm.observe(("mono1", "mono2"))
-    shift = np.array([teach_image_shift(obs.cameras[n].image, cam, arm.tool_pose(), X_Ws, u.connector, vis)
-                      for n, cam, vis in zip(("mono1", "mono2"), cams, PLUG_VISIBLE_MM)])
+    imgs, cams_w = fixed_views(arm.observe(("mono1", "mono2")).cameras, cams)
+    shift = np.array([teach_image_shift(img, cam, arm.tool_pose(), X_Ws, u.connector, vis)
+                      for img, cam, vis in zip(imgs, cams_w, PLUG_VISIBLE_MM)])
     cams = [c.shifted(s) for c, s in zip(cams, shift)]
     d, dx, _, ang, failed = collect_stereo(arm, cams, u.connector, X_Ws, X0,
                                            calibration_displacements(a.half_range_mm * 1e-3, a.grid), a.acquisitions)

@@ -300,13 +300,14 @@ def _ray_session(address: str | None):
     ray = _import_ray()
     try:
         # A joined cluster's workers do not inherit this process's environment:
-        # a user's connector types (--connectors) reach them as the variable
+        # a user's connector types (--connectors) and cameras (--cameras) reach them as the variable
         # naming their directories (the same paths on every node).
+        from vfi.cameras import ENV_VAR as CAMERAS_ENV
         from vfi.connectors import ENV_VAR
         from vfi.paths import MODELS_ENV
 
         env = {"OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}
-        for var in (ENV_VAR, MODELS_ENV):
+        for var in (ENV_VAR, MODELS_ENV, CAMERAS_ENV):
             if os.environ.get(var):
                 env[var] = os.environ[var]
         ray.init(address=address or "local", include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})

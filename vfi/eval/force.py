@@ -93,7 +93,7 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
     from vfi.control.probe import PROBE_HOVER_DZ, probe_pose, run_probe
     from vfi.geometry import make_pose
     from vfi.perception.approach_measure import approach_estimate
-    from vfi.perception.approach_model import socket_frame_error
+    from vfi.perception.approach_model import fixed_views, socket_frame_error
 
     env.reset(seed=seed)
     spec = env.connector
@@ -104,8 +104,8 @@ def collect_episode(env, seed: int, presses: int, cams, G, zero, max_offset: flo
     X_Ws = arm.tool_pose() @ make_pose(p=np.array([0.0, 0.0, spec.insertion_depth]))
     move_linear(arm, pre_insertion_pose(X_Ws, spec.insertion_depth + APPROACH_DZ), speed=0.01)
     move_linear(arm, pre_insertion_pose(X_Ws, APPROACH_DZ), speed=0.01)
-    shots = [[o.cameras["mono1"].image, o.cameras["mono2"].image] for o in (arm.observe(("mono1", "mono2")) for _ in range(3))]
-    est = approach_estimate(shots, cams, arm.tool_pose(), X_Ws, spec, G, zero)
+    views = [fixed_views(arm.observe(("mono1", "mono2")).cameras, cams) for _ in range(3)]
+    est = approach_estimate([v[0] for v in views], views[0][1], arm.tool_pose(), X_Ws, spec, G, zero)
     if est.failure is not None:
         return [], f"look: {est.failure}"
     E_s = socket_frame_error(est.E_W, X_Ws)
@@ -140,8 +140,7 @@ def run_collect_force(a: CollectForce) -> dict:
     from vfi.cell_calibration import CellCalibration
     from vfi.config import parse_perturb
     from vfi.eval.trial import check_force_limit
-    from vfi.hardware import mono_camera_poses, mono_K
-    from vfi.perception.approach_model import MonoCamera
+    from vfi.perception.approach_model import nominal_mono_cameras
 
     spec = get_spec(a.socket)
     for name, v, lo, hi in (("--episodes", a.episodes, 1, 10_000), ("--presses", a.presses, 1, 1000),
@@ -173,7 +172,7 @@ def run_collect_force(a: CollectForce) -> dict:
         done_eps = {r["episode"] for r in w.done.values()}
         todo = [s for s in range(a.seed, a.seed + a.episodes) if s not in done_eps]
         env = make_env(a.socket, cell) if todo else None
-        cams = [MonoCamera(mono_K(), X) for X in mono_camera_poses(cell.panel_xyz)]
+        cams = nominal_mono_cameras(cell.panel_xyz)
         for seed in tqdm(todo, desc=f"collect force {a.socket}"):
             recs, why = collect_episode(env, seed, a.presses, cams, cal.stereo.G, cal.stereo.zero(a.socket),
                                         a.max_offset_mm * 1e-3,

@@ -29,6 +29,7 @@ import numpy as np
 from vfi.connectors import ConnectorSpec
 from vfi.geometry import make_pose
 from vfi.perception.approach_model import (
+    REFERENCE_MM_PER_PX,
     MonoCamera,
     Outline,
     nominal_G,
@@ -37,6 +38,7 @@ from vfi.perception.approach_model import (
     tilt_from_angles,
     view_yaw_deg,
 )
+from vfi.perception.approach_yaw import YawMeasurement, socket_yaw
 from vfi.perception.edges import EdgeError, Line, check_frame, edge_response
 
 PLUG_VISIBLE_MM = (9.0, 8.0)
@@ -99,6 +101,35 @@ SYMMETRIC_MIN_WIDTH = 0.8
 across the plug's wide side (HDMI's lit face to camera 2: 0.86)."""
 
 
+@dataclass(frozen=True)
+class Tolerances:
+    """The geometric windows and tolerances above in one camera's pixels.
+
+    The ``*_PX`` constants that stand for lengths on the part (margins,
+    gaps, bevel widths, width tolerances) are given at the framing they were
+    tuned at (`REFERENCE_MM_PER_PX`) and scale with the camera's
+    ``mm_per_px``; the trims stand for the edge points' noise, which is a
+    fraction of a pixel at any framing, and stay in pixels."""
+
+    plug_margin: int = PLUG_MARGIN_PX
+    opening_margin: int = OPENING_MARGIN_PX
+    row_gap: int = ROW_GAP_PX
+    inset: int = PLUG_INSET_PX
+    width: float = WIDTH_TOL_PX
+    ambiguous_group: float = AMBIGUOUS_GROUP_PX
+
+    @classmethod
+    def of(cls, cam: MonoCamera) -> Tolerances:
+        k = REFERENCE_MM_PER_PX / cam.mm_per_px
+        if abs(k - 1) < 1e-9:
+            return cls()
+        return cls(round(PLUG_MARGIN_PX * k), round(OPENING_MARGIN_PX * k), round(ROW_GAP_PX * k),
+                   round(PLUG_INSET_PX * k), WIDTH_TOL_PX * k, AMBIGUOUS_GROUP_PX * k)
+
+
+REFERENCE_TOLERANCES = Tolerances()
+
+
 @dataclass
 class ViewMeasurement:
     """One camera's result (pixels)."""
@@ -116,6 +147,10 @@ class ViewMeasurement:
     """The opening's lines against the drawing (coarse socket pose)."""
     rim_shifts_px: tuple[float, float] = (float("nan"), float("nan"))
     """Each rim's shift (image left, right); NaN where it showed no contrast."""
+    rim_slopes: tuple[tuple[float, float, int], ...] = ()
+    """Per rim (image left, right): its points' du/dv against the drawn rim,
+    that slope's standard error and the rows (`rim_slope`; (NaN, NaN, 0)
+    where the rim showed no contrast), for `vfi.perception.approach_yaw`."""
 
 
 @dataclass
@@ -136,6 +171,9 @@ class ApproachEstimate:
     dx_px: np.ndarray | None = None
     """Each camera's Delta X_i pooled over the acquisitions (`pooled_dx`),
     before the taught zero is taken off (px)."""
+    yaw: YawMeasurement | None = None
+    """The socket's yaw against the coarse pose from the rims' slopes
+    (`vfi.perception.approach_yaw.socket_yaw`)."""
 
 
 @dataclass(frozen=True)
@@ -232,7 +270,8 @@ def _row_candidates(img: np.ndarray, outline: Outline, v0: float, v1: float, mar
 
 
 def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, margin: int,
-                       lit_face: bool, parts=(), strongest: bool = False) -> np.ndarray:
+                       lit_face: bool, parts=(), strongest: bool = False,
+                       tol: Tolerances = REFERENCE_TOLERANCES) -> np.ndarray:
     """The plug's edges against the drawing, row by row: (N, 3) array of
     (u_measured - u_drawn, v, edge), both sides' points, or with ``lit_face``
     the pair's centre against the drawn centre; ``edge`` numbers the edge a
@@ -260,7 +299,7 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
     the flat end and the bevel's start give a silhouette-wide pair one bevel
     off, which the flat end's pairs outvote in the shift's inliers).
     """
-    inset = PLUG_INSET_PX if lit_face else 0
+    inset = tol.inset if lit_face else 0
     out = []
     vg = _rows(v0, v1)
     part_bounds = [dict(zip(vg, zip(*o.bounds(vg)))) for o in parts]
@@ -269,15 +308,15 @@ def plug_centre_points(img: np.ndarray, outline: Outline, v0: float, v1: float, 
         for k, pb in enumerate(part_bounds):
             bl, br = pb.get(vv, (np.nan, np.nan))
             wb = br - bl
-            if np.isfinite(wb) and wb >= PART_MIN_FRAC * w and abs(wb - w) > WIDTH_TOL_PX:
+            if np.isfinite(wb) and wb >= PART_MIN_FRAC * w and abs(wb - w) > tol.width:
                 ij = _width_matched_pair(uu[np.abs(uu - bl) <= margin], uu[np.abs(uu - br) <= margin],
-                                         wb, wb - WIDTH_TOL_PX)
+                                         wb, wb - tol.width, width_tol=tol.width)
                 if ij is not None:
                     out += [(ij[0] - bl, vv, 2 + 2 * k), (ij[1] - br, vv, 3 + 2 * k)]
         il = (uu >= ul - margin) & (uu <= ul + margin + inset)
         ir = (uu <= ur + margin) & (uu >= ur - margin - inset)
-        ij = _width_matched_pair(uu[il], uu[ir], w, SYMMETRIC_MIN_WIDTH * w if lit_face else w - WIDTH_TOL_PX,
-                                 (mm[il], mm[ir]) if strongest else None)
+        ij = _width_matched_pair(uu[il], uu[ir], w, SYMMETRIC_MIN_WIDTH * w if lit_face else w - tol.width,
+                                 (mm[il], mm[ir]) if strongest else None, tol.width)
         if ij is None:
             continue
         if lit_face:
@@ -304,7 +343,8 @@ def pair_centres(points: np.ndarray) -> np.ndarray:
     return np.array(out, float).reshape(-1, 3)
 
 
-def check_one_plug(centres: np.ndarray, inliers: np.ndarray, trim_px: float = PLUG_TRIM_PX) -> None:
+def check_one_plug(centres: np.ndarray, inliers: np.ndarray, trim_px: float = PLUG_TRIM_PX,
+                   group_px: float = AMBIGUOUS_GROUP_PX) -> None:
     """Raise EdgeError where the pairs' centres (a view across the wide
     side) fall into two groups a plug part apart, the second with at least
     AMBIGUOUS_GROUP_FRAC of the inliers' rows: which one is the plug is then
@@ -314,7 +354,7 @@ def check_one_plug(centres: np.ndarray, inliers: np.ndarray, trim_px: float = PL
     rest, k, n2 = _densest_window(centres[~inliers, 0], trim_px)
     n_in = int(inliers.sum())
     off = float(np.median(rest[k:k + n2]) - np.mean(centres[inliers, 0]))
-    if n2 >= max(MIN_PLUG_ROWS, AMBIGUOUS_GROUP_FRAC * n_in) and abs(off) > AMBIGUOUS_GROUP_PX:
+    if n2 >= max(MIN_PLUG_ROWS, AMBIGUOUS_GROUP_FRAC * n_in) and abs(off) > group_px:
         raise EdgeError(f"two plug edge pair groups {off:+.1f} px apart ({n_in} and {n2} rows)")
 
 
@@ -339,14 +379,15 @@ def edge_slope(points: np.ndarray) -> float:
 
 
 def _width_matched_pair(cl: np.ndarray, cr: np.ndarray, w: float, w_min: float,
-                        mag: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float] | None:
+                        mag: tuple[np.ndarray, np.ndarray] | None = None,
+                        width_tol: float = WIDTH_TOL_PX) -> tuple[float, float] | None:
     """The (left, right) peaks whose separation is nearest ``w``, between
-    ``w_min`` and w + WIDTH_TOL_PX, or with their responses ``mag`` the pair
+    ``w_min`` and w + ``width_tol``, or with their responses ``mag`` the pair
     whose weaker edge is strongest; None if there is none."""
     if not len(cl) or not len(cr):
         return None
     sep = cr[None, :] - cl[:, None]
-    ok = (sep >= w_min) & (sep <= w + WIDTH_TOL_PX)
+    ok = (sep >= w_min) & (sep <= w + width_tol)
     if not ok.any():
         return None
     i, j = np.unravel_index(np.argmax(np.where(ok, -np.abs(sep - w), -np.inf)), sep.shape)
@@ -359,7 +400,7 @@ def _width_matched_pair(cl: np.ndarray, cr: np.ndarray, w: float, w_min: float,
 
 
 def opening_side_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
-                        margin: int) -> tuple[np.ndarray, np.ndarray]:
+                        margin: int, width_tol: float = WIDTH_TOL_PX) -> tuple[np.ndarray, np.ndarray]:
     """Residuals (u - u_drawn, v) of the opening's left and right rims, row by
     row: the widest pair of kernel peaks near the drawn bounds that is no
     wider than the drawn width (within WIDTH_TOL_PX). The rim is where the
@@ -372,7 +413,7 @@ def opening_side_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
         cl, cr = uu[np.abs(uu - ul) <= margin], uu[np.abs(uu - ur) <= margin]
         if len(cl) and len(cr):
             sep = cr[None, :] - cl[:, None]
-            sep = np.where(sep <= ur - ul + WIDTH_TOL_PX, sep, -np.inf)
+            sep = np.where(sep <= ur - ul + width_tol, sep, -np.inf)
             i, j = np.unravel_index(np.argmax(sep), sep.shape)
             if np.isfinite(sep[i, j]):
                 pl.append((cl[i] - ul, vv))
@@ -382,6 +423,37 @@ def opening_side_points(img: np.ndarray, outline: Outline, v0: float, v1: float,
         elif len(cr):
             pr.append((cr.max() - ur, vv))
     return np.array(pl).reshape(-1, 2), np.array(pr).reshape(-1, 2)
+
+
+RIM_SLOPE_TRIM_PX = 0.6
+"""Residuals kept about a rim's shift for its slope (px)."""
+MIN_RIM_SLOPE_ROWS = 16
+"""Fewest rows for a rim's slope."""
+
+
+def rim_slope(points: np.ndarray, trim_px: float = RIM_SLOPE_TRIM_PX) -> tuple[float, float, int]:
+    """A rim's residuals' slope du/dv against the drawn rim (the drawing's
+    rim turned by the socket's yaw error shows as a slope), its standard
+    error and the rows used: Theil-Sen over the rim's points, then least
+    squares on those within ``trim_px`` of that line (rows where the
+    chamfer's inner edge stood in for the rim drop out); (NaN, NaN, n)
+    with fewer than MIN_RIM_SLOPE_ROWS rows."""
+    d, v = points[:, 0], points[:, 1]
+    if len(v) < MIN_RIM_SLOPE_ROWS or np.ptp(v) < MIN_RIM_SLOPE_ROWS - 1:
+        return float("nan"), float("nan"), int(len(v))
+    i, j = np.triu_indices(len(v), 1)
+    ok = v[j] != v[i]
+    m = float(np.median((d[j] - d[i])[ok] / (v[j] - v[i])[ok]))
+    c = float(np.median(d - m * v))
+    inl = np.abs(d - (m * v + c)) <= trim_px
+    if inl.sum() < MIN_RIM_SLOPE_ROWS:
+        return float("nan"), float("nan"), int(inl.sum())
+    vv, dd = v[inl], d[inl]
+    A = np.column_stack([vv - vv.mean(), np.ones(len(vv))])
+    (m, c), *_ = np.linalg.lstsq(A, dd, rcond=None)
+    res = dd - A @ np.array([m, c])
+    se = float(np.sqrt(max(np.sum(res**2) / max(len(vv) - 2, 1), 1e-4) / np.sum((vv - vv.mean()) ** 2)))
+    return float(m), se, int(len(vv))
 
 
 def rim_offset(points: np.ndarray, inner_px: np.ndarray, min_points: int, trim_px: float = 0.6) -> Line:
@@ -454,6 +526,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
     img = np.asarray(img)
     if img.ndim != 2:
         raise EdgeError(f"expected a monochrome image, got shape {img.shape}")
+    tol = Tolerances.of(cam)
     plug = plug_outline(cam, X_WT, spec, visible_mm)
     opening = opening_outline(cam, X_Ws, spec)
     inner = opening_outline(cam, X_Ws, spec, rim=False)
@@ -476,8 +549,8 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         parts = [] if symmetric else [plug_outline(cam, X_WT, spec, visible_mm, [b])
                                       for b in spec.plug if b.angle % 90 == 0]
         for k, lit_face in enumerate(tries):
-            pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, PLUG_MARGIN_PX, lit_face, parts,
-                                     strongest=symmetric)
+            pts = plug_centre_points(img, plug, plug.v_top + 1, plug.v_bottom - 1, tol.plug_margin, lit_face, parts,
+                                     strongest=symmetric, tol=tol)
             # In a view across the wide side the shift is the pairs' centres
             # (`pair_centres`); along it, each edge's points count on their
             # own, so a row whose pair is off on one side only (a bevel, the
@@ -496,23 +569,25 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
         # Extrapolating a fitted line to the tip instead amplifies the slope's
         # scatter.
         if symmetric:
-            check_one_plug(centres, inl)
+            check_one_plug(centres, inl, group_px=tol.ambiguous_group)
         shift_p = _shift_line(centres[inl, 0])
         ang = float(np.degrees(np.arctan(edge_slope(pts))))
     except EdgeError as e:
         raise EdgeError(f"plug edges: {e}") from None
     # Opening rows below the plug (it hides the far part of the opening).
-    s_v0, s_v1 = max(opening.v_top, plug.v_bottom + ROW_GAP_PX), opening.v_bottom - 1
+    s_v0, s_v1 = max(opening.v_top, plug.v_bottom + tol.row_gap), opening.v_bottom - 1
     try:
         # Each rim's trimmed mean; the opening's shift is their mean (one rim
         # alone where the other shows no contrast: the two-camera paper's single reference
         # line, section 4).
         sides, rims = [], [float("nan"), float("nan")]
-        for side, pts_s in enumerate(opening_side_points(img, opening, s_v0, s_v1, OPENING_MARGIN_PX)):
+        slopes = [(float("nan"), float("nan"), 0)] * 2
+        for side, pts_s in enumerate(opening_side_points(img, opening, s_v0, s_v1, tol.opening_margin, tol.width)):
             try:
                 inner_px = inner.bounds(pts_s[:, 1])[side] - opening.bounds(pts_s[:, 1])[side]
                 sides.append(rim_offset(pts_s, np.nan_to_num(inner_px), 2))
                 rims[side] = sides[-1].b
+                slopes[side] = rim_slope(pts_s)
             except EdgeError:
                 continue
         if not sides:
@@ -526,7 +601,7 @@ def measure_view(img: np.ndarray, cam: MonoCamera, X_WT: np.ndarray, X_Ws: np.nd
     n = shift_p.n + res_s.n
     rms = float(np.sqrt((shift_p.rms**2 + res_s.rms**2) / 2))
     return ViewMeasurement(float(plug_shift - sock_shift), ang, n, rms, time.perf_counter() - t0,
-                           float(plug_shift), float(sock_shift), (float(rims[0]), float(rims[1])))
+                           float(plug_shift), float(sock_shift), (float(rims[0]), float(rims[1])), tuple(slopes))
 
 
 def rim_dx(meas: list[list[ViewMeasurement]]) -> np.ndarray:
@@ -641,7 +716,9 @@ def approach_estimate(images: list[list[np.ndarray]], cams: list[MonoCamera], X_
     if not meas:
         return ApproachEstimate(None, None, False, 0.0, failure=f"no edge: {reasons[0]}",
                                 time_s=time.perf_counter() - t0)
-    return estimate_from_views(meas, cams, X_WT, spec, G, zero, t0)
+    est = estimate_from_views(meas, cams, X_WT, spec, G, zero, t0)
+    est.yaw = socket_yaw(meas, cams, X_Ws, spec)
+    return est
 
 
 def estimate_from_views(meas: list[list[ViewMeasurement]], cams: list[MonoCamera], X_WT: np.ndarray,

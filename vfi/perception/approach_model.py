@@ -21,8 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfi.cameras import active_set
 from vfi.connectors import MM, Box2, ConnectorSpec
 from vfi.geometry import make_pose, transform_points
+
+REFERENCE_MM_PER_PX = 1 / 3.15
+"""The framing the measurement's pixel constants were first tuned at (the
+``ccir`` camera set: 3150 px focal length at 1 m)."""
 
 
 @dataclass(frozen=True)
@@ -32,6 +37,9 @@ class MonoCamera:
     K: np.ndarray
     X_WC: np.ndarray
     """Camera pose in the world, OpenCV axes."""
+    mm_per_px: float = REFERENCE_MM_PER_PX
+    """Size of a pixel at the working distance (mm; the camera's data sheet):
+    the measurement's geometric windows and tolerances scale with it."""
     X_CW: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -48,7 +56,7 @@ class MonoCamera:
         drawing's, as seen over the few millimetres the plug works in."""
         K = np.array(self.K, float, copy=True)
         K[:2, 2] += np.asarray(d_uv, float)
-        return MonoCamera(K, self.X_WC)
+        return MonoCamera(K, self.X_WC, self.mm_per_px)
 
 
 @dataclass(frozen=True)
@@ -85,6 +93,22 @@ class Outline:
     @property
     def v_bottom(self) -> float:
         return float(self.seg[:, 0, 1].max())
+
+
+def nominal_mono_cameras(panel_xyz) -> list[MonoCamera]:
+    """The two fixed cameras of the set in use as the drawing places them."""
+    cams = active_set().cameras
+    return [MonoCamera(c.K(), c.X_WC(panel_xyz), c.mm_per_px) for c in cams]
+
+
+def fixed_views(frames: dict, cams: list[MonoCamera]) -> tuple[list[np.ndarray], list[MonoCamera]]:
+    """The two fixed cameras' images of one exposure (``frames``: an
+    observation's ``cameras``) and ``cams`` as those images' pixels see them:
+    each image is a window read out at its frame's ``origin`` on the sensor
+    (a region-of-interest readout), so its principal point moves by -origin."""
+    fs = [frames["mono1"], frames["mono2"]]
+    return [f.image for f in fs], [c.shifted(-np.asarray(f.origin, float)) if any(f.origin) else c
+                                   for c, f in zip(cams, fs)]
 
 
 def view_yaw_deg(cam: MonoCamera, X_WT: np.ndarray) -> float:
