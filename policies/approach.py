@@ -104,17 +104,21 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
         shots, cams_w = [v[0] for v in views], views[0][1]
         # The opening is looked for where the coarse pose puts it; the plug where the robot holds it.
         est = approach_estimate(shots, cams_w, X_WT, X_look, spec, G, zero)
-        if est.failure is not None and it == 0:
-            # No edge where the coarse pose puts the opening (a wrist camera
-            # knocked since its calibration): look for it around there, on
-            # the same images; later looks draw it where it was found.
+        if it == 0 and (est.failure is not None or _one_rim_only(est)):
+            # No edge, or one rim only, where the coarse pose puts the
+            # opening (a wrist camera knocked since its calibration: at a
+            # fine pixel a window 2 mm off the rim still finds an edge inside
+            # the opening, a bevel, and measures against it): look for it
+            # around there, on the same images; later looks draw it where it
+            # was found. A search that finds it nowhere better keeps the look.
             t0 = time.perf_counter()
             X_found = find_opening(shots[0], cams_w, X_WT, X_Ws, spec)
             res.wall_s += time.perf_counter() - t0
-            if X_found is not None:
-                X_look = X_found
-                res.opening_searched = True
-                est = approach_estimate(shots, cams_w, X_WT, X_look, spec, G, zero)
+            if X_found is not None and not np.allclose(X_found, X_Ws):
+                found = approach_estimate(shots, cams_w, X_WT, X_found, spec, G, zero)
+                if found.failure is None or est.failure is not None:
+                    X_look, est = X_found, found
+                    res.opening_searched = True
         res.estimates.append(est)
         res.wall_s += est.time_s
         res.X_WT_final = X_WT
@@ -133,6 +137,16 @@ def approach_step(ctx: EpisodeContext, X_Ws: np.ndarray, cams: list[MonoCamera],
         target[:2, 3] = np.mean(seen, axis=0)
     res.X_Ws_corrected = target
     return res
+
+
+def _one_rim_only(est: ApproachEstimate) -> bool:
+    """Whether some camera found one rim of the opening only, in every
+    acquisition of the look."""
+    if est.failure is not None or not est.views:
+        return False
+    # views: acquisition by acquisition, both cameras each.
+    rims = np.array([v.rim_shifts_px for v in est.views], float).reshape(-1, 2, 2)
+    return bool(np.isnan(rims).any(axis=2).all(axis=0).any())
 
 
 @dataclass(frozen=True)

@@ -422,3 +422,42 @@ def test_no_look_is_taken_where_the_taught_zero_scatters_beyond_the_capture_rang
         approach(ctx_with([[0.3, 0.3], [0.2, 0.2]], NoArm()), est, yaw=False)  # 0.09 mm: it looks
     with pytest.raises(AssertionError, match="the arm was used"):
         approach(ctx_with([[2.3, 2.3], [1.0, 0.5]], NoArm()), est)  # one look for the yaw alone
+
+
+def test_a_first_look_that_finds_one_rim_only_looks_for_the_opening(monkeypatch):
+    """At a fine pixel a rim window 2 mm off the opening (a wrist camera
+    knocked) still finds an edge inside it: a first look where a camera
+    finds one rim only searches around the coarse pose (`find_opening`), and
+    measures where the search put the opening; both rims found: no search."""
+    import policies.approach as pa
+    from policies.base import EpisodeContext
+    from vfi.control.motion import pre_insertion_pose
+    from vfi.perception.approach_measure import ApproachEstimate, ViewMeasurement
+
+    spec = get_spec("hdmi")
+    X_coarse = make_pose(rot_z(np.pi / 2), np.array([0.55, 0.0, 0.08]))
+    X_found = X_coarse @ make_pose(p=np.array([1.5e-3, 0.0, 0.0]))
+    drawn_at, searched = [], []
+
+    def view(rims):
+        return ViewMeasurement(0.0, 0.0, 40, 0.1, 0.0, rim_shifts_px=rims)
+
+    def fake_estimate(shots, cams, X_WT, X_Ws, spec, G, zero):
+        drawn_at.append(X_Ws)
+        one = np.allclose(X_Ws, X_coarse) and one_rim
+        views = [view((0.3, float("nan")) if one else (0.3, -0.2)), view((0.1, 0.2))]
+        return ApproachEstimate(np.zeros(2), np.zeros(2), False, 1.0, None, views, 0.0)
+
+    def fake_find(acq, cams, X_WT, X_Ws, spec):
+        searched.append(X_Ws)
+        return X_found
+
+    monkeypatch.setattr(pa, "approach_estimate", fake_estimate)
+    monkeypatch.setattr(pa, "find_opening", fake_find)
+    for one_rim, expect in ((True, X_found), (False, X_coarse)):
+        drawn_at.clear(), searched.clear()
+        arm = _HoverArm(pre_insertion_pose(X_coarse, 0.03))
+        ctx = EpisodeContext(arm=arm, spec=spec, cell=CellConfig(), X_panel_s_cad=[], port_types=[])
+        res = pa.approach_step(ctx, X_coarse, CAMS, None, acquisitions=1, max_iters=3)
+        assert res.opening_searched == one_rim and len(searched) == int(one_rim)
+        assert np.allclose(drawn_at[-1], expect)
