@@ -371,12 +371,14 @@ class ForceOptions:
     """The probe design a press that stalled on the face is followed by
     (``vfi.control.probe.PROBE_DESIGNS``), or none: the straight press's
     network reads every stall."""
-    prior_floor: float = 0.0
+    prior_floor: float = 0.1
     """Share (0 to 0.5) of the belief's prior spread evenly over
     +-prior_floor_mm and +-prior_floor_deg: errors of the wrist pose the
     default cell never showed (a knocked wrist camera, a plug off in the
     hand), so that a look far from the wrist pose is weighed, not gated out.
-    0: the measured prior alone (docs/belief.md, "Limits")."""
+    0: the measured prior alone. Chosen on development seeds (docs/belief.md,
+    "Limits"): default cell 161000-161019 the same 99 of 100 as 0; plug off in
+    the hand and wrist camera knocked, 163000-163009, 31 of 40 against 13."""
     prior_floor_mm: float = 3.5
     """Lateral half-width of the prior's floor (mm, in (0, 5]): a wrist camera
     knocked by 1 mm / 0.5 deg put the looks up to 3.1 mm off the wrist pose

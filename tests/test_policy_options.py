@@ -21,7 +21,7 @@ def test_every_shipped_policy_declares_options_with_defaults():
         opts = cls.Options()
         assert dataclasses.is_dataclass(opts) and cls.from_options(opts) is not None, name
     assert dataclasses.asdict(POLICIES["vision-force"].Options()) == {
-        "max_probes": 2, "fixed_yaw": True, "face_probe": "corner", "prior_floor": 0.0, "prior_floor_mm": 3.5,
+        "max_probes": 2, "fixed_yaw": True, "face_probe": "corner", "prior_floor": 0.1, "prior_floor_mm": 3.5,
         "prior_floor_deg": 3.0}
     assert dataclasses.asdict(POLICIES["vision-approach"].Options()) == {"acquisitions": 3, "max_iters": 3,
                                                                          "fixed_yaw": True}
