@@ -265,10 +265,10 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
                             floor_half=stage.floor_half)
     rec = dict(belief=[dict(stage="wrist", **b.summary(half))], readings=[], force_steps=[], last_insertion=False)
     g_va = None
+    # The approach's own target (where vision-approach inserts) in the wrist pose's frame.
+    D = np.linalg.inv(X_W0) @ est.X_Ws
     if est.X_Ws_look is not None:
-        # The last look as a reading of the offset, in the wrist pose's frame;
-        # the approach's own target (where vision-approach inserts) beside it.
-        D = np.linalg.inv(X_W0) @ est.X_Ws
+        # The last look as a reading of the offset, in the wrist pose's frame.
         X_W0 = X_W0 @ make_pose(p=np.array([0.0, 0.0, D[2, 3]]))
         z = (np.linalg.inv(X_W0) @ est.X_Ws_look)[:2, 3] - np.asarray(noise.look_bias)
         rd = b.fuse_gaussian("look", (0, 1), z, noise.look, noise.look_outlier, gate=stage.gate)
@@ -281,7 +281,6 @@ def belief_insert(ctx: EpisodeContext, est, stage: ForceStage) -> PolicyOutcome:
     else:
         # No offset measured: the simpler policies insert at the wrist pose
         # (turned by the fixed cameras' yaw where they read it).
-        D = np.linalg.inv(X_W0) @ est.X_Ws
         g_va = np.array([0.0, 0.0, np.arctan2(D[1, 0], D[0, 0])])
     if est.yaw_look is not None:
         rd = b.fuse_gaussian("look_yaw", (2,), [est.yaw_look[0]], [est.yaw_look[1]], gate=stage.gate)

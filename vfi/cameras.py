@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import math
 import os
 import tomllib
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vfi.connectors import checked_number
 from vfi.errors import InputError
 from vfi.geometry import look_at
 
@@ -167,13 +167,9 @@ def _field(v, where: str, kind: tuple):
         if not isinstance(v, str) or not v.strip():
             raise InputError(f"{where}: expected a non-empty string, got {v!r}")
         return v
-    ok = isinstance(v, int) if t is int else isinstance(v, int | float)
-    if isinstance(v, bool) or not ok or not math.isfinite(v):
-        raise InputError(f"{where}: expected {'an integer' if t is int else 'a finite number'} in "
-                         f"[{kind[1]}, {kind[2]}], got {v!r}")
-    if not kind[1] <= v <= kind[2]:
-        raise InputError(f"{where} = {v!r}: must be in [{kind[1]}, {kind[2]}]")
-    return t(v)
+    if t is int and (isinstance(v, bool) or not isinstance(v, int)):
+        raise InputError(f"{where}: expected an integer in [{kind[1]}, {kind[2]}], got {v!r}")
+    return t(checked_number(v, where, kind[1], kind[2]))
 
 
 def load_camera_file(path: str | Path) -> FixedCameraSpec:

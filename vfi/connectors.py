@@ -175,7 +175,7 @@ _BOX_KEYS = {"cx": True, "cy": True, "w": True, "h": True, "angle": False, "z0":
 """Fields of a box: required (True) or optional (False)."""
 
 
-def _number(v, where: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> float:
+def checked_number(v, where: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> float:
     """``v`` as a float, or an InputError naming ``where`` and the allowed range."""
     rng = f"{'(' if lo_open or lo is None else '['}{'-inf' if lo is None else lo}, {'inf)' if hi is None else f'{hi}]'}"
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
@@ -188,7 +188,7 @@ def _number(v, where: str, lo: float | None = None, hi: float | None = None, lo_
 def _numbers(v, n: int, where: str, **range_) -> tuple[float, ...]:
     if not isinstance(v, list | tuple) or len(v) != n:
         raise InputError(f"{where}: expected a list of {n} numbers, got {v!r}")
-    return tuple(_number(x, f"{where}[{i}]", **range_) for i, x in enumerate(v))
+    return tuple(checked_number(x, f"{where}[{i}]", **range_) for i, x in enumerate(v))
 
 
 def _box(d, where: str) -> Box2:
@@ -199,12 +199,12 @@ def _box(d, where: str) -> Box2:
     if missing or unknown:
         what = f"missing field {missing[0]!r}" if missing else f"unknown field {unknown[0]!r}"
         raise InputError(f"{where}: {what}; a box has {', '.join(_BOX_KEYS)} (angle, z0, z1 optional)")
-    z0 = _number(d.get("z0", 0.0), f"{where}.z0", lo=0.0)
+    z0 = checked_number(d.get("z0", 0.0), f"{where}.z0", lo=0.0)
     z1 = d.get("z1")
-    return Box2(_number(d["cx"], f"{where}.cx"), _number(d["cy"], f"{where}.cy"),
-                _number(d["w"], f"{where}.w", lo=0.0, lo_open=True), _number(d["h"], f"{where}.h", lo=0.0, lo_open=True),
-                _number(d.get("angle", 0.0), f"{where}.angle", lo=-180.0, hi=180.0), z0,
-                None if z1 is None else _number(z1, f"{where}.z1", lo=z0, lo_open=True))
+    return Box2(checked_number(d["cx"], f"{where}.cx"), checked_number(d["cy"], f"{where}.cy"),
+                checked_number(d["w"], f"{where}.w", lo=0.0, lo_open=True), checked_number(d["h"], f"{where}.h", lo=0.0, lo_open=True),
+                checked_number(d.get("angle", 0.0), f"{where}.angle", lo=-180.0, hi=180.0), z0,
+                None if z1 is None else checked_number(z1, f"{where}.z1", lo=z0, lo_open=True))
 
 
 def _boxes(v, where: str, least: int) -> tuple[Box2, ...]:
@@ -345,10 +345,10 @@ def spec_from_data(data: dict, where: str) -> ConnectorSpec:
         opening=_boxes(data["opening"], f"{where}: opening", 1),
         fills=_boxes(data["fills"], f"{where}: fills", 0),
         plug=_boxes(data["plug"], f"{where}: plug", 1),
-        insertion_depth_mm=_number(data["insertion_depth_mm"], f"{where}: insertion_depth_mm", **pos),
-        chamfer_mm=_number(data["chamfer_mm"], f"{where}: chamfer_mm", **pos),
-        seat_tolerance_mm=_number(data["seat_tolerance_mm"], f"{where}: seat_tolerance_mm", **pos),
-        plug_mass_kg=_number(data["plug_mass_kg"], f"{where}: plug_mass_kg", **pos),
+        insertion_depth_mm=checked_number(data["insertion_depth_mm"], f"{where}: insertion_depth_mm", **pos),
+        chamfer_mm=checked_number(data["chamfer_mm"], f"{where}: chamfer_mm", **pos),
+        seat_tolerance_mm=checked_number(data["seat_tolerance_mm"], f"{where}: seat_tolerance_mm", **pos),
+        plug_mass_kg=checked_number(data["plug_mass_kg"], f"{where}: plug_mass_kg", **pos),
         overmold_mm=_numbers(data["overmold_mm"], 3, f"{where}: overmold_mm", **pos),
         shell_rgba=_numbers(data["shell_rgba"], 4, f"{where}: shell_rgba", lo=0.0, hi=1.0),
         interior_rgba=_numbers(data["interior_rgba"], 4, f"{where}: interior_rgba", lo=0.0, hi=1.0),

@@ -87,8 +87,9 @@ def socket_yaw(views: list[list], cams: list[MonoCamera], X_Ws: np.ndarray, spec
     at which the drawing shows it (Newton steps on `rim_sensitivity`), all
     of them combined by inverse variance. Never raises."""
     readings = []  # (camera, rim, measured angle, its sigma)
-    for i, cam in enumerate(cams):
-        s_d = rim_sensitivity(cam, X_Ws, spec)[:, 1]
+    at_coarse = [rim_sensitivity(cam, X_Ws, spec) for cam in cams]
+    for i, lin in enumerate(at_coarse):
+        s_d = lin[:, 1]
         for acq in views:
             for r, (m, se, _) in enumerate(acq[i].rim_slopes):
                 if np.isfinite(m):
@@ -98,9 +99,11 @@ def socket_yaw(views: list[list], cams: list[MonoCamera], X_Ws: np.ndarray, spec
         return YawMeasurement(None, None, 0, "no rim read for yaw")
     psi = np.zeros(len(readings))
     k = np.zeros(len(readings))
-    for _ in range(NEWTON_STEPS):
+    for step in range(NEWTON_STEPS):
         for j, (i, r, a, _) in enumerate(readings):
-            sens, slope = rim_sensitivity(cams[i], X_Ws @ make_pose(rot_z(np.radians(psi[j]))), spec)[r]
+            # Every reading starts at the coarse pose: its drawing serves the first step.
+            lin = at_coarse[i] if step == 0 else rim_sensitivity(cams[i], X_Ws @ make_pose(rot_z(np.radians(psi[j]))), spec)
+            sens, slope = lin[r]
             k[j] = sens
             if abs(sens) >= MIN_SENSITIVITY:
                 psi[j] += (a - np.degrees(np.arctan(slope))) / sens
